@@ -1,0 +1,22 @@
+//! `torl-hw`: the one hardware interface of torl and everything that crosses the sim/real boundary.
+//!
+//! - [`robot::Robot`]: the lifecycle-gated trait that `torl_sim::SimRobot`, the Piper driver and
+//!   [`mock::MockRobot`] implement.
+//! - [`types`]: observations, the 7-D action, what was applied, control-source labels.
+//! - [`safety`] and [`commander`]: the shared limits layer and the action → joint-target path (IK).
+//! - [`description`] and [`kinematics`]: the Piper URDF, FK and damped-least-squares IK.
+//! - [`contract`]: the behaviour every backend must show.
+
+pub mod commander;
+pub mod contract;
+pub mod description;
+pub mod kinematics;
+pub mod mock;
+pub mod robot;
+pub mod safety;
+pub mod types;
+
+pub use commander::CartesianCommander;
+pub use robot::{Lifecycle, Robot, RobotError, RobotSpec};
+pub use safety::SafetyLimits;
+pub use types::{Action, Applied, ControlSource, LimitEvent, Observation, Pose, TactileFrame};

@@ -1,0 +1,216 @@
+//! `SimRobot`: the latch-box world behind the shared `Robot` trait. Actions go through the same
+//! `CartesianCommander` (safety limits + IK) as on the rig; joint targets are interpolated across the
+//! control period like the arm's own trajectory smoothing, and the gripper target ramps at its speed limit.
+
+use crate::scene::{SceneConfig, StartRegion};
+use crate::seed::{Stream, rng};
+use crate::world::{StartPoses, World, WorldError};
+use rand::Rng;
+use torl_hw::commander::CartesianCommander;
+use torl_hw::description::{DescriptionError, RobotDescription};
+use torl_hw::kinematics::{ArmKinematics, IkConfig, KinematicsError};
+use torl_hw::robot::{Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured};
+use torl_hw::safety::SafetyLimits;
+use torl_hw::types::{ARM_DOF, Action, Applied, Observation, Pose};
+
+/// Control period of the sim backend, s (20 Hz, as in the paper).
+pub const CONTROL_PERIOD_S: f64 = 0.05;
+
+/// Errors creating the simulator.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The URDF could not be read.
+    #[error(transparent)]
+    Description(#[from] DescriptionError),
+    /// The URDF lacks the Piper chain.
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// The world could not be built.
+    #[error(transparent)]
+    World(#[from] WorldError),
+}
+
+impl StartPoses {
+    /// The start poses of episode `index` of the run seeded `seed`, uniform in the scene's start regions.
+    pub fn sample(scene: &SceneConfig, seed: u64, index: u64) -> Self {
+        let mut r = rng(seed, Stream::Starts, index);
+        let mut draw = |region: &StartRegion| {
+            let [cx, cy] = region.center_xy_m;
+            let [hx, hy] = region.half_extent_xy_m;
+            [cx + hx * r.random_range(-1.0..=1.0), cy + hy * r.random_range(-1.0..=1.0)]
+        };
+        StartPoses { cup_xy_m: draw(&scene.cup.start), egg_nest_xy_m: draw(&scene.egg.start) }
+    }
+
+    /// The centres of the start regions.
+    pub fn nominal(scene: &SceneConfig) -> Self {
+        StartPoses { cup_xy_m: scene.cup.start.center_xy_m, egg_nest_xy_m: scene.egg.start.center_xy_m }
+    }
+}
+
+/// The simulated Piper in the latch-box world.
+pub struct SimRobot {
+    spec: RobotSpec,
+    scene: SceneConfig,
+    description: RobotDescription,
+    world: World,
+    commander: CartesianCommander,
+    state: Lifecycle,
+    q_from: [f64; ARM_DOF],
+    since_write_s: f64,
+    gripper_command_m: f64,
+    gripper_ramp_m: f64,
+}
+
+impl SimRobot {
+    /// A simulator for `scene` with objects at `starts` (unconfigured; call `configure`).
+    pub fn new(scene: &SceneConfig, limits: SafetyLimits, starts: StartPoses) -> Result<Self, SimError> {
+        let description = RobotDescription::from_urdf_file(&scene.urdf_path())?;
+        let kinematics = ArmKinematics::piper(&description)?;
+        let q0 = scene.arm.q_initial_rad;
+        let world = World::new(scene, &description, &q0, starts)?;
+        let spec = RobotSpec {
+            name: "sim".into(),
+            joint_limits_rad: kinematics.joint_limits(),
+            gripper_range_m: limits.gripper_range_m,
+            control_period_s: CONTROL_PERIOD_S,
+        };
+        let commander = CartesianCommander::new(kinematics, limits, IkConfig::default(), &q0);
+        let opening = scene.gripper.initial_opening_m;
+        Ok(SimRobot {
+            spec,
+            scene: scene.clone(),
+            description,
+            world,
+            commander,
+            state: Lifecycle::Unconfigured,
+            q_from: q0,
+            since_write_s: 0.0,
+            gripper_command_m: opening,
+            gripper_ramp_m: opening,
+        })
+    }
+
+    /// Rebuilds the world for a new episode (objects at `starts`, arm at its initial pose); the robot
+    /// returns to Inactive if it was configured.
+    pub fn reset(&mut self, starts: StartPoses) -> Result<(), SimError> {
+        let q0 = self.scene.arm.q_initial_rad;
+        self.world = World::new(&self.scene, &self.description, &q0, starts)?;
+        self.commander.reset(&q0);
+        self.q_from = q0;
+        self.since_write_s = 0.0;
+        self.gripper_command_m = self.scene.gripper.initial_opening_m;
+        self.gripper_ramp_m = self.gripper_command_m;
+        if self.state == Lifecycle::Active {
+            self.state = Lifecycle::Inactive;
+        }
+        Ok(())
+    }
+
+    /// The simulated world (privileged state for the expert, predicates and tests).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The commander (kinematics and limits in use).
+    pub fn commander(&self) -> &CartesianCommander {
+        &self.commander
+    }
+
+    fn physics_step(&mut self) {
+        let dt = self.scene.physics.dt_s;
+        self.since_write_s += dt;
+        let target = *self.commander.q_target();
+        let alpha = (self.since_write_s / CONTROL_PERIOD_S).min(1.0);
+        let mut q = [0.0; ARM_DOF];
+        let mut qd = [0.0; ARM_DOF];
+        for i in 0..ARM_DOF {
+            q[i] = self.q_from[i] + alpha * (target[i] - self.q_from[i]);
+            qd[i] = if alpha < 1.0 { (target[i] - self.q_from[i]) / CONTROL_PERIOD_S } else { 0.0 };
+        }
+        self.world.set_arm_targets(&q, &qd);
+        let max_step = self.scene.gripper.speed_m_s * dt;
+        self.gripper_ramp_m += (self.gripper_command_m - self.gripper_ramp_m).clamp(-max_step, max_step);
+        self.world.set_gripper_target(self.gripper_ramp_m);
+        self.world.step();
+    }
+}
+
+impl Robot for SimRobot {
+    fn spec(&self) -> &RobotSpec {
+        &self.spec
+    }
+
+    fn lifecycle(&self) -> Lifecycle {
+        self.state
+    }
+
+    fn configure(&mut self) -> Result<(), RobotError> {
+        require("configure", Lifecycle::Unconfigured, self.state)?;
+        self.state = Lifecycle::Inactive;
+        Ok(())
+    }
+
+    fn activate(&mut self) -> Result<(), RobotError> {
+        require("activate", Lifecycle::Inactive, self.state)?;
+        let (q, _) = self.world.joint_state();
+        self.commander.reset(&q);
+        self.q_from = q;
+        self.since_write_s = CONTROL_PERIOD_S;
+        self.state = Lifecycle::Active;
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<Observation, RobotError> {
+        require_configured(self.state)?;
+        let (q, qd) = self.world.joint_state();
+        let t = self.world.time_s();
+        Ok(Observation {
+            t_s: t,
+            joint_stamp_s: t,
+            q_rad: q,
+            qd_rad_s: qd,
+            gripper_m: self.world.gripper_opening_m(),
+            ee_pose: Pose::from_isometry(&self.commander.kinematics().fk(&q)),
+            tactile: None,
+        })
+    }
+
+    fn write(&mut self, action: &Action) -> Result<Applied, RobotError> {
+        require("write", Lifecycle::Active, self.state)?;
+        let before = *self.commander.q_target();
+        let applied = self.commander.apply(action)?;
+        // Continue smoothly from wherever the interpolation had reached.
+        let alpha = (self.since_write_s / CONTROL_PERIOD_S).min(1.0);
+        for i in 0..ARM_DOF {
+            self.q_from[i] += alpha * (before[i] - self.q_from[i]);
+        }
+        self.since_write_s = 0.0;
+        self.gripper_command_m = applied.gripper_target_m;
+        Ok(applied)
+    }
+
+    fn advance(&mut self, period_s: f64) -> Result<(), RobotError> {
+        check_period(period_s)?;
+        require_configured(self.state)?;
+        let steps = (period_s / self.scene.physics.dt_s).round().max(1.0) as usize;
+        for _ in 0..steps {
+            self.physics_step();
+        }
+        Ok(())
+    }
+
+    fn deactivate(&mut self) -> Result<(), RobotError> {
+        require("deactivate", Lifecycle::Active, self.state)?;
+        // Hold where the arm is.
+        let (q, _) = self.world.joint_state();
+        self.commander.reset(&q);
+        self.q_from = q;
+        self.state = Lifecycle::Inactive;
+        Ok(())
+    }
+
+    fn now_s(&self) -> f64 {
+        self.world.time_s()
+    }
+}
