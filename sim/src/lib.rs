@@ -8,3 +8,6 @@ pub mod robot;
 pub mod seed;
 
 pub use robot::SimRobot;
+pub mod task;
+pub mod expert;
+pub mod episode;

@@ -10,7 +10,6 @@ use torl_hw::commander::CartesianCommander;
 use torl_hw::description::{DescriptionError, RobotDescription};
 use torl_hw::kinematics::{ArmKinematics, IkConfig, KinematicsError};
 use torl_hw::robot::{Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured};
-use torl_hw::safety::SafetyLimits;
 use torl_hw::types::{ARM_DOF, Action, Applied, Observation, Pose};
 
 /// Control period of the sim backend, s (20 Hz, as in the paper).
@@ -64,7 +63,8 @@ pub struct SimRobot {
 
 impl SimRobot {
     /// A simulator for `scene` with objects at `starts` (unconfigured; call `configure`).
-    pub fn new(scene: &SceneConfig, limits: SafetyLimits, starts: StartPoses) -> Result<Self, SimError> {
+    pub fn new(scene: &SceneConfig, starts: StartPoses) -> Result<Self, SimError> {
+        let limits = scene.safety.clone();
         let description = RobotDescription::from_urdf_file(&scene.urdf_path())?;
         let kinematics = ArmKinematics::piper(&description)?;
         let q0 = scene.arm.q_initial_rad;

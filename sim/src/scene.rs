@@ -65,6 +65,9 @@ pub struct PhysicsConfig {
 pub struct ArmConfig {
     /// URDF path, relative to the scene file. Default scene: `piper.urdf`.
     pub urdf: PathBuf,
+    /// Height of the robot base (on its pedestal) above the table top, m. Default scene: 0.2. The robot
+    /// base frame is the world frame shifted up by this much (no rotation).
+    pub base_height_m: f64,
     /// Initial joint positions, rad.
     pub q_initial_rad: [f64; 6],
     /// Joint servo stiffness, N·m/rad. Default scene: 3000.
@@ -249,6 +252,9 @@ pub struct SceneConfig {
     pub egg: EggConfig,
     /// Task criteria.
     pub criteria: CriteriaConfig,
+    /// Host-side safety limits applied to every command (robot base frame).
+    #[serde(default)]
+    pub safety: torl_hw::safety::SafetyLimits,
     /// Named shift presets: partial scenes merged over this one by `--shift NAME`.
     #[serde(default)]
     pub shifts: toml::Table,
@@ -313,6 +319,7 @@ impl SceneConfig {
 
     fn validate_arm(&self, v: &mut Validator) {
         let a = &self.arm;
+        v.nonneg("arm.base_height_m", a.base_height_m);
         v.positive("arm.kp_nm_per_rad", a.kp_nm_per_rad);
         v.nonneg("arm.kd_nms_per_rad", a.kd_nms_per_rad);
         for t in a.max_torque_nm {

@@ -43,6 +43,8 @@ pub enum ArmBuildError {
 pub struct Arm {
     /// The fixed base body.
     pub base: RigidBodyHandle,
+    /// Pose of the robot base frame in the world.
+    pub base_pose: Isometry3<f64>,
     /// Bodies of link1..link6.
     pub links: [RigidBodyHandle; ARM_DOF],
     /// Multibody joints joint1..joint6 (handle = child body).
@@ -134,11 +136,12 @@ pub fn build_arm(
     if revolute.len() != ARM_DOF || chain.len() != ARM_DOF {
         return Err(shape_error(d, format!("base_link → link6 must be {ARM_DOF} revolute joints, found {}", chain.len())));
     }
-    let base = world.insert_body(RigidBodyBuilder::fixed());
-    add_link_colliders(world, d.link("base_link")?, base, &Isometry3::identity(), GROUP_ROBOT_PROXIMAL);
     let cfg = &scene.arm;
+    let base_pose = Isometry3::translation(0.0, 0.0, cfg.base_height_m);
+    let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&base_pose)));
+    add_link_colliders(world, d.link("base_link")?, base, &Isometry3::identity(), GROUP_ROBOT_PROXIMAL);
     let mut parent = base;
-    let mut parent_pose = Isometry3::identity();
+    let mut parent_pose = base_pose;
     let mut links = [base; ARM_DOF];
     let mut joints = Vec::with_capacity(ARM_DOF);
     for (i, j) in revolute.iter().enumerate() {
@@ -178,6 +181,7 @@ pub fn build_arm(
     set_initial_coordinates(world, &joints, q0, &fingers.0, scene.gripper.initial_opening_m, &fingers.3);
     Ok(Arm {
         base,
+        base_pose,
         links,
         joints: joints.try_into().map_err(|_| shape_error(d, "joint count"))?,
         fingers: fingers.0,
@@ -284,7 +288,7 @@ fn set_initial_coordinates(
         }
     }
     if let Some((mb, _)) = joints.first().and_then(|h| world.multibody_joints.get_mut(*h)) {
-        mb.forward_kinematics(&world.bodies, false);
+        mb.forward_kinematics(&world.bodies, true);
         mb.update_rigid_bodies(&mut world.bodies, false);
     }
 }

@@ -20,6 +20,9 @@ use tags::Tag;
 use torl_hw::description::RobotDescription;
 use torl_hw::types::ARM_DOF;
 
+/// Penetration the solver tolerates without correcting it, m (rapier default 1 mm).
+const ALLOWED_PENETRATION_M: f32 = 0.0002;
+
 /// Where the randomised objects start in one episode.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StartPoses {
@@ -143,6 +146,9 @@ impl World {
         // Fresh contact geometry every step: recycling freezes normals and points (phantom rim contacts,
         // stale tactile data; shared/notes/rapier-contact.md pitfall 2).
         p.contact_recycling = false;
+        // Millimetre-scale tasks (3 mm holder clearance): rapier's default 1 mm of tolerated penetration
+        // per contact is too coarse.
+        p.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
         let arm = build_arm(&mut physics, robot, scene, q0)?;
         let table = fixtures::table(&mut physics, scene);
         let cup_holder = fixtures::ring(&mut physics, &cup_holder_spec(&scene.cup), Tag::CupHolder);
@@ -345,8 +351,10 @@ impl World {
         }
     }
 
+    /// Touching = the solver pushed the pair apart this step (speculative contacts within the prediction
+    /// distance do not count).
     fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.physics.narrow_phase.contact_pair(a, b).is_some_and(|p| p.has_any_active_contact())
+        self.physics.narrow_phase.contact_pair(a, b).is_some_and(|p| p.total_impulse_magnitude() > 0.0)
     }
 
     fn pads_on(&self, c: ColliderHandle) -> PadTouch {
@@ -357,7 +365,7 @@ impl World {
     fn robot_touches(&self, c: ColliderHandle) -> bool {
         self.physics.narrow_phase.contact_pairs_with(c).any(|p| {
             let other = if p.collider1 == c { p.collider2 } else { p.collider1 };
-            Tag::of(&self.physics.colliders, other).is_robot() && p.has_any_active_contact()
+            Tag::of(&self.physics.colliders, other).is_robot() && p.total_impulse_magnitude() > 0.0
         })
     }
 

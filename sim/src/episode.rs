@@ -1,0 +1,142 @@
+//! One episode of the scripted expert in the latch-box world: reset to the episode's start poses, drive
+//! the arm through the `Robot` trait chunk by chunk, label every control step with its ground-truth stage,
+//! and end with exactly one outcome.
+
+use crate::expert::{Expert, ExpertConfig};
+use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
+use crate::task::{Outcome, Progress, Task, TaskMonitor};
+use crate::world::{ObjectState, StartPoses};
+use serde::{Deserialize, Serialize};
+use torl_hw::robot::{Lifecycle, Robot, RobotError};
+use torl_hw::types::{Action, LimitEvent, Pose};
+
+/// Errors running an episode.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    /// The world could not be rebuilt.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The robot refused a call.
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+}
+
+/// What one control step looked like (one trace line).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Episode index.
+    pub episode: u64,
+    /// Control step within the episode.
+    pub step: u64,
+    /// Simulated time at the end of the step, s.
+    pub t_s: f64,
+    /// Ground-truth stage (e.g. `cup/insert`), or the outcome label on the last step.
+    pub stage: String,
+    /// Measured joint positions, rad.
+    pub q_rad: [f64; 6],
+    /// Measured pad opening, m.
+    pub gripper_m: f64,
+    /// TCP pose from FK of the measured joints, robot base frame.
+    pub ee_pose: Pose,
+    /// The action sent `[dx, dy, dz, rx, ry, rz, gripper]`.
+    pub action: [f64; 7],
+    /// Limits that changed the action.
+    pub limits: Vec<LimitEvent>,
+    /// The cup (world frame).
+    pub cup: ObjectState,
+    /// The egg (world frame).
+    pub egg: ObjectState,
+    /// Egg broken flag.
+    pub egg_broken: bool,
+    /// Latch hinge angle, rad.
+    pub latch_angle_rad: f64,
+    /// Latch locked flag.
+    pub latch_locked: bool,
+    /// Pads touching the cup / egg / latch `[left, right]`.
+    pub pads_on: [[bool; 2]; 3],
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Episode index.
+    pub episode: u64,
+    /// The outcome label.
+    pub outcome: Outcome,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Control steps.
+    pub steps: u64,
+    /// Object start poses.
+    pub starts: StartPoses,
+    /// Largest windowed contact force on the egg, N.
+    pub egg_peak_force_n: f64,
+}
+
+/// Runs one expert episode of `task` from `starts`; `on_step` sees every control step.
+pub fn run_expert_episode(
+    robot: &mut SimRobot,
+    task: Task,
+    expert: &ExpertConfig,
+    episode: u64,
+    starts: StartPoses,
+    on_step: &mut dyn FnMut(&StepRecord),
+) -> Result<EpisodeResult, EpisodeError> {
+    robot.reset(starts)?;
+    if robot.lifecycle() == Lifecycle::Unconfigured {
+        robot.configure()?;
+    }
+    robot.activate()?;
+    let scene = robot.world().scene().clone();
+    let base = robot.world().handles().arm.base_pose;
+    let tcp = Pose::from_isometry(&robot.world().tcp_pose());
+    let mut planner = Expert::new(expert.clone(), &scene, task, &tcp, robot.world().gripper_opening_m());
+    let mut monitor = TaskMonitor::new(task);
+    let limit_s = task.time_limit_s(&scene);
+    let mut step = 0u64;
+    let mut last_gripper = scene.gripper.initial_opening_m;
+    let outcome = 'episode: loop {
+        let state = robot.world().state();
+        let chunk = if planner.finished() { vec![Action::hold(last_gripper); expert.chunk_len] } else { planner.chunk(&state) };
+        for action in chunk {
+            let applied = robot.write(&action)?;
+            last_gripper = action.gripper_m;
+            robot.advance(CONTROL_PERIOD_S)?;
+            step += 1;
+            let s = robot.world().state();
+            let progress = if s.t_s >= limit_s { Progress::Done(Outcome::Timeout) } else { monitor.update(&s, &scene) };
+            let obs = robot.read()?;
+            let stage = match progress {
+                Progress::Running(stage) => stage.to_string(),
+                Progress::Done(o) => o.label(),
+            };
+            on_step(&StepRecord {
+                episode,
+                step,
+                t_s: s.t_s,
+                stage,
+                q_rad: obs.q_rad,
+                gripper_m: obs.gripper_m,
+                ee_pose: obs.ee_pose,
+                action: action.to_array(),
+                limits: applied.limits.clone(),
+                cup: s.cup,
+                egg: s.egg,
+                egg_broken: s.egg_broken,
+                latch_angle_rad: s.latch_angle_rad,
+                latch_locked: s.latch_locked,
+                pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+            });
+            if let Progress::Done(o) = progress {
+                break 'episode o;
+            }
+            if !applied.unmodified() {
+                // Re-anchor the plan to what the limits let through.
+                planner.sync(&Pose::from_isometry(&(base * applied.ee_target.to_isometry())));
+            }
+        }
+    };
+    robot.deactivate()?;
+    let s = robot.world().state();
+    Ok(EpisodeResult { episode, outcome, duration_s: s.t_s, steps: step, starts, egg_peak_force_n: s.egg_peak_force_n })
+}

@@ -1,0 +1,407 @@
+//! The privileged scripted expert: it reads the true object poses, plans each subtask as Cartesian
+//! waypoints for a downward-pointing gripper, and drives the arm through the `Robot` trait with the
+//! shared 7-D actions, emitted in K-step chunks at the control rate (replanning at chunk boundaries).
+//!
+//! Named [`Perturbation`]s make it fail on purpose, so every failure outcome can be reached and pinned.
+
+use crate::scene::SceneConfig;
+use crate::task::{Subtask, Task};
+use crate::world::WorldState;
+use crate::world::fixtures::egg_seated_center_z;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use torl_hw::types::{Action, Pose};
+
+/// A deliberate mistake, to reach failure outcomes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Perturbation {
+    /// Behave nominally.
+    #[default]
+    None,
+    /// Close the gripper fully on the egg (and cup): squeeze at the force limit.
+    OverSqueeze,
+    /// Place the cup/egg this far (m) sideways of the holder, along +y.
+    LateralOffset(f64),
+    /// Flip the latch only this fraction of the way to the locking edge, then let go.
+    ShallowPress(f64),
+    /// Open the gripper halfway through the transfer, in mid-air.
+    OpenMidAir,
+}
+
+/// Tunables of the expert.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Steps per executed chunk, K. Default 10.
+    pub chunk_len: usize,
+    /// Control period, s. Default 0.05 (20 Hz).
+    pub control_period_s: f64,
+    /// Free-space TCP speed, m/s. Default 0.15.
+    pub travel_speed_m_s: f64,
+    /// TCP speed near contact (descend, insert, place), m/s. Default 0.03.
+    pub contact_speed_m_s: f64,
+    /// Yaw rate limit, rad/s. Default 1.0.
+    pub yaw_rate_rad_s: f64,
+    /// Hover height of the TCP above a grasp point, m. Default 0.06.
+    pub hover_m: f64,
+    /// Clearance of a carried object's bottom above any rim, m. Default 0.03.
+    pub carry_clearance_m: f64,
+    /// Gripper opening used to approach, m. Default 0.065.
+    pub open_m: f64,
+    /// How far past the cup diameter the gripper is commanded to close, m. Default 0.010 (≈10 N).
+    pub cup_squeeze_m: f64,
+    /// How far past the egg diameter the gripper is commanded to close, m. Default 0.004 (≈4 N).
+    pub egg_squeeze_m: f64,
+    /// How far past the latch handle diameter the gripper is commanded to close, m. Default 0.006.
+    pub latch_squeeze_m: f64,
+    /// Grasp height of the TCP above the cup's bottom, m. Default 0.065.
+    pub cup_grasp_height_m: f64,
+    /// Grasp height of the TCP above the latch arm's top, m. Default 0.025.
+    pub latch_grasp_height_m: f64,
+    /// Height of the cup's bottom above the holder floor when it is let go, m. Default 0.002.
+    pub cup_release_height_m: f64,
+    /// Height of the egg above its seated pose when it is let go, m. Default 0.002.
+    pub egg_release_height_m: f64,
+    /// Latch turning rate, rad/s. Default 0.6.
+    pub flip_rate_rad_s: f64,
+    /// How far past the locking edge the latch is pressed, rad. Default 0.1.
+    pub latch_overpress_rad: f64,
+    /// Dwell after closing or opening the gripper, s. Default 0.5.
+    pub gripper_dwell_s: f64,
+    /// Height the TCP retreats to after a release, m above the release point. Default 0.06.
+    pub retreat_m: f64,
+    /// Deliberate mistake. Default none.
+    pub perturbation: Perturbation,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig {
+            chunk_len: 10,
+            control_period_s: 0.05,
+            travel_speed_m_s: 0.15,
+            contact_speed_m_s: 0.03,
+            yaw_rate_rad_s: 1.0,
+            hover_m: 0.06,
+            carry_clearance_m: 0.03,
+            open_m: 0.065,
+            cup_squeeze_m: 0.010,
+            egg_squeeze_m: 0.004,
+            latch_squeeze_m: 0.006,
+            cup_grasp_height_m: 0.065,
+            latch_grasp_height_m: 0.025,
+            cup_release_height_m: 0.002,
+            egg_release_height_m: 0.002,
+            flip_rate_rad_s: 0.6,
+            latch_overpress_rad: 0.1,
+            gripper_dwell_s: 0.5,
+            retreat_m: 0.06,
+            perturbation: Perturbation::None,
+        }
+    }
+}
+
+/// One straight move of the TCP (position + yaw) with a gripper target, then a dwell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    position_m: Vector3<f64>,
+    yaw_rad: f64,
+    gripper_m: f64,
+    speed_m_s: f64,
+    dwell_s: f64,
+}
+
+/// Parts of a subtask plan; each expands into segments when it starts, from the state at that moment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Leg {
+    Hover,
+    Descend,
+    Close,
+    Lift,
+    Transfer,
+    Lower,
+    Flip,
+    Open,
+    Retreat,
+}
+
+fn legs(subtask: Subtask) -> &'static [Leg] {
+    use Leg::*;
+    match subtask {
+        Subtask::Cup | Subtask::Egg => &[Hover, Descend, Close, Lift, Transfer, Lower, Open, Retreat],
+        Subtask::Latch => &[Hover, Descend, Close, Flip, Open, Retreat],
+    }
+}
+
+/// Downward-pointing gripper with the fingers closing along `(−sin yaw, cos yaw)`.
+pub fn down_orientation(yaw_rad: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI)
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+/// The scripted expert.
+#[derive(Debug, Clone)]
+pub struct Expert {
+    config: ExpertConfig,
+    scene: SceneConfig,
+    task: Task,
+    subtask: usize,
+    leg: usize,
+    queue: VecDeque<Segment>,
+    position_m: Vector3<f64>,
+    yaw_rad: f64,
+    gripper_m: f64,
+    dwell_left_s: f64,
+    grasp_offset_m: Vector3<f64>,
+}
+
+impl Expert {
+    /// An expert for `task`, starting from the TCP pose `start` with the gripper at `gripper_m`.
+    pub fn new(config: ExpertConfig, scene: &SceneConfig, task: Task, start: &Pose, gripper_m: f64) -> Self {
+        let iso = start.to_isometry();
+        let x = iso.rotation * Vector3::x();
+        // For a downward tool, x = (−cos yaw, −sin yaw).
+        let yaw = (-x.y).atan2(-x.x);
+        Expert {
+            config,
+            scene: scene.clone(),
+            task,
+            subtask: 0,
+            leg: 0,
+            queue: VecDeque::new(),
+            position_m: iso.translation.vector,
+            yaw_rad: yaw,
+            gripper_m,
+            dwell_left_s: 0.0,
+            grasp_offset_m: Vector3::zeros(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ExpertConfig {
+        &self.config
+    }
+
+    /// True once every subtask's plan has run out.
+    pub fn finished(&self) -> bool {
+        self.subtask >= self.task.subtasks().len()
+    }
+
+    /// The next K actions, planned from the true state `s` (replanning only at chunk boundaries).
+    pub fn chunk(&mut self, s: &WorldState) -> Vec<Action> {
+        (0..self.config.chunk_len).map(|_| self.step(s)).collect()
+    }
+
+    /// Re-anchors the expert's commanded pose to what the robot actually applied (after limits).
+    pub fn sync(&mut self, applied_target: &Pose) {
+        self.position_m = applied_target.position();
+    }
+
+    fn step(&mut self, s: &WorldState) -> Action {
+        let dt = self.config.control_period_s;
+        let (p0, yaw0) = (self.position_m, self.yaw_rad);
+        if self.queue.is_empty() {
+            self.refill(s);
+        }
+        if let Some(seg) = self.queue.front().copied() {
+            let dp = seg.position_m - self.position_m;
+            let dist = dp.norm();
+            let step = seg.speed_m_s * dt;
+            self.position_m = if dist <= step { seg.position_m } else { self.position_m + dp * (step / dist) };
+            let dyaw = wrap(seg.yaw_rad - self.yaw_rad);
+            let max_yaw = self.config.yaw_rate_rad_s * dt;
+            self.yaw_rad += dyaw.clamp(-max_yaw, max_yaw);
+            self.gripper_m = seg.gripper_m;
+            let arrived = dist <= step && dyaw.abs() <= max_yaw;
+            if arrived {
+                if self.dwell_left_s <= 0.0 {
+                    self.dwell_left_s = seg.dwell_s;
+                }
+                self.dwell_left_s -= dt;
+                if self.dwell_left_s <= 1e-9 {
+                    self.dwell_left_s = 0.0;
+                    self.queue.pop_front();
+                }
+            }
+        }
+        let rot = down_orientation(self.yaw_rad) * down_orientation(yaw0).inverse();
+        Action {
+            delta_position_m: (self.position_m - p0).into(),
+            delta_rotation_rad: rot.scaled_axis().into(),
+            gripper_m: self.gripper_m,
+        }
+    }
+
+    fn refill(&mut self, s: &WorldState) {
+        while self.queue.is_empty() && !self.finished() {
+            let subtask = self.task.subtasks()[self.subtask];
+            let plan = legs(subtask);
+            if self.leg >= plan.len() {
+                self.subtask += 1;
+                self.leg = 0;
+                continue;
+            }
+            let leg = plan[self.leg];
+            self.leg += 1;
+            let segs = match subtask {
+                Subtask::Cup => self.cup_leg(leg, s),
+                Subtask::Latch => self.latch_leg(leg, s),
+                Subtask::Egg => self.egg_leg(leg, s),
+            };
+            self.queue.extend(segs);
+        }
+    }
+
+    fn seg(&self, position_m: Vector3<f64>, yaw_rad: f64, gripper_m: f64, speed_m_s: f64, dwell_s: f64) -> Segment {
+        Segment { position_m, yaw_rad, gripper_m, speed_m_s, dwell_s }
+    }
+
+    fn radial_yaw(p: &[f64; 3]) -> f64 {
+        p[1].atan2(p[0])
+    }
+
+    fn squeeze(&self, diameter_m: f64, squeeze_m: f64) -> f64 {
+        match self.config.perturbation {
+            Perturbation::OverSqueeze => 0.0,
+            _ => (diameter_m - squeeze_m).max(0.0),
+        }
+    }
+
+    fn lateral_offset(&self) -> Vector3<f64> {
+        match self.config.perturbation {
+            Perturbation::LateralOffset(d) => Vector3::new(0.0, d, 0.0),
+            _ => Vector3::zeros(),
+        }
+    }
+
+    /// Hover → descend → close → lift → transfer → lower → open → retreat, for an object at `obj` whose
+    /// grasp point is `grasp_z` (TCP height) and whose placement TCP height is `place_z`.
+    #[allow(clippy::too_many_arguments)]
+    fn pick_place_leg(
+        &mut self,
+        leg: Leg,
+        obj: &[f64; 3],
+        grasp_z: f64,
+        carry_z: f64,
+        target_xy: [f64; 2],
+        place_z: f64,
+        closed_m: f64,
+    ) -> Vec<Segment> {
+        let c = self.config.clone();
+        let yaw = self.yaw_rad;
+        let here = self.position_m;
+        let grasp = Vector3::new(obj[0], obj[1], grasp_z);
+        let target = Vector3::new(target_xy[0], target_xy[1], 0.0) + self.grasp_offset_m + self.lateral_offset();
+        match leg {
+            Leg::Hover => {
+                let yaw = Self::radial_yaw(obj);
+                let up = Vector3::new(here.x, here.y, here.z.max(grasp_z + c.hover_m));
+                vec![
+                    self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
+                    self.seg(grasp + Vector3::z() * c.hover_m, yaw, c.open_m, c.travel_speed_m_s, 0.2),
+                ]
+            }
+            Leg::Descend => vec![self.seg(grasp, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
+            Leg::Close => vec![self.seg(here, yaw, closed_m, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Lift => {
+                // Remember where the object sits relative to the TCP, to place it precisely.
+                self.grasp_offset_m = Vector3::new(here.x - obj[0], here.y - obj[1], 0.0);
+                vec![self.seg(Vector3::new(here.x, here.y, carry_z), yaw, closed_m, c.contact_speed_m_s * 2.0, 0.0)]
+            }
+            Leg::Transfer => {
+                let over = Vector3::new(target.x, target.y, carry_z);
+                if c.perturbation == Perturbation::OpenMidAir {
+                    let mid = (here + over) / 2.0;
+                    vec![self.seg(mid, yaw, closed_m, c.travel_speed_m_s, 0.0), self.seg(mid, yaw, c.open_m, c.travel_speed_m_s, 1.0)]
+                } else {
+                    vec![self.seg(over, yaw, closed_m, c.travel_speed_m_s, 0.3)]
+                }
+            }
+            Leg::Lower => vec![self.seg(Vector3::new(here.x, here.y, place_z), yaw, closed_m, c.contact_speed_m_s, 0.2)],
+            Leg::Open => vec![self.seg(here, yaw, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
+            Leg::Flip => Vec::new(),
+        }
+    }
+
+    fn cup_leg(&mut self, leg: Leg, s: &WorldState) -> Vec<Segment> {
+        let cup = self.scene.cup.clone();
+        let c = &self.config;
+        let bottom = s.cup.position_m[2] - cup.height_m / 2.0;
+        let grasp_z = bottom + c.cup_grasp_height_m;
+        // TCP height above the cup bottom, as grasped (measured when planning each leg).
+        let held = if s.pads_on_cup.iter().all(|t| *t) { self.position_m.z - bottom } else { c.cup_grasp_height_m };
+        let carry_z = cup.holder_depth_m + c.carry_clearance_m + held;
+        let place_z = c.cup_release_height_m + held;
+        let closed = self.squeeze(2.0 * cup.radius_m, c.cup_squeeze_m);
+        self.pick_place_leg(leg, &s.cup.position_m, grasp_z, carry_z, cup.holder_xy_m, place_z, closed)
+    }
+
+    fn egg_leg(&mut self, leg: Leg, s: &WorldState) -> Vec<Segment> {
+        let egg = self.scene.egg.clone();
+        let c = &self.config;
+        let seated = egg_seated_center_z(&egg);
+        let held = if s.pads_on_egg.iter().all(|t| *t) { self.position_m.z - s.egg.position_m[2] } else { 0.0 };
+        let carry_z = seated + egg.radius_m + c.carry_clearance_m + held;
+        let place_z = seated + c.egg_release_height_m + held;
+        let closed = self.squeeze(2.0 * egg.radius_m, c.egg_squeeze_m);
+        self.pick_place_leg(leg, &s.egg.position_m, s.egg.position_m[2], carry_z, egg.holder_xy_m, place_z, closed)
+    }
+
+    /// TCP position and yaw that hold the latch handle at hinge angle `angle`.
+    fn latch_grip(&self, angle: f64) -> (Vector3<f64>, f64) {
+        let l = &self.scene.latch;
+        let dir = l.rest_yaw_rad + angle;
+        let z = l.arm_height_m + l.arm_section_m[1] + self.config.latch_grasp_height_m;
+        let p = Vector3::new(l.hinge_xy_m[0] + l.arm_length_m * dir.cos(), l.hinge_xy_m[1] + l.arm_length_m * dir.sin(), z);
+        // Fingers close along the arc's tangent: gripper y ∥ (−sin dir, cos dir).
+        (p, wrap(dir - std::f64::consts::PI))
+    }
+
+    fn latch_leg(&mut self, leg: Leg, s: &WorldState) -> Vec<Segment> {
+        let l = self.scene.latch.clone();
+        let c = self.config.clone();
+        let here = self.position_m;
+        let (grip, yaw) = self.latch_grip(s.latch_angle_rad);
+        let closed = self.squeeze(2.0 * l.handle_radius_m, c.latch_squeeze_m);
+        match leg {
+            Leg::Hover => {
+                let up = Vector3::new(here.x, here.y, here.z.max(grip.z + c.hover_m));
+                vec![
+                    self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
+                    self.seg(grip + Vector3::z() * c.hover_m, yaw, c.open_m, c.travel_speed_m_s, 0.2),
+                ]
+            }
+            Leg::Descend => vec![self.seg(grip, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
+            Leg::Close => vec![self.seg(here, self.yaw_rad, closed, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Flip => {
+                let end = match c.perturbation {
+                    Perturbation::ShallowPress(f) => f * l.lock_angle_rad,
+                    _ => (l.lock_angle_rad + c.latch_overpress_rad).min(l.travel_rad),
+                };
+                let n = ((end / 0.05).ceil() as usize).max(1);
+                let arc_speed = c.flip_rate_rad_s * l.arm_length_m;
+                (1..=n)
+                    .map(|i| {
+                        let (p, y) = self.latch_grip(end * i as f64 / n as f64);
+                        self.seg(p, y, closed, arc_speed, if i == n { 0.3 } else { 0.0 })
+                    })
+                    .collect()
+            }
+            Leg::Open => vec![self.seg(here, self.yaw_rad, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, self.yaw_rad, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
+            Leg::Lift | Leg::Transfer | Leg::Lower => Vec::new(),
+        }
+    }
+}
+
+/// The TCP pose the expert would command at `position_m` and `yaw_rad` (for tests and tools).
+pub fn expert_pose(position_m: Vector3<f64>, yaw_rad: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(position_m), down_orientation(yaw_rad))
+}

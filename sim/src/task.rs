@@ -1,0 +1,412 @@
+//! Tasks, ground-truth stages and outcome labels (DESIGN §4), all computed from the simulated physical
+//! state (poses, hinge angle, contacts, the egg's break flag) — never from what a script meant to do.
+
+use crate::scene::SceneConfig;
+use crate::world::WorldState;
+use crate::world::fixtures::egg_seated_center_z;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// What an episode asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Task {
+    /// Insert the coffee cup into its holder.
+    Cup,
+    /// Flip and lock the latch.
+    Latch,
+    /// Move the egg to its holder unbroken.
+    Egg,
+    /// Cup → Latch → Egg in one rollout.
+    Full,
+}
+
+impl Task {
+    /// The subtasks in execution order.
+    pub fn subtasks(self) -> &'static [Subtask] {
+        match self {
+            Task::Cup => &[Subtask::Cup],
+            Task::Latch => &[Subtask::Latch],
+            Task::Egg => &[Subtask::Egg],
+            Task::Full => &[Subtask::Cup, Subtask::Latch, Subtask::Egg],
+        }
+    }
+
+    /// The episode time limit from the scene, s.
+    pub fn time_limit_s(self, scene: &SceneConfig) -> f64 {
+        scene.criteria.time_limit_s[self as usize]
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Cup => "cup",
+            Task::Latch => "latch",
+            Task::Egg => "egg",
+            Task::Full => "full",
+        }
+    }
+}
+
+/// One of the three contact-rich subtasks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Subtask {
+    /// Coffee cup insertion.
+    Cup,
+    /// Latch flip and lock.
+    Latch,
+    /// Egg transfer.
+    Egg,
+}
+
+/// Phase within a subtask (DESIGN §4 stage lists).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Moving toward the object.
+    Approach,
+    /// Closing on the cup or egg.
+    Grasp,
+    /// Closing on the latch handle.
+    Grip,
+    /// Carrying the object.
+    Transport,
+    /// Lowering the cup into the holder.
+    Insert,
+    /// Turning the latch toward the keeper.
+    Flip,
+    /// Pressing the latch past the detent.
+    Lock,
+    /// Lowering the egg onto its holder.
+    Place,
+    /// Letting go.
+    Release,
+}
+
+/// A ground-truth stage label, e.g. `cup/insert`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stage {
+    /// The subtask.
+    pub subtask: Subtask,
+    /// The phase within it.
+    pub phase: Phase,
+}
+
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = serde_json::to_value(self.subtask).ok();
+        let p = serde_json::to_value(self.phase).ok();
+        let name = |v: Option<serde_json::Value>| v.and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default();
+        write!(f, "{}/{}", name(s), name(p))
+    }
+}
+
+/// How an episode ended (one label per episode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Every subtask succeeded.
+    Success,
+    /// Cup never reached the holder.
+    CupHolderMiss,
+    /// Cup resting on the holder rim.
+    CupRimHangUp,
+    /// Cup stuck part-way into the holder.
+    CupPartialInsertion,
+    /// Cup tilted over.
+    CupLargeTilt,
+    /// Cup dropped in mid-air.
+    CupDrop,
+    /// The robot pressed a fixture too hard during the cup subtask.
+    CupUnsafeContact,
+    /// The latch was never gripped.
+    LatchMissed,
+    /// The handle slipped out of the closed gripper while flipping.
+    LatchSlip,
+    /// Nearly at the locking edge but not past it.
+    LatchMissedLockingEdge,
+    /// Released part-way, short of the rebound range.
+    LatchIncompleteLock,
+    /// Pressed into the detent range but sprang back open after release.
+    LatchRebound,
+    /// The robot pushed the latch or a fixture too hard.
+    LatchUnsafeForce,
+    /// The egg slipped out of the closed grasp.
+    EggSlip,
+    /// The egg fell after the gripper opened in mid-air.
+    EggDrop,
+    /// The egg rolled off its holder after release.
+    EggRollingOut,
+    /// The egg broke while grasped (excess grip force).
+    EggExcessGrip,
+    /// The egg broke from an impact (visible damage).
+    EggDamage,
+    /// The robot pressed a fixture too hard during the egg subtask.
+    EggUnsafeContact,
+    /// The time limit passed with no outcome.
+    Timeout,
+}
+
+impl Outcome {
+    /// The label used in results and traces, e.g. `cup_rim_hang_up`.
+    pub fn label(self) -> String {
+        serde_json::to_value(self).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+    }
+
+    /// Every label, for complete summaries.
+    pub const ALL: [Outcome; 20] = [
+        Outcome::Success,
+        Outcome::CupHolderMiss,
+        Outcome::CupRimHangUp,
+        Outcome::CupPartialInsertion,
+        Outcome::CupLargeTilt,
+        Outcome::CupDrop,
+        Outcome::CupUnsafeContact,
+        Outcome::LatchMissed,
+        Outcome::LatchSlip,
+        Outcome::LatchMissedLockingEdge,
+        Outcome::LatchIncompleteLock,
+        Outcome::LatchRebound,
+        Outcome::LatchUnsafeForce,
+        Outcome::EggSlip,
+        Outcome::EggDrop,
+        Outcome::EggRollingOut,
+        Outcome::EggExcessGrip,
+        Outcome::EggDamage,
+        Outcome::EggUnsafeContact,
+        Outcome::Timeout,
+    ];
+}
+
+/// Whether the episode goes on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// Still running, in this stage.
+    Running(Stage),
+    /// Finished with this outcome.
+    Done(Outcome),
+}
+
+fn dist_xy(p: &[f64; 3], c: &[f64; 2]) -> f64 {
+    ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sqrt()
+}
+
+fn both(t: [bool; 2]) -> bool {
+    t[0] && t[1]
+}
+
+/// Memory a subtask monitor keeps between steps (all derived from past physical states).
+#[derive(Debug, Clone, Default)]
+struct Memory {
+    grasped_ever: bool,
+    lifted: bool,
+    released_at_s: Option<f64>,
+    max_angle_rad: f64,
+}
+
+/// Tracks one subtask: its stage each step and its outcome.
+#[derive(Debug, Clone)]
+pub struct SubtaskMonitor {
+    subtask: Subtask,
+    mem: Memory,
+}
+
+impl SubtaskMonitor {
+    /// A fresh monitor.
+    pub fn new(subtask: Subtask) -> Self {
+        SubtaskMonitor { subtask, mem: Memory::default() }
+    }
+
+    /// Updates with this step's state.
+    pub fn update(&mut self, s: &WorldState, scene: &SceneConfig) -> Progress {
+        match self.subtask {
+            Subtask::Cup => self.cup(s, scene),
+            Subtask::Latch => self.latch(s, scene),
+            Subtask::Egg => self.egg(s, scene),
+        }
+    }
+
+    fn stage(&self, phase: Phase) -> Progress {
+        Progress::Running(Stage { subtask: self.subtask, phase })
+    }
+
+    /// Tracks "released and left alone": returns true once the robot has been off the object for `settle_s`
+    /// with the object at rest.
+    fn settled(&mut self, s: &WorldState, touching: bool, speed: f64, scene: &SceneConfig) -> bool {
+        if touching || speed > scene.criteria.rest_speed_m_s {
+            self.mem.released_at_s = None;
+            return false;
+        }
+        let since = *self.mem.released_at_s.get_or_insert(s.t_s);
+        s.t_s - since >= scene.criteria.settle_s
+    }
+
+    fn cup(&mut self, s: &WorldState, scene: &SceneConfig) -> Progress {
+        let c = &scene.cup;
+        if s.unsafe_contact {
+            return Progress::Done(Outcome::CupUnsafeContact);
+        }
+        let bottom = s.cup.position_m[2] - c.height_m / 2.0;
+        let d = dist_xy(&s.cup.position_m, &c.holder_xy_m);
+        let inner = c.radius_m + c.holder_clearance_m;
+        let near_holder = d < inner + c.holder_wall_m && bottom < c.holder_depth_m + 0.02;
+        let grasped = both(s.pads_on_cup);
+        self.mem.grasped_ever |= grasped;
+        self.mem.lifted |= grasped && bottom > 0.01;
+        if self.mem.lifted && !grasped && bottom > 0.005 && d > inner && !s.robot_on[0] && s.cup.speed_m_s > 0.05 {
+            return Progress::Done(Outcome::CupDrop);
+        }
+        if self.mem.lifted && self.settled(s, s.robot_on[0], s.cup.speed_m_s, scene) {
+            return Progress::Done(classify_cup(s, scene, bottom, d));
+        }
+        let tcp = &s.tcp_position_m;
+        let at_cup = dist_xy(tcp, &[s.cup.position_m[0], s.cup.position_m[1]]) < c.radius_m;
+        let phase = match (grasped, near_holder) {
+            (true, true) => Phase::Insert,
+            (true, false) if bottom > 0.005 => Phase::Transport,
+            (true, false) => Phase::Grasp,
+            (false, true) => Phase::Release,
+            (false, false) if at_cup && tcp[2] < c.height_m + 0.02 => Phase::Grasp,
+            (false, false) => Phase::Approach,
+        };
+        self.stage(phase)
+    }
+
+    fn latch(&mut self, s: &WorldState, scene: &SceneConfig) -> Progress {
+        let l = &scene.latch;
+        if s.unsafe_contact {
+            return Progress::Done(Outcome::LatchUnsafeForce);
+        }
+        let gripped = both(s.pads_on_latch);
+        let was_gripped = self.mem.grasped_ever;
+        self.mem.grasped_ever |= gripped;
+        self.mem.max_angle_rad = self.mem.max_angle_rad.max(s.latch_angle_rad);
+        let closed_on_handle = s.gripper_m < 2.0 * l.handle_radius_m + 0.003;
+        if was_gripped && !s.pads_on_latch.iter().any(|t| *t) && closed_on_handle && !s.latch_locked {
+            return Progress::Done(Outcome::LatchSlip);
+        }
+        if self.mem.grasped_ever && self.settled(s, s.robot_on[2], 0.0, scene) {
+            return Progress::Done(self.classify_latch(s, scene));
+        }
+        let edge_zone = scene.criteria.rebound_fraction * l.lock_angle_rad;
+        let phase = match (gripped || s.robot_on[2], s.latch_locked) {
+            (_, true) if !s.robot_on[2] => Phase::Release,
+            (true, _) if s.latch_angle_rad >= edge_zone => Phase::Lock,
+            (true, _) if s.latch_angle_rad > 0.05 => Phase::Flip,
+            (true, _) => Phase::Grip,
+            (false, _) if self.mem.grasped_ever => Phase::Release,
+            (false, _) => Phase::Approach,
+        };
+        self.stage(phase)
+    }
+
+    fn classify_latch(&self, s: &WorldState, scene: &SceneConfig) -> Outcome {
+        let l = &scene.latch;
+        let max = self.mem.max_angle_rad;
+        if s.latch_locked {
+            Outcome::Success
+        } else if max >= 0.9 * l.lock_angle_rad {
+            Outcome::LatchMissedLockingEdge
+        } else if max >= scene.criteria.rebound_fraction * l.lock_angle_rad && s.latch_angle_rad < 0.5 * max {
+            Outcome::LatchRebound
+        } else if self.mem.grasped_ever {
+            Outcome::LatchIncompleteLock
+        } else {
+            Outcome::LatchMissed
+        }
+    }
+
+    fn egg(&mut self, s: &WorldState, scene: &SceneConfig) -> Progress {
+        let e = &scene.egg;
+        let grasped = both(s.pads_on_egg);
+        if s.egg_broken {
+            let held = s.pads_on_egg.iter().any(|t| *t);
+            return Progress::Done(if held { Outcome::EggExcessGrip } else { Outcome::EggDamage });
+        }
+        if s.unsafe_contact {
+            return Progress::Done(Outcome::EggUnsafeContact);
+        }
+        let seat_z = egg_seated_center_z(e);
+        let lift = s.egg.position_m[2] - seat_z;
+        let d = dist_xy(&s.egg.position_m, &e.holder_xy_m);
+        let near_holder = d < e.seat_radius_m + e.radius_m && lift < 0.03;
+        let was_grasped = self.mem.grasped_ever;
+        self.mem.grasped_ever |= grasped;
+        self.mem.lifted |= grasped && lift > 0.01;
+        if self.mem.lifted && !s.robot_on[1] && lift > 0.01 && !near_holder && s.egg.speed_m_s > 0.05 {
+            let closed = s.gripper_m < 2.0 * e.radius_m;
+            return Progress::Done(if closed { Outcome::EggSlip } else { Outcome::EggDrop });
+        }
+        if was_grasped && self.settled(s, s.robot_on[1], s.egg.speed_m_s, scene) {
+            let seated = d < e.seat_radius_m / 2.0 && lift.abs() < 0.004;
+            return Progress::Done(if seated {
+                Outcome::Success
+            } else if self.mem.lifted {
+                Outcome::EggRollingOut
+            } else {
+                Outcome::EggSlip
+            });
+        }
+        let tcp = &s.tcp_position_m;
+        let at_egg = dist_xy(tcp, &[s.egg.position_m[0], s.egg.position_m[1]]) < e.radius_m;
+        let phase = match (grasped, near_holder) {
+            (true, true) if self.mem.lifted => Phase::Place,
+            (true, _) if lift > 0.005 => Phase::Transport,
+            (true, _) => Phase::Grasp,
+            (false, true) if self.mem.lifted => Phase::Release,
+            (false, _) if at_egg && (tcp[2] - s.egg.position_m[2]).abs() < 0.02 => Phase::Grasp,
+            (false, _) => Phase::Approach,
+        };
+        self.stage(phase)
+    }
+}
+
+fn classify_cup(s: &WorldState, scene: &SceneConfig, bottom: f64, d: f64) -> Outcome {
+    let c = &scene.cup;
+    let inner = c.radius_m + c.holder_clearance_m;
+    let cr = &scene.criteria;
+    if s.cup.tilt_rad > cr.large_tilt_rad {
+        Outcome::CupLargeTilt
+    } else if d < inner && bottom < cr.seat_tolerance_m {
+        Outcome::Success
+    } else if d < inner + c.holder_wall_m && bottom > c.holder_depth_m - 0.01 {
+        Outcome::CupRimHangUp
+    } else if d < inner + c.holder_wall_m && bottom >= cr.seat_tolerance_m {
+        Outcome::CupPartialInsertion
+    } else {
+        Outcome::CupHolderMiss
+    }
+}
+
+/// Tracks a whole task: subtasks in order, each must succeed before the next starts.
+#[derive(Debug, Clone)]
+pub struct TaskMonitor {
+    task: Task,
+    index: usize,
+    current: SubtaskMonitor,
+}
+
+impl TaskMonitor {
+    /// A fresh monitor for `task`.
+    pub fn new(task: Task) -> Self {
+        TaskMonitor { task, index: 0, current: SubtaskMonitor::new(task.subtasks()[0]) }
+    }
+
+    /// The subtask now being tracked.
+    pub fn subtask(&self) -> Subtask {
+        self.task.subtasks()[self.index]
+    }
+
+    /// Updates with this step's state; `Done(Success)` only when the last subtask succeeds.
+    pub fn update(&mut self, s: &WorldState, scene: &SceneConfig) -> Progress {
+        match self.current.update(s, scene) {
+            Progress::Done(Outcome::Success) if self.index + 1 < self.task.subtasks().len() => {
+                self.index += 1;
+                self.current = SubtaskMonitor::new(self.subtask());
+                self.current.update(s, scene)
+            }
+            p => p,
+        }
+    }
+}
