@@ -121,16 +121,23 @@ enum Leg {
     Close,
     Lift,
     Transfer,
+    /// Move sideways so the object itself (as it actually hangs in the grasp) is over the target.
+    Align,
+    /// Lower until the object's bottom is just above the holder rim.
+    Approach,
     Lower,
     Flip,
     Open,
     Retreat,
 }
 
+/// How far above the release height the final alignment happens, m.
+const APPROACH_GAP_M: f64 = 0.045;
+
 fn legs(subtask: Subtask) -> &'static [Leg] {
     use Leg::*;
     match subtask {
-        Subtask::Cup | Subtask::Egg => &[Hover, Descend, Close, Lift, Transfer, Lower, Open, Retreat],
+        Subtask::Cup | Subtask::Egg => &[Hover, Descend, Close, Lift, Transfer, Align, Approach, Align, Lower, Open, Retreat],
         Subtask::Latch => &[Hover, Descend, Close, Flip, Open, Retreat],
     }
 }
@@ -323,6 +330,14 @@ impl Expert {
                     vec![self.seg(over, yaw, closed_m, c.travel_speed_m_s, 0.3)]
                 }
             }
+            Leg::Align => {
+                let fix = Vector3::new(target_xy[0] - obj[0], target_xy[1] - obj[1], 0.0) + self.lateral_offset();
+                vec![self.seg(here + fix, yaw, closed_m, c.contact_speed_m_s, 0.3)]
+            }
+            Leg::Approach => {
+                let z = place_z + (carry_z - place_z).min(APPROACH_GAP_M);
+                vec![self.seg(Vector3::new(here.x, here.y, z), yaw, closed_m, c.contact_speed_m_s, 0.0)]
+            }
             Leg::Lower => vec![self.seg(Vector3::new(here.x, here.y, place_z), yaw, closed_m, c.contact_speed_m_s, 0.2)],
             Leg::Open => vec![self.seg(here, yaw, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
             Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
@@ -396,7 +411,7 @@ impl Expert {
             }
             Leg::Open => vec![self.seg(here, self.yaw_rad, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
             Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, self.yaw_rad, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
-            Leg::Lift | Leg::Transfer | Leg::Lower => Vec::new(),
+            Leg::Lift | Leg::Transfer | Leg::Align | Leg::Approach | Leg::Lower => Vec::new(),
         }
     }
 }

@@ -59,6 +59,7 @@ pub struct SimRobot {
     since_write_s: f64,
     gripper_command_m: f64,
     gripper_ramp_m: f64,
+    profiling: bool,
 }
 
 impl SimRobot {
@@ -88,6 +89,7 @@ impl SimRobot {
             since_write_s: 0.0,
             gripper_command_m: opening,
             gripper_ramp_m: opening,
+            profiling: false,
         })
     }
 
@@ -96,6 +98,9 @@ impl SimRobot {
     pub fn reset(&mut self, starts: StartPoses) -> Result<(), SimError> {
         let q0 = self.scene.arm.q_initial_rad;
         self.world = World::new(&self.scene, &self.description, &q0, starts)?;
+        if self.profiling {
+            self.world.enable_profiling();
+        }
         self.commander.reset(&q0);
         self.q_from = q0;
         self.since_write_s = 0.0;
@@ -110,6 +115,12 @@ impl SimRobot {
     /// The simulated world (privileged state for the expert, predicates and tests).
     pub fn world(&self) -> &World {
         &self.world
+    }
+
+    /// Turns on the world's stage timers (kept across resets).
+    pub fn enable_profiling(&mut self) {
+        self.profiling = true;
+        self.world.enable_profiling();
     }
 
     /// The commander (kinematics and limits in use).

@@ -57,6 +57,11 @@ pub struct PhysicsConfig {
     pub substeps: usize,
     /// Gravity magnitude along −z, m/s². Default scene: 9.81.
     pub gravity_m_s2: f64,
+    /// Contact constraint natural frequency, Hz (rapier default 30; stiffer contacts penetrate less).
+    /// Default scene: 30.
+    pub contact_natural_frequency_hz: f64,
+    /// Contact constraint damping ratio (rapier default 10). Default scene: 10.
+    pub contact_damping_ratio: f64,
 }
 
 /// Arm drive settings.
@@ -142,6 +147,8 @@ pub struct CupConfig {
     pub holder_depth_m: f64,
     /// Holder wall thickness, m. Default scene: 0.006.
     pub holder_wall_m: f64,
+    /// Radial width (= height) of the 45° lead-in chamfer at the top of the holder wall, m. Default scene: 0.003.
+    pub holder_chamfer_m: f64,
     /// Wall segments making up the holder ring. Default scene: 16.
     pub holder_segments: usize,
     /// Holder friction coefficient. Default scene: 0.4.
@@ -315,6 +322,8 @@ impl SceneConfig {
         v.range("physics.dt_s", p.dt_s, 1e-5, 0.002);
         v.check("physics.substeps", p.substeps >= 1 && p.substeps <= 32, "must be in 1..=32", p.substeps);
         v.nonneg("physics.gravity_m_s2", p.gravity_m_s2);
+        v.positive("physics.contact_natural_frequency_hz", p.contact_natural_frequency_hz);
+        v.positive("physics.contact_damping_ratio", p.contact_damping_ratio);
     }
 
     fn validate_arm(&self, v: &mut Validator) {
@@ -350,6 +359,7 @@ impl SceneConfig {
         v.positive("cup.holder_clearance_m", c.holder_clearance_m);
         v.positive("cup.holder_depth_m", c.holder_depth_m);
         v.positive("cup.holder_wall_m", c.holder_wall_m);
+        v.range("cup.holder_chamfer_m", c.holder_chamfer_m, 0.0, 0.5 * c.holder_depth_m);
         v.check("cup.holder_segments", c.holder_segments >= 6, "must be at least 6", c.holder_segments);
         v.nonneg("cup.holder_friction", c.holder_friction);
         let l = &self.latch;

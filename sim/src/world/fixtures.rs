@@ -50,33 +50,39 @@ pub struct RingSpec {
     pub height_m: f64,
     /// Wall segments.
     pub segments: usize,
+    /// Radial width (= height) of a 45° lead-in chamfer at the top of the wall, m (0 = none).
+    pub chamfer_m: f64,
     /// Friction coefficient.
     pub friction: f64,
 }
 
-/// Inserts a ring fixture.
+/// Inserts a ring fixture: straight wall segments, topped by a 45° lead-in when `chamfer_m > 0`.
 pub fn ring(world: &mut PhysicsWorld, spec: &RingSpec, tag: Tag) -> ColliderHandle {
     let n = spec.segments as f32;
-    let r_mid = (spec.inner_radius_m + spec.wall_m / 2.0) as f32;
-    let half_tangential = (spec.inner_radius_m + spec.wall_m) as f32 * (PI / n).tan();
-    let half_h = spec.height_m as f32 / 2.0;
-    let shapes = (0..spec.segments)
-        .map(|i| {
-            let a = 2.0 * PI * i as f32 / n;
-            let pose = Pose::from_parts(
-                Vector::new(r_mid * a.cos(), r_mid * a.sin(), half_h),
-                Rotation::from_rotation_z(a),
-            );
-            (pose, SharedShape::cuboid(spec.wall_m as f32 / 2.0, half_tangential, half_h))
-        })
-        .collect();
+    let (r_in, wall, c) = (spec.inner_radius_m as f32, spec.wall_m as f32, spec.chamfer_m as f32);
+    let straight_h = spec.height_m as f32 - c;
+    let half_tangential = (r_in + wall + c) * (PI / n).tan();
+    let mut shapes = Vec::with_capacity(2 * spec.segments);
+    for i in 0..spec.segments {
+        let yaw = Rotation::from_rotation_z(2.0 * PI * i as f32 / n);
+        let wall_pose = Pose::from_parts(yaw * Vector::new(r_in + wall / 2.0, 0.0, straight_h / 2.0), yaw);
+        shapes.push((wall_pose, SharedShape::cuboid(wall / 2.0, half_tangential, straight_h / 2.0)));
+        if c > 0.0 {
+            // Inner face from (r_in, straight_h) to (r_in + c, straight_h + c); the box sits behind it.
+            let s2 = std::f32::consts::FRAC_1_SQRT_2;
+            let mid = Vector::new(r_in + c / 2.0 + wall / 2.0 * s2, 0.0, straight_h + c / 2.0 - wall / 2.0 * s2);
+            let tilt = Rotation::from_rotation_y(PI / 4.0);
+            let pose = Pose::from_parts(yaw * mid, yaw * tilt);
+            shapes.push((pose, SharedShape::cuboid(wall / 2.0, half_tangential, c * s2)));
+        }
+    }
     let [x, y] = spec.center_xy_m;
     let body = world.insert_body(RigidBodyBuilder::fixed().translation(vec3(x, y, 0.0)));
-    let c = ColliderBuilder::compound(shapes)
+    let collider = ColliderBuilder::compound(shapes)
         .friction(spec.friction as f32)
         .collision_groups(fixture_groups())
         .user_data(tag.bits());
-    world.insert_collider(c, Some(body))
+    world.insert_collider(collider, Some(body))
 }
 
 /// The cup holder ring of the scene.
@@ -87,6 +93,7 @@ pub fn cup_holder_spec(cup: &CupConfig) -> RingSpec {
         wall_m: cup.holder_wall_m,
         height_m: cup.holder_depth_m,
         segments: cup.holder_segments,
+        chamfer_m: cup.holder_chamfer_m,
         friction: cup.holder_friction,
     }
 }

@@ -128,6 +128,22 @@ pub struct World {
     robot_forces: PartnerForces,
     unsafe_contact: bool,
     steps: u64,
+    timing: StepTiming,
+}
+
+/// Wall time spent inside [`World::step`], split by part (for `torl bench sim`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepTiming {
+    /// rapier's pipeline step, s.
+    pub physics_s: f64,
+    /// Latch keeper, egg break and unsafe-contact monitors, s.
+    pub monitors_s: f64,
+    /// Inside the physics step: collision detection (broad + narrow phase), s (only when profiling).
+    pub collision_detection_s: f64,
+    /// Inside the physics step: the constraint solver, s (only when profiling).
+    pub solver_s: f64,
+    /// Inside the physics step: island construction, s (only when profiling).
+    pub islands_s: f64,
 }
 
 impl World {
@@ -149,6 +165,10 @@ impl World {
         // Millimetre-scale tasks (3 mm holder clearance): rapier's default 1 mm of tolerated penetration
         // per contact is too coarse.
         p.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
+        let (nf, zeta) = (scene.physics.contact_natural_frequency_hz as f32, scene.physics.contact_damping_ratio as f32);
+        p.contact_softness = SpringCoefficients::new(nf, zeta);
+        // Contacts against fixed bodies stay twice as stiff, as in rapier's defaults.
+        p.static_contact_softness = SpringCoefficients::new(2.0 * nf, zeta);
         let arm = build_arm(&mut physics, robot, scene, q0)?;
         let table = fixtures::table(&mut physics, scene);
         let cup_holder = fixtures::ring(&mut physics, &cup_holder_spec(&scene.cup), Tag::CupHolder);
@@ -168,6 +188,7 @@ impl World {
             robot_forces: PartnerForces::new(window(scene.criteria.force_window_s)),
             unsafe_contact: false,
             steps: 0,
+            timing: StepTiming::default(),
             scene: scene.clone(),
         })
     }
@@ -257,11 +278,31 @@ impl World {
     /// One physics step, then the latch keeper, egg and unsafe-contact rules.
     pub fn step(&mut self) {
         self.mirror_following_finger();
+        let t0 = std::time::Instant::now();
         self.physics.step();
+        let t1 = std::time::Instant::now();
         self.steps += 1;
         self.update_latch();
         self.update_egg();
         self.update_robot_forces();
+        self.timing.physics_s += (t1 - t0).as_secs_f64();
+        self.timing.monitors_s += t1.elapsed().as_secs_f64();
+        let c = &self.physics.physics_pipeline.counters;
+        if c.enabled() {
+            self.timing.collision_detection_s += c.collision_detection_time_ms() / 1e3;
+            self.timing.solver_s += c.solver_time_ms() / 1e3;
+            self.timing.islands_s += c.island_construction_time_ms() / 1e3;
+        }
+    }
+
+    /// Turns on rapier's internal stage timers (costs a little; for benchmarks).
+    pub fn enable_profiling(&mut self) {
+        self.physics.physics_pipeline.counters.enable();
+    }
+
+    /// Wall time spent in `step` so far.
+    pub fn timing(&self) -> StepTiming {
+        self.timing
     }
 
     /// The following finger tracks the leader's measured coordinate (rapier has no mimic joint; two

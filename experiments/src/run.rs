@@ -1,0 +1,188 @@
+//! `torl run`: episodes of a policy on a task in the latch-box world, with a progress bar, one line per
+//! episode, a summary, a run directory and an optional per-step JSON-lines trace.
+
+use crate::rundir::RunDir;
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use torl_sim::episode::{EpisodeResult, StepRecord, run_expert_episode};
+use torl_sim::expert::{ExpertConfig, Perturbation};
+use torl_sim::robot::SimRobot;
+use torl_sim::scene::SceneConfig;
+use torl_sim::task::{Outcome, Task};
+use torl_sim::world::StartPoses;
+
+/// Everything that determines a run (saved as `config.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunConfig {
+    /// The task.
+    pub task: Task,
+    /// Policy name (`expert`).
+    pub policy: String,
+    /// Episodes to run.
+    pub episodes: u64,
+    /// Run seed; episode start poses derive from it.
+    pub seed: u64,
+    /// Scene file.
+    pub scene_file: PathBuf,
+    /// Shift preset applied, if any.
+    pub shift: Option<String>,
+    /// The resolved scene.
+    pub scene: SceneConfig,
+    /// The expert's settings (perturbation included).
+    pub expert: ExpertConfig,
+}
+
+/// The machine-readable summary (`results.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResults {
+    /// The task.
+    pub task: Task,
+    /// Policy name.
+    pub policy: String,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Successful episodes.
+    pub successes: u64,
+    /// successes / episodes.
+    pub success_rate: f64,
+    /// Outcome label → count (every label present, zero counts included).
+    pub outcomes: BTreeMap<String, u64>,
+    /// Mean simulated episode duration, s.
+    pub mean_episode_time_s: f64,
+    /// Wall time of the whole run, s.
+    pub wall_time_s: f64,
+    /// Per-episode results.
+    pub per_episode: Vec<EpisodeResult>,
+}
+
+/// Summarises episode results.
+pub fn summarise(config: &RunConfig, results: Vec<EpisodeResult>, wall_time_s: f64) -> RunResults {
+    let mut outcomes: BTreeMap<String, u64> = Outcome::ALL.iter().map(|o| (o.label(), 0)).collect();
+    for r in &results {
+        *outcomes.entry(r.outcome.label()).or_default() += 1;
+    }
+    let n = results.len() as u64;
+    let successes = results.iter().filter(|r| r.outcome == Outcome::Success).count() as u64;
+    let mean = if n == 0 { 0.0 } else { results.iter().map(|r| r.duration_s).sum::<f64>() / n as f64 };
+    RunResults {
+        task: config.task,
+        policy: config.policy.clone(),
+        episodes: n,
+        successes,
+        success_rate: if n == 0 { 0.0 } else { successes as f64 / n as f64 },
+        outcomes,
+        mean_episode_time_s: mean,
+        wall_time_s,
+        per_episode: results,
+    }
+}
+
+fn progress(n: u64) -> ProgressBar {
+    let bar = ProgressBar::new(n);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {elapsed} (eta {eta})") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Runs the episodes, writing the run directory and (optionally) the trace.
+pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<RunResults> {
+    dir.write_json("config.json", config)?;
+    let mut robot = SimRobot::new(&config.scene, StartPoses::nominal(&config.scene))
+        .with_context(|| format!("cannot build the simulator from {}", config.scene_file.display()))?;
+    let mut trace_out = match trace {
+        Some(p) => Some(BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create trace file {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let bar = progress(config.episodes);
+    let started = std::time::Instant::now();
+    let mut results = Vec::new();
+    let mut episodes_jsonl = String::new();
+    for i in 0..config.episodes {
+        let starts = StartPoses::sample(&config.scene, config.seed, i);
+        let mut trace_err = None;
+        let mut on_step = |rec: &StepRecord| {
+            if let (Some(w), None) = (trace_out.as_mut(), &trace_err) {
+                if let Err(e) = serde_json::to_writer(&mut *w, rec).map_err(std::io::Error::from).and_then(|_| w.write_all(b"\n")) {
+                    trace_err = Some(e);
+                }
+            }
+        };
+        let r = run_expert_episode(&mut robot, config.task, &config.expert, i, starts, &mut on_step)
+            .with_context(|| format!("episode {i} failed"))?;
+        if let Some(e) = trace_err {
+            return Err(e).context("cannot write the trace");
+        }
+        bar.println(format!("episode {:>3}/{}  {:<26} {:6.2} s", i + 1, config.episodes, r.outcome.label(), r.duration_s));
+        bar.inc(1);
+        episodes_jsonl.push_str(&serde_json::to_string(&r)?);
+        episodes_jsonl.push('\n');
+        dir.write("episodes.jsonl", episodes_jsonl.as_bytes())?;
+        results.push(r);
+    }
+    bar.finish_and_clear();
+    if let Some(mut w) = trace_out {
+        w.flush().context("cannot write the trace")?;
+    }
+    let summary = summarise(config, results, started.elapsed().as_secs_f64());
+    dir.write("episodes.csv", episodes_csv(&summary.per_episode).as_bytes())?;
+    dir.write_json("results.json", &summary)?;
+    Ok(summary)
+}
+
+fn episodes_csv(results: &[EpisodeResult]) -> String {
+    let mut s = String::from("episode,outcome,duration_s,steps,cup_x_m,cup_y_m,egg_x_m,egg_y_m,egg_peak_force_n\n");
+    for r in results {
+        s.push_str(&format!(
+            "{},{},{:.3},{},{:.4},{:.4},{:.4},{:.4},{:.3}\n",
+            r.episode,
+            r.outcome.label(),
+            r.duration_s,
+            r.steps,
+            r.starts.cup_xy_m[0],
+            r.starts.cup_xy_m[1],
+            r.starts.egg_nest_xy_m[0],
+            r.starts.egg_nest_xy_m[1],
+            r.egg_peak_force_n
+        ));
+    }
+    s
+}
+
+/// The summary printed at the end of a run.
+pub fn summary_text(r: &RunResults) -> String {
+    let mut s = format!(
+        "{} / {}: {}/{} successes ({:.1}%), mean episode {:.2} s simulated, {:.1} s wall\n",
+        r.task.name(),
+        r.policy,
+        r.successes,
+        r.episodes,
+        100.0 * r.success_rate,
+        r.mean_episode_time_s,
+        r.wall_time_s
+    );
+    for (label, n) in r.outcomes.iter().filter(|(_, n)| **n > 0) {
+        s.push_str(&format!("  {label:<26} {n}\n"));
+    }
+    s
+}
+
+/// Parses a `--perturb` value: `none`, `over-squeeze`, `lateral-offset`, `shallow-press`, `open-mid-air`.
+pub fn perturbation(name: &str, amount: Option<f64>) -> Result<Perturbation> {
+    Ok(match name {
+        "none" => Perturbation::None,
+        "over-squeeze" => Perturbation::OverSqueeze,
+        "lateral-offset" => Perturbation::LateralOffset(amount.unwrap_or(0.006)),
+        "shallow-press" => Perturbation::ShallowPress(amount.unwrap_or(0.7)),
+        "open-mid-air" => Perturbation::OpenMidAir,
+        other => anyhow::bail!(
+            "unknown --perturb `{other}` (none, over-squeeze, lateral-offset, shallow-press, open-mid-air)"
+        ),
+    })
+}
