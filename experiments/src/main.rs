@@ -83,11 +83,13 @@ struct RunArgs {
     /// Apply a shift preset from the scene's [shifts] table (e.g. low_friction, stiff_latch).
     #[arg(long)]
     shift: Option<String>,
-    /// Make the expert fail on purpose: none, over-squeeze, lateral-offset, shallow-press, open-mid-air.
+    /// Make the expert fail on purpose: none, over-squeeze (close fully), lateral-offset (place beside the
+    /// holder), shallow-press (stop short of the detent), open-mid-air, grasp-offset (grasp beside the
+    /// object), press-down (push past the planned height).
     #[arg(long, default_value = "none")]
     perturb: String,
-    /// Size of the perturbation: offset in m (lateral-offset, default 0.006) or fraction of the lock angle
-    /// (shallow-press, default 0.7).
+    /// Size of the perturbation: m for lateral-offset (0.006), grasp-offset (0.02) and press-down (0.03);
+    /// fraction of the lock angle for shallow-press (0.7).
     #[arg(long)]
     perturb_amount: Option<f64>,
     /// Write one JSON line per control step to this file.

@@ -108,18 +108,18 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
         let starts = StartPoses::sample(&config.scene, config.seed, i);
         let mut trace_err = None;
         let mut on_step = |rec: &StepRecord| {
-            if let (Some(w), None) = (trace_out.as_mut(), &trace_err) {
-                if let Err(e) = serde_json::to_writer(&mut *w, rec).map_err(std::io::Error::from).and_then(|_| w.write_all(b"\n")) {
+            if let (Some(w), None) = (trace_out.as_mut(), &trace_err)
+                && let Err(e) = serde_json::to_writer(&mut *w, rec).map_err(std::io::Error::from).and_then(|_| w.write_all(b"\n")) {
                     trace_err = Some(e);
                 }
-            }
         };
         let r = run_expert_episode(&mut robot, config.task, &config.expert, i, starts, &mut on_step)
             .with_context(|| format!("episode {i} failed"))?;
         if let Some(e) = trace_err {
             return Err(e).context("cannot write the trace");
         }
-        bar.println(format!("episode {:>3}/{}  {:<26} {:6.2} s", i + 1, config.episodes, r.outcome.label(), r.duration_s));
+        let line = format!("episode {:>3}/{}  {:<26} {:6.2} s", i + 1, config.episodes, r.outcome.label(), r.duration_s);
+        bar.suspend(|| println!("{line}"));
         bar.inc(1);
         episodes_jsonl.push_str(&serde_json::to_string(&r)?);
         episodes_jsonl.push('\n');
@@ -173,7 +173,7 @@ pub fn summary_text(r: &RunResults) -> String {
     s
 }
 
-/// Parses a `--perturb` value: `none`, `over-squeeze`, `lateral-offset`, `shallow-press`, `open-mid-air`.
+/// Parses a `--perturb` value (see `torl run --help`); `amount` sizes the ones that take a size.
 pub fn perturbation(name: &str, amount: Option<f64>) -> Result<Perturbation> {
     Ok(match name {
         "none" => Perturbation::None,
@@ -181,8 +181,11 @@ pub fn perturbation(name: &str, amount: Option<f64>) -> Result<Perturbation> {
         "lateral-offset" => Perturbation::LateralOffset(amount.unwrap_or(0.006)),
         "shallow-press" => Perturbation::ShallowPress(amount.unwrap_or(0.7)),
         "open-mid-air" => Perturbation::OpenMidAir,
+        "grasp-offset" => Perturbation::GraspOffset(amount.unwrap_or(0.02)),
+        "press-down" => Perturbation::PressDown(amount.unwrap_or(0.03)),
         other => anyhow::bail!(
-            "unknown --perturb `{other}` (none, over-squeeze, lateral-offset, shallow-press, open-mid-air)"
+            "unknown --perturb `{other}` (none, over-squeeze, lateral-offset, shallow-press, open-mid-air, \
+             grasp-offset, press-down)"
         ),
     })
 }

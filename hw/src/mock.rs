@@ -128,10 +128,11 @@ impl Robot for MockRobot {
         check_period(period_s)?;
         require_configured(self.state)?;
         let targets = *self.commander.q_target();
-        for i in 0..ARM_DOF {
-            let next = approach(self.q[i], targets[i], self.config.joint_speed_rad_s * period_s);
-            self.qd[i] = (next - self.q[i]) / period_s;
-            self.q[i] = next;
+        let max_step = self.config.joint_speed_rad_s * period_s;
+        for ((q, qd), target) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(targets) {
+            let next = approach(*q, target, max_step);
+            *qd = (next - *q) / period_s;
+            *q = next;
         }
         self.gripper_m = approach(self.gripper_m, self.gripper_target_m, self.config.gripper_speed_m_s * period_s);
         self.t_s += period_s;

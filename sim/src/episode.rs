@@ -104,7 +104,10 @@ pub fn run_expert_episode(
             robot.advance(CONTROL_PERIOD_S)?;
             step += 1;
             let s = robot.world().state();
-            let progress = if s.t_s >= limit_s { Progress::Done(Outcome::Timeout) } else { monitor.update(&s, &scene) };
+            let progress = match monitor.update(&s, &scene) {
+                Progress::Running(_) if s.t_s >= limit_s => Progress::Done(monitor.final_outcome(&s, &scene)),
+                p => p,
+            };
             let obs = robot.read()?;
             let stage = match progress {
                 Progress::Running(stage) => stage.to_string(),

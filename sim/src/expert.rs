@@ -28,6 +28,10 @@ pub enum Perturbation {
     ShallowPress(f64),
     /// Open the gripper halfway through the transfer, in mid-air.
     OpenMidAir,
+    /// Aim the grasp (cup, egg, latch handle) this far (m) off the object, along +x.
+    GraspOffset(f64),
+    /// Lower the object (or the fingers on the latch) this far (m) further than planned.
+    PressDown(f64),
 }
 
 /// Tunables of the expert.
@@ -130,6 +134,9 @@ enum Leg {
     Open,
     Retreat,
 }
+
+/// How far above the carry height the TCP retreats after a release, at least, m.
+const RETREAT_ABOVE_CARRY_M: f64 = 0.03;
 
 /// How far above the release height the final alignment happens, m.
 const APPROACH_GAP_M: f64 = 0.045;
@@ -280,6 +287,20 @@ impl Expert {
         }
     }
 
+    fn grasp_offset(&self) -> Vector3<f64> {
+        match self.config.perturbation {
+            Perturbation::GraspOffset(d) => Vector3::new(d, 0.0, 0.0),
+            _ => Vector3::zeros(),
+        }
+    }
+
+    fn press_down(&self) -> f64 {
+        match self.config.perturbation {
+            Perturbation::PressDown(d) => d,
+            _ => 0.0,
+        }
+    }
+
     fn lateral_offset(&self) -> Vector3<f64> {
         match self.config.perturbation {
             Perturbation::LateralOffset(d) => Vector3::new(0.0, d, 0.0),
@@ -303,8 +324,9 @@ impl Expert {
         let c = self.config.clone();
         let yaw = self.yaw_rad;
         let here = self.position_m;
-        let grasp = Vector3::new(obj[0], obj[1], grasp_z);
+        let grasp = Vector3::new(obj[0], obj[1], grasp_z) + self.grasp_offset();
         let target = Vector3::new(target_xy[0], target_xy[1], 0.0) + self.grasp_offset_m + self.lateral_offset();
+        let place_z = place_z - self.press_down();
         match leg {
             Leg::Hover => {
                 let yaw = Self::radial_yaw(obj);
@@ -340,7 +362,11 @@ impl Expert {
             }
             Leg::Lower => vec![self.seg(Vector3::new(here.x, here.y, place_z), yaw, closed_m, c.contact_speed_m_s, 0.2)],
             Leg::Open => vec![self.seg(here, yaw, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
-            Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
+            Leg::Retreat => {
+                // Clear the object even when it hung up high (on a rim).
+                let z = (here.z + c.retreat_m).max(carry_z + RETREAT_ABOVE_CARRY_M);
+                vec![self.seg(Vector3::new(here.x, here.y, z), yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.0)]
+            }
             Leg::Flip => Vec::new(),
         }
     }
@@ -384,6 +410,7 @@ impl Expert {
         let c = self.config.clone();
         let here = self.position_m;
         let (grip, yaw) = self.latch_grip(s.latch_angle_rad);
+        let grip = grip + self.grasp_offset() - Vector3::z() * self.press_down();
         let closed = self.squeeze(2.0 * l.handle_radius_m, c.latch_squeeze_m);
         match leg {
             Leg::Hover => {

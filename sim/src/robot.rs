@@ -193,8 +193,8 @@ impl Robot for SimRobot {
         let applied = self.commander.apply(action)?;
         // Continue smoothly from wherever the interpolation had reached.
         let alpha = (self.since_write_s / CONTROL_PERIOD_S).min(1.0);
-        for i in 0..ARM_DOF {
-            self.q_from[i] += alpha * (before[i] - self.q_from[i]);
+        for (from, b) in self.q_from.iter_mut().zip(before) {
+            *from += alpha * (b - *from);
         }
         self.since_write_s = 0.0;
         self.gripper_command_m = applied.gripper_target_m;

@@ -188,6 +188,27 @@ pub enum Progress {
     Done(Outcome),
 }
 
+/// Time after touching a fixture during which a release still counts as supported, s.
+const SUPPORT_WINDOW_S: f64 = 0.1;
+/// An object this far below the table top has fallen off it, m.
+const OFF_TABLE_M: f64 = 0.05;
+/// Distance beyond the holder's reach at which a released, rolling egg counts as rolled out, m.
+const ROLL_OUT_MARGIN_M: f64 = 0.03;
+/// Height tolerance of a seated egg, m.
+const EGG_SEAT_TOLERANCE_M: f64 = 0.004;
+/// Height above its rest pose at which an object counts as lifted, m.
+const LIFT_HEIGHT_M: f64 = 0.01;
+/// Height above its rest pose above which an unsupported release counts as a drop, m.
+const DROP_HEIGHT_M: f64 = 0.01;
+/// How much narrower than the egg the gripper must be to count as still closed on it, m.
+const EGG_SLIP_MARGIN_M: f64 = 0.002;
+/// Extra radius around the holder wall within which a resting cup counts as at the holder, m.
+const NEAR_HOLDER_MARGIN_M: f64 = 0.01;
+/// Slide of the cup up the grasp that shows the insertion was blocked, m.
+const RIM_SLIDE_M: f64 = 0.005;
+/// A cup whose centre is within this of the rim height (above the seated height) hangs on the rim, m.
+const RIM_BAND_M: f64 = 0.01;
+
 fn dist_xy(p: &[f64; 3], c: &[f64; 2]) -> f64 {
     ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sqrt()
 }
@@ -201,6 +222,12 @@ fn both(t: [bool; 2]) -> bool {
 struct Memory {
     grasped_ever: bool,
     lifted: bool,
+    robot_was_on: bool,
+    last_supported_s: Option<f64>,
+    dropped: bool,
+    tilted_since_s: Option<f64>,
+    hold_offset_m: Option<f64>,
+    blocked_at_rim: bool,
     released_at_s: Option<f64>,
     max_angle_rad: f64,
 }
@@ -231,6 +258,32 @@ impl SubtaskMonitor {
         Progress::Running(Stage { subtask: self.subtask, phase })
     }
 
+    /// Tracks grasp and release: an object the robot lets go of in the air — clear of its rest height and
+    /// not resting on anything within the last moment — has been dropped.
+    fn track_release(&mut self, t_s: f64, grasped: bool, robot: bool, fixture: bool, height_m: f64) {
+        if fixture {
+            self.mem.last_supported_s = Some(t_s);
+        }
+        let released = self.mem.robot_was_on && !robot;
+        let recently_supported = self.mem.last_supported_s.is_some_and(|t0| t_s - t0 < SUPPORT_WINDOW_S);
+        if released && self.mem.lifted && height_m > DROP_HEIGHT_M && !recently_supported {
+            self.mem.dropped = true;
+        }
+        self.mem.robot_was_on = robot;
+        self.mem.grasped_ever |= grasped;
+        self.mem.lifted |= grasped && height_m > LIFT_HEIGHT_M;
+    }
+
+    /// True once an object has lain tilted over, untouched by the robot, for the settle time.
+    fn tilted_over(&mut self, s: &WorldState, tilt_rad: f64, touching: bool, scene: &SceneConfig) -> bool {
+        if touching || tilt_rad <= scene.criteria.large_tilt_rad {
+            self.mem.tilted_since_s = None;
+            return false;
+        }
+        let since = *self.mem.tilted_since_s.get_or_insert(s.t_s);
+        s.t_s - since >= scene.criteria.settle_s
+    }
+
     /// Tracks "released and left alone": returns true once the robot has been off the object for `settle_s`
     /// with the object at rest.
     fn settled(&mut self, s: &WorldState, touching: bool, speed: f64, scene: &SceneConfig) -> bool {
@@ -252,13 +305,18 @@ impl SubtaskMonitor {
         let inner = c.radius_m + c.holder_clearance_m;
         let near_holder = d < inner + c.holder_wall_m && bottom < c.holder_depth_m + 0.02;
         let grasped = both(s.pads_on_cup);
-        self.mem.grasped_ever |= grasped;
-        self.mem.lifted |= grasped && bottom > 0.01;
-        if self.mem.lifted && !grasped && bottom > 0.005 && d > inner && !s.robot_on[0] && s.cup.speed_m_s > 0.05 {
+        // A cup let go over the holder mouth falls into the holder: that is an insertion, not a drop.
+        let over_mouth = d < inner;
+        self.track_release(s.t_s, grasped, s.robot_on[0], s.supported[0] || over_mouth, bottom);
+        if self.mem.dropped || s.cup.position_m[2] < -OFF_TABLE_M {
             return Progress::Done(Outcome::CupDrop);
         }
-        if self.mem.lifted && self.settled(s, s.robot_on[0], s.cup.speed_m_s, scene) {
-            return Progress::Done(classify_cup(s, scene, bottom, d));
+        self.track_rim_block(s, scene, grasped, d);
+        if self.mem.lifted
+            && (self.tilted_over(s, s.cup.tilt_rad, s.robot_on[0], scene)
+                || self.settled(s, s.robot_on[0], s.cup.speed_m_s, scene))
+        {
+            return Progress::Done(self.classify_cup(s, scene, d));
         }
         let tcp = &s.tcp_position_m;
         let at_cup = dist_xy(tcp, &[s.cup.position_m[0], s.cup.position_m[1]]) < c.radius_m;
@@ -267,6 +325,7 @@ impl SubtaskMonitor {
             (true, false) if bottom > 0.005 => Phase::Transport,
             (true, false) => Phase::Grasp,
             (false, true) => Phase::Release,
+            (false, false) if self.mem.lifted => Phase::Release,
             (false, false) if at_cup && tcp[2] < c.height_m + 0.02 => Phase::Grasp,
             (false, false) => Phase::Approach,
         };
@@ -301,6 +360,57 @@ impl SubtaskMonitor {
         self.stage(phase)
     }
 
+    /// The insertion was blocked at the rim: the held cup stopped on the rim while the gripper went on
+    /// down, so the cup slid up in the grasp.
+    fn track_rim_block(&mut self, s: &WorldState, scene: &SceneConfig, grasped: bool, d: f64) {
+        let c = &scene.cup;
+        let offset = s.tcp_position_m[2] - s.cup.position_m[2];
+        if !grasped || !self.mem.lifted {
+            return;
+        }
+        let held = *self.mem.hold_offset_m.get_or_insert(offset);
+        let raised = s.cup.position_m[2] - c.height_m / 2.0;
+        let near = d < c.radius_m + c.holder_clearance_m + c.holder_wall_m + c.holder_chamfer_m + NEAR_HOLDER_MARGIN_M;
+        if near && raised > c.holder_depth_m - RIM_BAND_M && held - offset > RIM_SLIDE_M {
+            self.mem.blocked_at_rim = true;
+        }
+    }
+
+    fn classify_cup(&self, s: &WorldState, scene: &SceneConfig, d: f64) -> Outcome {
+        match classify_cup(s, scene, d) {
+            Outcome::Success => Outcome::Success,
+            _ if self.mem.blocked_at_rim => Outcome::CupRimHangUp,
+            other => other,
+        }
+    }
+
+    fn classify_egg(&self, s: &WorldState, scene: &SceneConfig) -> Outcome {
+        let e = &scene.egg;
+        let lift = s.egg.position_m[2] - egg_seated_center_z(e);
+        let d = dist_xy(&s.egg.position_m, &e.holder_xy_m);
+        if d < e.seat_radius_m / 2.0 && lift.abs() < EGG_SEAT_TOLERANCE_M {
+            Outcome::Success
+        } else if self.mem.lifted {
+            Outcome::EggRollingOut
+        } else {
+            Outcome::EggSlip
+        }
+    }
+
+    /// The outcome when time runs out: the physical state then decides; `Timeout` only while the robot
+    /// still holds or touches the object.
+    pub fn final_outcome(&self, s: &WorldState, scene: &SceneConfig) -> Outcome {
+        match self.subtask {
+            Subtask::Cup if !s.robot_on[0] => {
+                let d = dist_xy(&s.cup.position_m, &scene.cup.holder_xy_m);
+                self.classify_cup(s, scene, d)
+            }
+            Subtask::Latch if !s.robot_on[2] => self.classify_latch(s, scene),
+            Subtask::Egg if !s.robot_on[1] => self.classify_egg(s, scene),
+            _ => Outcome::Timeout,
+        }
+    }
+
     fn classify_latch(&self, s: &WorldState, scene: &SceneConfig) -> Outcome {
         let l = &scene.latch;
         let max = self.mem.max_angle_rad;
@@ -332,21 +442,18 @@ impl SubtaskMonitor {
         let d = dist_xy(&s.egg.position_m, &e.holder_xy_m);
         let near_holder = d < e.seat_radius_m + e.radius_m && lift < 0.03;
         let was_grasped = self.mem.grasped_ever;
-        self.mem.grasped_ever |= grasped;
-        self.mem.lifted |= grasped && lift > 0.01;
-        if self.mem.lifted && !s.robot_on[1] && lift > 0.01 && !near_holder && s.egg.speed_m_s > 0.05 {
-            let closed = s.gripper_m < 2.0 * e.radius_m;
+        let closed = s.gripper_m < 2.0 * e.radius_m - EGG_SLIP_MARGIN_M;
+        self.track_release(s.t_s, grasped, s.robot_on[1], s.supported[1] || near_holder, lift);
+        if self.mem.dropped || s.egg.position_m[2] < -OFF_TABLE_M {
+            // Let go while closed means it slipped out; an opened gripper dropped it.
             return Progress::Done(if closed { Outcome::EggSlip } else { Outcome::EggDrop });
         }
         if was_grasped && self.settled(s, s.robot_on[1], s.egg.speed_m_s, scene) {
-            let seated = d < e.seat_radius_m / 2.0 && lift.abs() < 0.004;
-            return Progress::Done(if seated {
-                Outcome::Success
-            } else if self.mem.lifted {
-                Outcome::EggRollingOut
-            } else {
-                Outcome::EggSlip
-            });
+            return Progress::Done(self.classify_egg(s, scene));
+        }
+        // A ball left rolling away from the holder after release never settles: it rolled out.
+        if self.mem.lifted && !s.robot_on[1] && d > e.seat_radius_m + e.radius_m + ROLL_OUT_MARGIN_M {
+            return Progress::Done(Outcome::EggRollingOut);
         }
         let tcp = &s.tcp_position_m;
         let at_egg = dist_xy(tcp, &[s.egg.position_m[0], s.egg.position_m[1]]) < e.radius_m;
@@ -354,7 +461,7 @@ impl SubtaskMonitor {
             (true, true) if self.mem.lifted => Phase::Place,
             (true, _) if lift > 0.005 => Phase::Transport,
             (true, _) => Phase::Grasp,
-            (false, true) if self.mem.lifted => Phase::Release,
+            (false, _) if self.mem.lifted => Phase::Release,
             (false, _) if at_egg && (tcp[2] - s.egg.position_m[2]).abs() < 0.02 => Phase::Grasp,
             (false, _) => Phase::Approach,
         };
@@ -362,18 +469,21 @@ impl SubtaskMonitor {
     }
 }
 
-fn classify_cup(s: &WorldState, scene: &SceneConfig, bottom: f64, d: f64) -> Outcome {
+fn classify_cup(s: &WorldState, scene: &SceneConfig, d: f64) -> Outcome {
     let c = &scene.cup;
-    let inner = c.radius_m + c.holder_clearance_m;
     let cr = &scene.criteria;
-    if s.cup.tilt_rad > cr.large_tilt_rad {
-        Outcome::CupLargeTilt
-    } else if d < inner && bottom < cr.seat_tolerance_m {
-        Outcome::Success
-    } else if d < inner + c.holder_wall_m && bottom > c.holder_depth_m - 0.01 {
+    let inner = c.radius_m + c.holder_clearance_m;
+    let near = d < inner + c.holder_wall_m + c.holder_chamfer_m + NEAR_HOLDER_MARGIN_M;
+    // Height of the cup's centre above its seated height (tilt-independent, unlike its "bottom").
+    let raised = s.cup.position_m[2] - c.height_m / 2.0;
+    if near && raised > c.holder_depth_m - RIM_BAND_M {
         Outcome::CupRimHangUp
-    } else if d < inner + c.holder_wall_m && bottom >= cr.seat_tolerance_m {
+    } else if d < inner && raised < cr.seat_tolerance_m && s.cup.tilt_rad < cr.large_tilt_rad {
+        Outcome::Success
+    } else if near && s.cup.tilt_rad < cr.large_tilt_rad {
         Outcome::CupPartialInsertion
+    } else if s.cup.tilt_rad > cr.large_tilt_rad {
+        Outcome::CupLargeTilt
     } else {
         Outcome::CupHolderMiss
     }
@@ -396,6 +506,11 @@ impl TaskMonitor {
     /// The subtask now being tracked.
     pub fn subtask(&self) -> Subtask {
         self.task.subtasks()[self.index]
+    }
+
+    /// The outcome when the time limit is reached (decided by the physical state of the current subtask).
+    pub fn final_outcome(&self, s: &WorldState, scene: &SceneConfig) -> Outcome {
+        self.current.final_outcome(s, scene)
     }
 
     /// Updates with this step's state; `Done(Success)` only when the last subtask succeeds.

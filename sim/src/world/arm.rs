@@ -281,11 +281,10 @@ fn set_initial_coordinates(
         .zip(q0.iter().copied())
         .chain(fingers.iter().zip(signs.iter().map(|s| s * opening_m / 2.0)));
     for (h, q) in targets {
-        if let Some((mb, id)) = world.multibody_joints.get_mut(*h) {
-            if let Some(link) = mb.link_mut(id) {
+        if let Some((mb, id)) = world.multibody_joints.get_mut(*h)
+            && let Some(link) = mb.link_mut(id) {
                 link.joint.apply_displacement(&[q as f32]);
             }
-        }
     }
     if let Some((mb, _)) = joints.first().and_then(|h| world.multibody_joints.get_mut(*h)) {
         mb.forward_kinematics(&world.bodies, true);

@@ -12,6 +12,8 @@ use std::f32::consts::PI;
 const TABLE_HALF_XY_M: [f32; 2] = [0.6, 0.6];
 /// Table thickness, m.
 const TABLE_THICKNESS_M: f32 = 0.04;
+/// Sides of the cup's prism.
+const CUP_SIDES: usize = 24;
 /// Gap left under objects at spawn (a hull spawned exactly touching can fall through), m.
 pub const SPAWN_GAP_M: f64 = 0.0005;
 /// Radius of the latch hinge post, m.
@@ -117,20 +119,28 @@ pub fn egg_seat(world: &mut PhysicsWorld, egg: &EggConfig, xy: [f64; 2], tag: Ta
     world.insert_collider(c, Some(body))
 }
 
-/// Inserts the cup standing upright at `xy`.
-pub fn cup(world: &mut PhysicsWorld, cfg: &CupConfig, xy: [f64; 2]) -> (RigidBodyHandle, ColliderHandle) {
+/// Inserts the cup standing upright at `xy`: a convex prism of `CUP_SIDES` sides. A true cylinder
+/// touches a flat pad at a single solver point, so a held cup pivots freely about the grip axis; the
+/// prism's vertical edges give line contacts with torsional friction, as a real grasp has.
+pub fn cup(world: &mut PhysicsWorld, cfg: &CupConfig, xy: [f64; 2]) -> Option<(RigidBodyHandle, ColliderHandle)> {
     let body = world.insert_body(
         RigidBodyBuilder::dynamic()
             .translation(vec3(xy[0], xy[1], cfg.height_m / 2.0 + SPAWN_GAP_M))
             .can_sleep(false),
     );
-    let c = ColliderBuilder::cylinder(cfg.height_m as f32 / 2.0, cfg.radius_m as f32)
-        .rotation(Vector::new(PI / 2.0, 0.0, 0.0))
+    let (r, hz) = (cfg.radius_m as f32, cfg.height_m as f32 / 2.0);
+    let points: Vec<Vector> = (0..CUP_SIDES)
+        .flat_map(|i| {
+            let a = 2.0 * PI * i as f32 / CUP_SIDES as f32;
+            [Vector::new(r * a.cos(), r * a.sin(), -hz), Vector::new(r * a.cos(), r * a.sin(), hz)]
+        })
+        .collect();
+    let c = ColliderBuilder::convex_hull(&points)?
         .mass(cfg.mass_kg as f32)
         .friction(cfg.friction as f32)
         .collision_groups(object_groups())
         .user_data(Tag::Cup.bits());
-    (body, world.insert_collider(c, Some(body)))
+    Some((body, world.insert_collider(c, Some(body))))
 }
 
 /// Height of the egg's centre when it rests on its seat balls, m above the table.

@@ -38,6 +38,14 @@ pub enum WorldError {
     /// The arm could not be built from its URDF.
     #[error(transparent)]
     Arm(#[from] ArmBuildError),
+    /// An object shape could not be built (degenerate geometry).
+    #[error("scene {scene}: cannot build the {what} shape")]
+    Shape {
+        /// Scene name.
+        scene: String,
+        /// Which object.
+        what: &'static str,
+    },
 }
 
 /// Handles of everything in the world.
@@ -110,6 +118,8 @@ pub struct WorldState {
     pub pads_on_latch: PadTouch,
     /// Any robot part touching the cup / egg / latch (pads or links).
     pub robot_on: [bool; 3],
+    /// The cup / egg resting on (touching) the table or a fixture.
+    pub supported: [bool; 2],
     /// True once a robot-fixture or robot-latch windowed contact force exceeded the unsafe level (sticky).
     pub unsafe_contact: bool,
     /// Largest windowed robot-fixture/latch force so far, N.
@@ -175,7 +185,8 @@ impl World {
         let egg_nest = fixtures::egg_seat(&mut physics, &scene.egg, starts.egg_nest_xy_m, Tag::EggNest);
         let egg_holder = fixtures::egg_seat(&mut physics, &scene.egg, scene.egg.holder_xy_m, Tag::EggHolder);
         let latch = fixtures::latch(&mut physics, &scene.latch);
-        let cup = fixtures::cup(&mut physics, &scene.cup, starts.cup_xy_m);
+        let cup = fixtures::cup(&mut physics, &scene.cup, starts.cup_xy_m)
+            .ok_or_else(|| WorldError::Shape { scene: scene.name.clone(), what: "cup" })?;
         let egg = fixtures::egg(&mut physics, &scene.egg, starts.egg_nest_xy_m);
         let window = |s: f64| (s / scene.physics.dt_s).round().max(1.0) as usize;
         Ok(World {
@@ -227,11 +238,10 @@ impl World {
     pub fn set_arm_targets(&mut self, q: &[f64; ARM_DOF], qd: &[f64; ARM_DOF]) {
         let (kp, kd) = (self.scene.arm.kp_nm_per_rad as f32, self.scene.arm.kd_nms_per_rad as f32);
         for (i, h) in self.handles.arm.joints.iter().enumerate() {
-            if let Some((mb, id)) = self.physics.multibody_joints.get_mut(*h) {
-                if let Some(link) = mb.link_mut(id) {
+            if let Some((mb, id)) = self.physics.multibody_joints.get_mut(*h)
+                && let Some(link) = mb.link_mut(id) {
                     link.joint.data.set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, kp, kd);
                 }
-            }
         }
     }
 
@@ -244,11 +254,10 @@ impl World {
     }
 
     fn set_finger(&mut self, k: usize, target: f64, kp: f32, kd: f32) {
-        if let Some((mb, id)) = self.physics.multibody_joints.get_mut(self.handles.arm.fingers[k]) {
-            if let Some(link) = mb.link_mut(id) {
+        if let Some((mb, id)) = self.physics.multibody_joints.get_mut(self.handles.arm.fingers[k])
+            && let Some(link) = mb.link_mut(id) {
                 link.joint.data.set_motor_position(JointAxis::LinX, target as f32, kp, kd);
             }
-        }
     }
 
     fn joint_coordinate(&self, h: MultibodyJointHandle, axis: usize) -> (f64, f64) {
@@ -403,11 +412,15 @@ impl World {
         [self.touching(pads[0], c), self.touching(pads[1], c)]
     }
 
-    fn robot_touches(&self, c: ColliderHandle) -> bool {
+    fn touches(&self, c: ColliderHandle, kind: impl Fn(Tag) -> bool) -> bool {
         self.physics.narrow_phase.contact_pairs_with(c).any(|p| {
             let other = if p.collider1 == c { p.collider2 } else { p.collider1 };
-            Tag::of(&self.physics.colliders, other).is_robot() && p.total_impulse_magnitude() > 0.0
+            kind(Tag::of(&self.physics.colliders, other)) && p.total_impulse_magnitude() > 0.0
         })
+    }
+
+    fn robot_touches(&self, c: ColliderHandle) -> bool {
+        self.touches(c, Tag::is_robot)
     }
 
     fn object_state(&self, body: RigidBodyHandle) -> ObjectState {
@@ -452,6 +465,7 @@ impl World {
             pads_on_egg: self.pads_on(h.egg.1),
             pads_on_latch: self.pads_on(h.latch.collider),
             robot_on: [self.robot_touches(h.cup.1), self.robot_touches(h.egg.1), self.robot_touches(h.latch.collider)],
+            supported: [self.touches(h.cup.1, Tag::is_fixture), self.touches(h.egg.1, Tag::is_fixture)],
             unsafe_contact: self.unsafe_contact,
             unsafe_peak_force_n: self.robot_forces.peak_mean_n(),
         }
