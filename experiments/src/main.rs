@@ -89,8 +89,8 @@ struct RunArgs {
     #[arg(long, default_value = "none")]
     perturb: String,
     /// Size of the perturbation: m for lateral-offset (0.006), grasp-offset (0.02) and press-down (0.03);
-    /// fraction of the lock angle for shallow-press (0.7).
-    #[arg(long)]
+    /// fraction of the lock angle for shallow-press (0.7). Negative press-down releases higher.
+    #[arg(long, allow_negative_numbers = true)]
     perturb_amount: Option<f64>,
     /// Write one JSON line per control step to this file.
     #[arg(long)]

@@ -400,7 +400,9 @@ impl Expert {
         let l = &self.scene.latch;
         let dir = l.rest_yaw_rad + angle;
         let z = l.arm_height_m + l.arm_section_m[1] + self.config.latch_grasp_height_m;
-        let p = Vector3::new(l.hinge_xy_m[0] + l.arm_length_m * dir.cos(), l.hinge_xy_m[1] + l.arm_length_m * dir.sin(), z);
+        let p = Vector3::new(l.hinge_xy_m[0] + l.arm_length_m * dir.cos(), l.hinge_xy_m[1] + l.arm_length_m * dir.sin(), z)
+            + self.grasp_offset()
+            - Vector3::z() * self.press_down();
         // Fingers close along the arc's tangent: gripper y ∥ (−sin dir, cos dir).
         (p, wrap(dir - std::f64::consts::PI))
     }
@@ -410,7 +412,6 @@ impl Expert {
         let c = self.config.clone();
         let here = self.position_m;
         let (grip, yaw) = self.latch_grip(s.latch_angle_rad);
-        let grip = grip + self.grasp_offset() - Vector3::z() * self.press_down();
         let closed = self.squeeze(2.0 * l.handle_radius_m, c.latch_squeeze_m);
         match leg {
             Leg::Hover => {

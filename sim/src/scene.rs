@@ -229,6 +229,9 @@ pub struct CriteriaConfig {
     pub settle_s: f64,
     /// Windowed contact force between the robot and a fixture that counts as unsafe, N. Default scene: 40.
     pub unsafe_contact_force_n: f64,
+    /// Windowed egg–holder contact force while the egg is still grasped that counts as a holder collision, N.
+    /// Default scene: 2.2 (a seated egg weighs 0.59 N).
+    pub holder_collision_force_n: f64,
     /// Window over which contact forces are averaged for the unsafe rule, s. Default scene: 0.01.
     pub force_window_s: f64,
     /// Fraction of the lock angle a latch must have reached before a return counts as a rebound. Default scene: 0.4.
@@ -391,6 +394,7 @@ impl SceneConfig {
         v.nonneg("criteria.settle_s", c.settle_s);
         v.positive("criteria.unsafe_contact_force_n", c.unsafe_contact_force_n);
         v.positive("criteria.force_window_s", c.force_window_s);
+        v.positive("criteria.holder_collision_force_n", c.holder_collision_force_n);
         v.range("criteria.rebound_fraction", c.rebound_fraction, 0.0, 1.0);
         for t in c.time_limit_s {
             v.positive("criteria.time_limit_s", t);

@@ -142,6 +142,8 @@ pub enum Outcome {
     EggExcessGrip,
     /// The egg broke from an impact (visible damage).
     EggDamage,
+    /// The grasped egg was pushed into its holder.
+    EggHolderCollision,
     /// The robot pressed a fixture too hard during the egg subtask.
     EggUnsafeContact,
     /// The time limit passed with no outcome.
@@ -155,7 +157,7 @@ impl Outcome {
     }
 
     /// Every label, for complete summaries.
-    pub const ALL: [Outcome; 20] = [
+    pub const ALL: [Outcome; 21] = [
         Outcome::Success,
         Outcome::CupHolderMiss,
         Outcome::CupRimHangUp,
@@ -174,6 +176,7 @@ impl Outcome {
         Outcome::EggRollingOut,
         Outcome::EggExcessGrip,
         Outcome::EggDamage,
+        Outcome::EggHolderCollision,
         Outcome::EggUnsafeContact,
         Outcome::Timeout,
     ];
@@ -436,6 +439,9 @@ impl SubtaskMonitor {
         }
         if s.unsafe_contact {
             return Progress::Done(Outcome::EggUnsafeContact);
+        }
+        if grasped && s.egg_holder_force_n > scene.criteria.holder_collision_force_n {
+            return Progress::Done(Outcome::EggHolderCollision);
         }
         let seat_z = egg_seated_center_z(e);
         let lift = s.egg.position_m[2] - seat_z;

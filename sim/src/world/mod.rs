@@ -120,6 +120,8 @@ pub struct WorldState {
     pub robot_on: [bool; 3],
     /// The cup / egg resting on (touching) the table or a fixture.
     pub supported: [bool; 2],
+    /// Windowed contact force between the egg and its holder now, N.
+    pub egg_holder_force_n: f64,
     /// True once a robot-fixture or robot-latch windowed contact force exceeded the unsafe level (sticky).
     pub unsafe_contact: bool,
     /// Largest windowed robot-fixture/latch force so far, N.
@@ -135,6 +137,7 @@ pub struct World {
     latch_locked: bool,
     egg_forces: PartnerForces,
     egg_broken: bool,
+    egg_holder_force: monitor::ForceWindow,
     robot_forces: PartnerForces,
     unsafe_contact: bool,
     steps: u64,
@@ -196,6 +199,7 @@ impl World {
             latch_locked: false,
             egg_forces: PartnerForces::new(window(scene.egg.break_window_s)),
             egg_broken: false,
+            egg_holder_force: monitor::ForceWindow::new(window(scene.criteria.force_window_s)),
             robot_forces: PartnerForces::new(window(scene.criteria.force_window_s)),
             unsafe_contact: false,
             steps: 0,
@@ -380,6 +384,8 @@ impl World {
     fn update_egg(&mut self) {
         let forces = self.pair_forces(self.handles.egg.1, |_| true);
         let mean = self.egg_forces.step(&forces);
+        let holder = self.handles.egg_holder.0.into_raw_parts().0;
+        self.egg_holder_force.push(forces.iter().filter(|(k, _)| *k == holder).map(|(_, f)| f).sum());
         if mean > self.scene.egg.break_force_n {
             self.egg_broken = true;
         }
@@ -466,6 +472,7 @@ impl World {
             pads_on_latch: self.pads_on(h.latch.collider),
             robot_on: [self.robot_touches(h.cup.1), self.robot_touches(h.egg.1), self.robot_touches(h.latch.collider)],
             supported: [self.touches(h.cup.1, Tag::is_fixture), self.touches(h.egg.1, Tag::is_fixture)],
+            egg_holder_force_n: self.egg_holder_force.mean(),
             unsafe_contact: self.unsafe_contact,
             unsafe_peak_force_n: self.robot_forces.peak_mean_n(),
         }
