@@ -41,14 +41,22 @@ pub struct SimBench {
 
 /// Runs `episodes` full-task expert episodes (seeded) and measures them.
 pub fn bench_sim(scene: &SceneConfig, episodes: u64, seed: u64) -> Result<SimBench> {
-    let mut robot = SimRobot::new(scene, StartPoses::nominal(scene)).context("cannot build the simulator")?;
+    let mut robot =
+        SimRobot::new(scene, StartPoses::nominal(scene)).context("cannot build the simulator")?;
     let expert = ExpertConfig::default();
     robot.enable_profiling();
     let (mut steps, mut sim_s, mut physics_s, mut monitors_s) = (0u64, 0.0, 0.0, 0.0);
     let (mut cd_s, mut solver_s, mut islands_s) = (0.0, 0.0, 0.0);
     let started = std::time::Instant::now();
     for i in 0..episodes {
-        run_expert_episode(&mut robot, Task::Full, &expert, i, StartPoses::sample(scene, seed, i), &mut |_| {})?;
+        run_expert_episode(
+            &mut robot,
+            Task::Full,
+            &expert,
+            i,
+            StartPoses::sample(scene, seed, i),
+            &mut |_| {},
+        )?;
         let w = robot.world();
         steps += w.steps();
         sim_s += w.time_s();

@@ -117,7 +117,10 @@ fn load_scene(path: Option<PathBuf>, shift: Option<&str>) -> Result<(PathBuf, Sc
 
 fn cmd_run(a: RunArgs) -> Result<()> {
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
-    let expert = ExpertConfig { perturbation: run::perturbation(&a.perturb, a.perturb_amount)?, ..Default::default() };
+    let expert = ExpertConfig {
+        perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
+        ..Default::default()
+    };
     let task = task(a.task);
     let config = run::RunConfig {
         task,
@@ -143,7 +146,10 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
     let (_, scene) = load_scene(scene, None)?;
     let b = bench::bench_sim(&scene, episodes, seed)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&b).context("cannot serialise")?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&b).context("cannot serialise")?
+        );
     } else {
         println!(
             "{} steps in {:.2} s wall: {:.0} steps/s, {:.1}x real time\n  physics {:.0}% (collision detection {:.0}%, solver {:.0}%, islands {:.0}%), monitors {:.0}%, expert+IK+labels {:.0}%",
@@ -166,9 +172,15 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => cmd_run(a),
-        Command::Bench { what: BenchWhat::Sim { episodes, seed, scene, json } } => {
-            cmd_bench_sim(episodes, seed, scene, json)
-        }
+        Command::Bench {
+            what:
+                BenchWhat::Sim {
+                    episodes,
+                    seed,
+                    scene,
+                    json,
+                },
+        } => cmd_bench_sim(episodes, seed, scene, json),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

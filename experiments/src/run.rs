@@ -66,14 +66,25 @@ pub fn summarise(config: &RunConfig, results: Vec<EpisodeResult>, wall_time_s: f
         *outcomes.entry(r.outcome.label()).or_default() += 1;
     }
     let n = results.len() as u64;
-    let successes = results.iter().filter(|r| r.outcome == Outcome::Success).count() as u64;
-    let mean = if n == 0 { 0.0 } else { results.iter().map(|r| r.duration_s).sum::<f64>() / n as f64 };
+    let successes = results
+        .iter()
+        .filter(|r| r.outcome == Outcome::Success)
+        .count() as u64;
+    let mean = if n == 0 {
+        0.0
+    } else {
+        results.iter().map(|r| r.duration_s).sum::<f64>() / n as f64
+    };
     RunResults {
         task: config.task,
         policy: config.policy.clone(),
         episodes: n,
         successes,
-        success_rate: if n == 0 { 0.0 } else { successes as f64 / n as f64 },
+        success_rate: if n == 0 {
+            0.0
+        } else {
+            successes as f64 / n as f64
+        },
         outcomes,
         mean_episode_time_s: mean,
         wall_time_s,
@@ -83,7 +94,9 @@ pub fn summarise(config: &RunConfig, results: Vec<EpisodeResult>, wall_time_s: f
 
 fn progress(n: u64) -> ProgressBar {
     let bar = ProgressBar::new(n);
-    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {elapsed} (eta {eta})") {
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {elapsed} (eta {eta})")
+    {
         bar.set_style(style);
     }
     bar
@@ -92,11 +105,17 @@ fn progress(n: u64) -> ProgressBar {
 /// Runs the episodes, writing the run directory and (optionally) the trace.
 pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<RunResults> {
     dir.write_json("config.json", config)?;
-    let mut robot = SimRobot::new(&config.scene, StartPoses::nominal(&config.scene))
-        .with_context(|| format!("cannot build the simulator from {}", config.scene_file.display()))?;
+    let mut robot =
+        SimRobot::new(&config.scene, StartPoses::nominal(&config.scene)).with_context(|| {
+            format!(
+                "cannot build the simulator from {}",
+                config.scene_file.display()
+            )
+        })?;
     let mut trace_out = match trace {
         Some(p) => Some(BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create trace file {}", p.display()))?,
+            std::fs::File::create(p)
+                .with_context(|| format!("cannot create trace file {}", p.display()))?,
         )),
         None => None,
     };
@@ -109,16 +128,32 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
         let mut trace_err = None;
         let mut on_step = |rec: &StepRecord| {
             if let (Some(w), None) = (trace_out.as_mut(), &trace_err)
-                && let Err(e) = serde_json::to_writer(&mut *w, rec).map_err(std::io::Error::from).and_then(|_| w.write_all(b"\n")) {
-                    trace_err = Some(e);
-                }
+                && let Err(e) = serde_json::to_writer(&mut *w, rec)
+                    .map_err(std::io::Error::from)
+                    .and_then(|_| w.write_all(b"\n"))
+            {
+                trace_err = Some(e);
+            }
         };
-        let r = run_expert_episode(&mut robot, config.task, &config.expert, i, starts, &mut on_step)
-            .with_context(|| format!("episode {i} failed"))?;
+        let r = run_expert_episode(
+            &mut robot,
+            config.task,
+            &config.expert,
+            i,
+            starts,
+            &mut on_step,
+        )
+        .with_context(|| format!("episode {i} failed"))?;
         if let Some(e) = trace_err {
             return Err(e).context("cannot write the trace");
         }
-        let line = format!("episode {:>3}/{}  {:<26} {:6.2} s", i + 1, config.episodes, r.outcome.label(), r.duration_s);
+        let line = format!(
+            "episode {:>3}/{}  {:<26} {:6.2} s",
+            i + 1,
+            config.episodes,
+            r.outcome.label(),
+            r.duration_s
+        );
         bar.suspend(|| println!("{line}"));
         bar.inc(1);
         episodes_jsonl.push_str(&serde_json::to_string(&r)?);
@@ -131,13 +166,18 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
         w.flush().context("cannot write the trace")?;
     }
     let summary = summarise(config, results, started.elapsed().as_secs_f64());
-    dir.write("episodes.csv", episodes_csv(&summary.per_episode).as_bytes())?;
+    dir.write(
+        "episodes.csv",
+        episodes_csv(&summary.per_episode).as_bytes(),
+    )?;
     dir.write_json("results.json", &summary)?;
     Ok(summary)
 }
 
 fn episodes_csv(results: &[EpisodeResult]) -> String {
-    let mut s = String::from("episode,outcome,duration_s,steps,cup_x_m,cup_y_m,egg_x_m,egg_y_m,egg_peak_force_n\n");
+    let mut s = String::from(
+        "episode,outcome,duration_s,steps,cup_x_m,cup_y_m,egg_x_m,egg_y_m,egg_peak_force_n\n",
+    );
     for r in results {
         s.push_str(&format!(
             "{},{},{:.3},{},{:.4},{:.4},{:.4},{:.4},{:.3}\n",

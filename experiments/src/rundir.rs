@@ -19,13 +19,17 @@ impl RunDir {
         let path = match dir {
             Some(d) => {
                 if d.join("results.json").exists() {
-                    bail!("{} already holds a finished run (results.json); choose another --out", d.display());
+                    bail!(
+                        "{} already holds a finished run (results.json); choose another --out",
+                        d.display()
+                    );
                 }
                 d.to_path_buf()
             }
             None => fresh(Path::new("runs"), stem),
         };
-        std::fs::create_dir_all(&path).with_context(|| format!("cannot create run directory {}", path.display()))?;
+        std::fs::create_dir_all(&path)
+            .with_context(|| format!("cannot create run directory {}", path.display()))?;
         Ok(RunDir { path })
     }
 
@@ -47,13 +51,20 @@ impl RunDir {
 }
 
 fn fresh(root: &Path, stem: &str) -> PathBuf {
-    (1..).map(|i| root.join(format!("{stem}-{i}"))).find(|p| !p.exists()).unwrap_or_else(|| root.join(stem))
+    (1..)
+        .map(|i| root.join(format!("{stem}-{i}")))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| root.join(stem))
 }
 
 /// Writes a file by writing a sibling temp file, syncing it and renaming it over the target.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", path.display()))
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot move {} into place", path.display()))
 }

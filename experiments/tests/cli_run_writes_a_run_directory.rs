@@ -19,37 +19,86 @@ fn run_writes_config_results_and_trace() {
     let out = temp_dir("run");
     let trace = out.with_extension("jsonl");
     let status = torl()
-        .args(["run", "--task", "latch", "--episodes", "1", "--seed", "3", "--out"])
+        .args([
+            "run",
+            "--task",
+            "latch",
+            "--episodes",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+        ])
         .arg(&out)
         .arg("--trace")
         .arg(&trace)
         .output()
         .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
     let stdout = String::from_utf8_lossy(&status.stdout);
     assert!(stdout.contains("episode   1/1"), "{stdout}");
-    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("config.json")).unwrap()).unwrap();
+    let config: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["seed"], 3);
     assert!(config["scene"]["latch"]["lock_angle_rad"].is_number());
-    let results: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
-    for key in ["task", "policy", "episodes", "successes", "outcomes", "mean_episode_time_s"] {
+    let results: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    for key in [
+        "task",
+        "policy",
+        "episodes",
+        "successes",
+        "outcomes",
+        "mean_episode_time_s",
+    ] {
         assert!(!results[key].is_null(), "results.json lacks {key}");
     }
     assert_eq!(results["task"], "latch");
     assert_eq!(results["episodes"], 1);
-    let total: u64 = results["outcomes"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    let total: u64 = results["outcomes"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
     assert_eq!(total, 1, "outcome counts must add up to the episodes");
-    let lines: Vec<serde_json::Value> =
-        std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&trace)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert!(lines.len() > 20);
     let first = &lines[0];
-    for key in ["t_s", "episode", "stage", "q_rad", "gripper_m", "ee_pose", "cup", "egg", "latch_angle_rad"] {
+    for key in [
+        "t_s",
+        "episode",
+        "stage",
+        "q_rad",
+        "gripper_m",
+        "ee_pose",
+        "cup",
+        "egg",
+        "latch_angle_rad",
+    ] {
         assert!(!first[key].is_null(), "trace line lacks {key}");
     }
     assert_eq!(first["q_rad"].as_array().unwrap().len(), 6);
-    assert!(lines.windows(2).all(|w| w[1]["t_s"].as_f64() > w[0]["t_s"].as_f64()), "time must increase");
+    assert!(
+        lines
+            .windows(2)
+            .all(|w| w[1]["t_s"].as_f64() > w[0]["t_s"].as_f64()),
+        "time must increase"
+    );
     // A finished run directory is never overwritten.
-    let again = torl().args(["run", "--task", "latch", "--episodes", "1", "--out"]).arg(&out).output().unwrap();
+    let again = torl()
+        .args(["run", "--task", "latch", "--episodes", "1", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a finished run"));
 }
@@ -57,26 +106,45 @@ fn run_writes_config_results_and_trace() {
 #[test]
 fn missing_scene_file_is_a_clear_error() {
     let out = temp_dir("missing");
-    let r = torl().args(["run", "--scene", "/nonexistent/scene.toml", "--out"]).arg(&out).output().unwrap();
+    let r = torl()
+        .args(["run", "--scene", "/nonexistent/scene.toml", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert_eq!(r.status.code(), Some(1));
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(err.contains("/nonexistent/scene.toml") && err.starts_with("error:"), "{err}");
+    assert!(
+        err.contains("/nonexistent/scene.toml") && err.starts_with("error:"),
+        "{err}"
+    );
     assert!(!out.exists(), "nothing is created for a failed start");
 }
 
 #[test]
 fn unknown_shift_and_perturbation_are_refused() {
-    let r = torl().args(["run", "--shift", "no_such_shift"]).output().unwrap();
+    let r = torl()
+        .args(["run", "--shift", "no_such_shift"])
+        .output()
+        .unwrap();
     assert_eq!(r.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("low_friction"), "lists the available presets");
-    let r = torl().args(["run", "--perturb", "wobble"]).output().unwrap();
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("low_friction"),
+        "lists the available presets"
+    );
+    let r = torl()
+        .args(["run", "--perturb", "wobble"])
+        .output()
+        .unwrap();
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("wobble"));
 }
 
 #[test]
 fn bench_sim_json_has_the_figures() {
-    let r = torl().args(["bench", "sim", "--episodes", "1", "--json"]).output().unwrap();
+    let r = torl()
+        .args(["bench", "sim", "--episodes", "1", "--json"])
+        .output()
+        .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert!(v["steps_per_s"].as_f64().unwrap() > 0.0);

@@ -22,9 +22,20 @@ pub struct CartesianCommander {
 
 impl CartesianCommander {
     /// A commander holding the pose of `q_measured`.
-    pub fn new(kinematics: ArmKinematics, limits: SafetyLimits, ik: IkConfig, q_measured: &[f64; ARM_DOF]) -> Self {
+    pub fn new(
+        kinematics: ArmKinematics,
+        limits: SafetyLimits,
+        ik: IkConfig,
+        q_measured: &[f64; ARM_DOF],
+    ) -> Self {
         let target = kinematics.fk(q_measured);
-        CartesianCommander { kinematics, limits, ik, target, q_target: *q_measured }
+        CartesianCommander {
+            kinematics,
+            limits,
+            ik,
+            target,
+            q_target: *q_measured,
+        }
     }
 
     /// Re-anchors the commanded target to a measured joint state (on activation or after a takeover).
@@ -57,15 +68,24 @@ impl CartesianCommander {
     /// An invalid action (non-finite, gripper out of range) returns an error and changes nothing.
     pub fn apply(&mut self, action: &Action) -> Result<Applied, RobotError> {
         if !action.is_finite() {
-            return Err(RobotError::InvalidAction(format!("non-finite component in {:?}", action.to_array())));
+            return Err(RobotError::InvalidAction(format!(
+                "non-finite component in {:?}",
+                action.to_array()
+            )));
         }
         check_gripper(action.gripper_m, &self.limits).map_err(RobotError::InvalidAction)?;
         let mut events = Vec::new();
-        let (dp, hit) = clamp_norm(Vector3::from(action.delta_position_m), self.limits.max_translation_step_m);
+        let (dp, hit) = clamp_norm(
+            Vector3::from(action.delta_position_m),
+            self.limits.max_translation_step_m,
+        );
         if hit {
             events.push(LimitEvent::TranslationStep);
         }
-        let (dr, hit) = clamp_norm(Vector3::from(action.delta_rotation_rad), self.limits.max_rotation_step_rad);
+        let (dr, hit) = clamp_norm(
+            Vector3::from(action.delta_rotation_rad),
+            self.limits.max_rotation_step_rad,
+        );
         if hit {
             events.push(LimitEvent::RotationStep);
         }
@@ -83,11 +103,19 @@ impl CartesianCommander {
         if !solution.converged {
             events.push(LimitEvent::IkNotConverged);
         }
-        let (q, joint_events) =
-            clamp_joints(solution.q, &self.q_target, &self.kinematics.joint_limits(), &self.limits);
+        let (q, joint_events) = clamp_joints(
+            solution.q,
+            &self.q_target,
+            &self.kinematics.joint_limits(),
+            &self.limits,
+        );
         events.extend(joint_events);
         self.q_target = q;
-        self.target = if events.is_empty() { goal } else { self.kinematics.fk(&q) };
+        self.target = if events.is_empty() {
+            goal
+        } else {
+            self.kinematics.fk(&q)
+        };
         Ok(Applied {
             q_target_rad: q,
             gripper_target_m: action.gripper_m,

@@ -15,12 +15,26 @@ pub struct ContractViolation {
     pub detail: String,
 }
 
-fn ensure(ok: bool, check: &'static str, detail: impl FnOnce() -> String) -> Result<(), ContractViolation> {
-    if ok { Ok(()) } else { Err(ContractViolation { check, detail: detail() }) }
+fn ensure(
+    ok: bool,
+    check: &'static str,
+    detail: impl FnOnce() -> String,
+) -> Result<(), ContractViolation> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ContractViolation {
+            check,
+            detail: detail(),
+        })
+    }
 }
 
 fn must<T>(r: Result<T, RobotError>, check: &'static str) -> Result<T, ContractViolation> {
-    r.map_err(|e| ContractViolation { check, detail: e.to_string() })
+    r.map_err(|e| ContractViolation {
+        check,
+        detail: e.to_string(),
+    })
 }
 
 /// Tolerances of the contract (backends with physics track less exactly than the mock).
@@ -34,52 +48,97 @@ pub struct ContractTolerances {
 
 impl Default for ContractTolerances {
     fn default() -> Self {
-        ContractTolerances { hold_drift_m: 0.002, tracking_m: 0.004 }
+        ContractTolerances {
+            hold_drift_m: 0.002,
+            tracking_m: 0.004,
+        }
     }
 }
 
 /// Runs the whole contract on a fresh, unconfigured robot.
-pub fn robot_contract<R: Robot>(robot: &mut R, tol: ContractTolerances) -> Result<(), ContractViolation> {
+pub fn robot_contract<R: Robot>(
+    robot: &mut R,
+    tol: ContractTolerances,
+) -> Result<(), ContractViolation> {
     lifecycle_gates(robot)?;
     must(robot.activate(), "activate")?;
     invalid_actions_change_nothing(robot)?;
     holds_and_tracks(robot, tol)?;
     limits_are_reported(robot)?;
     must(robot.deactivate(), "deactivate")?;
-    ensure(robot.write(&Action::hold(0.05)).is_err(), "write after deactivate", || "was accepted".into())
+    ensure(
+        robot.write(&Action::hold(0.05)).is_err(),
+        "write after deactivate",
+        || "was accepted".into(),
+    )
 }
 
 fn lifecycle_gates<R: Robot>(robot: &mut R) -> Result<(), ContractViolation> {
-    ensure(robot.lifecycle() == Lifecycle::Unconfigured, "starts unconfigured", || format!("{:?}", robot.lifecycle()))?;
-    ensure(robot.read().is_err(), "read before configure", || "was accepted".into())?;
-    ensure(robot.activate().is_err(), "activate before configure", || "was accepted".into())?;
+    ensure(
+        robot.lifecycle() == Lifecycle::Unconfigured,
+        "starts unconfigured",
+        || format!("{:?}", robot.lifecycle()),
+    )?;
+    ensure(robot.read().is_err(), "read before configure", || {
+        "was accepted".into()
+    })?;
+    ensure(
+        robot.activate().is_err(),
+        "activate before configure",
+        || "was accepted".into(),
+    )?;
     must(robot.configure(), "configure")?;
-    ensure(robot.write(&Action::hold(0.05)).is_err(), "write while inactive", || "was accepted".into())?;
+    ensure(
+        robot.write(&Action::hold(0.05)).is_err(),
+        "write while inactive",
+        || "was accepted".into(),
+    )?;
     let obs = must(robot.read(), "read while inactive")?;
     let spec = robot.spec().clone();
-    ensure(obs.q_rad.iter().all(|q| q.is_finite()), "finite state", || format!("{:?}", obs.q_rad))?;
     ensure(
-        obs.q_rad.iter().zip(spec.joint_limits_rad.iter()).all(|(q, (lo, hi))| *q >= lo - 1e-3 && *q <= hi + 1e-3),
+        obs.q_rad.iter().all(|q| q.is_finite()),
+        "finite state",
+        || format!("{:?}", obs.q_rad),
+    )?;
+    ensure(
+        obs.q_rad
+            .iter()
+            .zip(spec.joint_limits_rad.iter())
+            .all(|(q, (lo, hi))| *q >= lo - 1e-3 && *q <= hi + 1e-3),
         "state inside joint limits",
         || format!("{:?}", obs.q_rad),
     )?;
-    ensure(obs.joint_stamp_s <= obs.t_s, "stamp not in the future", || format!("{} > {}", obs.joint_stamp_s, obs.t_s))?;
-    ensure(robot.advance(0.0).is_err() && robot.advance(f64::NAN).is_err(), "bad period refused", || {
-        "zero or NaN period accepted".into()
-    })
+    ensure(
+        obs.joint_stamp_s <= obs.t_s,
+        "stamp not in the future",
+        || format!("{} > {}", obs.joint_stamp_s, obs.t_s),
+    )?;
+    ensure(
+        robot.advance(0.0).is_err() && robot.advance(f64::NAN).is_err(),
+        "bad period refused",
+        || "zero or NaN period accepted".into(),
+    )
 }
 
 fn invalid_actions_change_nothing<R: Robot>(robot: &mut R) -> Result<(), ContractViolation> {
     let before = must(robot.read(), "read")?;
     let mut nan = Action::hold(before.gripper_m.clamp(0.0, 0.07));
     nan.delta_position_m[1] = f64::NAN;
-    ensure(matches!(robot.write(&nan), Err(RobotError::InvalidAction(_))), "NaN action refused", || "accepted".into())?;
+    ensure(
+        matches!(robot.write(&nan), Err(RobotError::InvalidAction(_))),
+        "NaN action refused",
+        || "accepted".into(),
+    )?;
     let wide = Action::hold(robot.spec().gripper_range_m.1 + 0.01);
-    ensure(matches!(robot.write(&wide), Err(RobotError::InvalidAction(_))), "gripper range refused", || {
-        "accepted".into()
-    })?;
+    ensure(
+        matches!(robot.write(&wide), Err(RobotError::InvalidAction(_))),
+        "gripper range refused",
+        || "accepted".into(),
+    )?;
     let after = must(robot.read(), "read")?;
-    ensure(before == after, "refused action changed nothing", || "state changed".into())
+    ensure(before == after, "refused action changed nothing", || {
+        "state changed".into()
+    })
 }
 
 fn settle<R: Robot>(robot: &mut R, action: &Action, steps: usize) -> Result<(), ContractViolation> {
@@ -91,7 +150,10 @@ fn settle<R: Robot>(robot: &mut R, action: &Action, steps: usize) -> Result<(), 
     Ok(())
 }
 
-fn holds_and_tracks<R: Robot>(robot: &mut R, tol: ContractTolerances) -> Result<(), ContractViolation> {
+fn holds_and_tracks<R: Robot>(
+    robot: &mut R,
+    tol: ContractTolerances,
+) -> Result<(), ContractViolation> {
     let period = robot.spec().control_period_s;
     let start = must(robot.read(), "read")?;
     let hold = Action::hold(start.gripper_m.clamp(0.0, 0.07));
@@ -99,18 +161,32 @@ fn holds_and_tracks<R: Robot>(robot: &mut R, tol: ContractTolerances) -> Result<
     let steps = (1.0 / period).round() as usize;
     settle(robot, &hold, steps)?;
     let held = must(robot.read(), "read")?;
-    ensure((robot.now_s() - t0 - steps as f64 * period).abs() < 1e-6, "advance moves the clock", || {
-        format!("clock moved {} s for {} s", robot.now_s() - t0, steps as f64 * period)
-    })?;
+    ensure(
+        (robot.now_s() - t0 - steps as f64 * period).abs() < 1e-6,
+        "advance moves the clock",
+        || {
+            format!(
+                "clock moved {} s for {} s",
+                robot.now_s() - t0,
+                steps as f64 * period
+            )
+        },
+    )?;
     let drift = (held.ee_pose.position() - start.ee_pose.position()).norm();
-    ensure(drift < tol.hold_drift_m, "holds pose", || format!("drifted {drift:.4} m in 1 s"))?;
+    ensure(drift < tol.hold_drift_m, "holds pose", || {
+        format!("drifted {drift:.4} m in 1 s")
+    })?;
     let mut up = hold;
     up.delta_position_m = [0.0, 0.0, 0.005];
     settle(robot, &up, 10)?;
     settle(robot, &hold, steps)?;
     let risen = must(robot.read(), "read")?;
     let dz = risen.ee_pose.position_m[2] - held.ee_pose.position_m[2];
-    ensure((dz - 0.05).abs() < tol.tracking_m, "tracks a Cartesian step", || format!("rose {dz:.4} m of 0.05"))
+    ensure(
+        (dz - 0.05).abs() < tol.tracking_m,
+        "tracks a Cartesian step",
+        || format!("rose {dz:.4} m of 0.05"),
+    )
 }
 
 fn limits_are_reported<R: Robot>(robot: &mut R) -> Result<(), ContractViolation> {
@@ -118,9 +194,11 @@ fn limits_are_reported<R: Robot>(robot: &mut R) -> Result<(), ContractViolation>
     let mut big = Action::hold(obs.gripper_m.clamp(0.0, 0.07));
     big.delta_position_m = [0.0, 0.0, 1.0];
     let applied = must(robot.write(&big), "write")?;
-    ensure(applied.limits.contains(&LimitEvent::TranslationStep), "clamping is reported", || {
-        format!("{:?}", applied.limits)
-    })?;
+    ensure(
+        applied.limits.contains(&LimitEvent::TranslationStep),
+        "clamping is reported",
+        || format!("{:?}", applied.limits),
+    )?;
     let mut down = big;
     down.delta_position_m = [0.0, 0.0, -1.0];
     must(robot.write(&down), "write").map(|_| ())

@@ -3,13 +3,16 @@
 
 use crate::commander::CartesianCommander;
 use crate::kinematics::{ArmKinematics, IkConfig};
-use crate::robot::{Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured};
+use crate::robot::{
+    Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured,
+};
 use crate::safety::SafetyLimits;
 use crate::types::{ARM_DOF, Action, Applied, Observation, Pose};
 use serde::{Deserialize, Serialize};
 
-/// A ready pose of the Piper: TCP pointing down about 0.25 m in front of the base, rad.
-pub const READY_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.2, -1.0, 0.0, 0.9, 0.0];
+/// A ready pose of the Piper: TCP pointing straight down 0.25 m in front of and 0.05 m below the base, rad
+/// (the default scene's initial pose).
+pub const READY_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.71689, -0.71690, 0.0, 0.65795, 0.0];
 
 /// Settings of the mock arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,7 +65,12 @@ impl MockRobot {
             gripper_range_m: limits.gripper_range_m,
             control_period_s: config.control_period_s,
         };
-        let commander = CartesianCommander::new(kinematics, limits, IkConfig::default(), &config.q_initial_rad);
+        let commander = CartesianCommander::new(
+            kinematics,
+            limits,
+            IkConfig::default(),
+            &config.q_initial_rad,
+        );
         MockRobot {
             spec,
             q: config.q_initial_rad,
@@ -134,7 +142,11 @@ impl Robot for MockRobot {
             *qd = (next - *q) / period_s;
             *q = next;
         }
-        self.gripper_m = approach(self.gripper_m, self.gripper_target_m, self.config.gripper_speed_m_s * period_s);
+        self.gripper_m = approach(
+            self.gripper_m,
+            self.gripper_target_m,
+            self.config.gripper_speed_m_s * period_s,
+        );
         self.t_s += period_s;
         Ok(())
     }

@@ -96,20 +96,34 @@ pub trait Robot {
 
 /// Checks a lifecycle precondition.
 pub fn require(call: &'static str, needed: Lifecycle, actual: Lifecycle) -> Result<(), RobotError> {
-    if needed == actual { Ok(()) } else { Err(RobotError::WrongState { call, needed, actual }) }
+    if needed == actual {
+        Ok(())
+    } else {
+        Err(RobotError::WrongState {
+            call,
+            needed,
+            actual,
+        })
+    }
 }
 
 /// Checks that `read` is allowed (configured: Inactive or Active).
 pub fn require_configured(actual: Lifecycle) -> Result<(), RobotError> {
     match actual {
-        Lifecycle::Unconfigured => {
-            Err(RobotError::WrongState { call: "read", needed: Lifecycle::Inactive, actual })
-        }
+        Lifecycle::Unconfigured => Err(RobotError::WrongState {
+            call: "read",
+            needed: Lifecycle::Inactive,
+            actual,
+        }),
         Lifecycle::Inactive | Lifecycle::Active => Ok(()),
     }
 }
 
 /// Checks an `advance` period.
 pub fn check_period(period_s: f64) -> Result<(), RobotError> {
-    if period_s.is_finite() && period_s > 0.0 { Ok(()) } else { Err(RobotError::InvalidPeriod(period_s)) }
+    if period_s.is_finite() && period_s > 0.0 {
+        Ok(())
+    } else {
+        Err(RobotError::InvalidPeriod(period_s))
+    }
 }

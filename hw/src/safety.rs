@@ -45,12 +45,20 @@ impl Default for SafetyLimits {
 /// Shortens `v` to at most `max_norm`; reports whether it had to.
 pub fn clamp_norm(v: Vector3<f64>, max_norm: f64) -> (Vector3<f64>, bool) {
     let n = v.norm();
-    if n > max_norm { (v * (max_norm / n), true) } else { (v, false) }
+    if n > max_norm {
+        (v * (max_norm / n), true)
+    } else {
+        (v, false)
+    }
 }
 
 /// Projects a point into the box `[min, max]`; reports whether it moved.
 pub fn clamp_to_box(p: Vector3<f64>, min: [f64; 3], max: [f64; 3]) -> (Vector3<f64>, bool) {
-    let c = Vector3::new(p.x.clamp(min[0], max[0]), p.y.clamp(min[1], max[1]), p.z.clamp(min[2], max[2]));
+    let c = Vector3::new(
+        p.x.clamp(min[0], max[0]),
+        p.y.clamp(min[1], max[1]),
+        p.z.clamp(min[2], max[2]),
+    );
     (c, c != p)
 }
 
@@ -65,8 +73,14 @@ pub fn clamp_joints(
     let mut out = q;
     let mut events = Vec::new();
     for i in 0..ARM_DOF {
-        let (lo, hi) = (joint_limits[i].0 + limits.joint_margin_rad, joint_limits[i].1 - limits.joint_margin_rad);
-        let stepped = out[i].clamp(previous[i] - limits.max_joint_step_rad, previous[i] + limits.max_joint_step_rad);
+        let (lo, hi) = (
+            joint_limits[i].0 + limits.joint_margin_rad,
+            joint_limits[i].1 - limits.joint_margin_rad,
+        );
+        let stepped = out[i].clamp(
+            previous[i] - limits.max_joint_step_rad,
+            previous[i] + limits.max_joint_step_rad,
+        );
         if stepped != out[i] && !events.contains(&LimitEvent::JointStep) {
             events.push(LimitEvent::JointStep);
         }
@@ -85,7 +99,9 @@ pub fn check_gripper(gripper_m: f64, limits: &SafetyLimits) -> Result<(), String
     if gripper_m.is_finite() && (lo..=hi).contains(&gripper_m) {
         Ok(())
     } else {
-        Err(format!("gripper opening {gripper_m} m is outside [{lo}, {hi}] m"))
+        Err(format!(
+            "gripper opening {gripper_m} m is outside [{lo}, {hi}] m"
+        ))
     }
 }
 

@@ -28,13 +28,19 @@ pub struct Pose {
 
 impl Pose {
     /// The identity pose.
-    pub const IDENTITY: Pose = Pose { position_m: [0.0; 3], quaternion_xyzw: [0.0, 0.0, 0.0, 1.0] };
+    pub const IDENTITY: Pose = Pose {
+        position_m: [0.0; 3],
+        quaternion_xyzw: [0.0, 0.0, 0.0, 1.0],
+    };
 
     /// Converts from a nalgebra isometry.
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let t = iso.translation.vector;
         let q = iso.rotation.into_inner();
-        Pose { position_m: [t.x, t.y, t.z], quaternion_xyzw: [q.i, q.j, q.k, q.w] }
+        Pose {
+            position_m: [t.x, t.y, t.z],
+            quaternion_xyzw: [q.i, q.j, q.k, q.w],
+        }
     }
 
     /// Converts to a nalgebra isometry (the quaternion is renormalised).
@@ -68,7 +74,11 @@ pub struct Action {
 impl Action {
     /// An action that holds the current target and sets the gripper opening.
     pub fn hold(gripper_m: f64) -> Self {
-        Action { delta_position_m: [0.0; 3], delta_rotation_rad: [0.0; 3], gripper_m }
+        Action {
+            delta_position_m: [0.0; 3],
+            delta_rotation_rad: [0.0; 3],
+            gripper_m,
+        }
     }
 
     /// The 7-D vector `[dx, dy, dz, rx, ry, rz, gripper]`.
@@ -80,7 +90,11 @@ impl Action {
 
     /// Builds an action from the 7-D vector `[dx, dy, dz, rx, ry, rz, gripper]`.
     pub fn from_array(a: [f64; ACTION_DIM]) -> Self {
-        Action { delta_position_m: [a[0], a[1], a[2]], delta_rotation_rad: [a[3], a[4], a[5]], gripper_m: a[6] }
+        Action {
+            delta_position_m: [a[0], a[1], a[2]],
+            delta_rotation_rad: [a[3], a[4], a[5]],
+            gripper_m: a[6],
+        }
     }
 
     /// True when every component is finite.

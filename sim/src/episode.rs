@@ -90,14 +90,24 @@ pub fn run_expert_episode(
     let scene = robot.world().scene().clone();
     let base = robot.world().handles().arm.base_pose;
     let tcp = Pose::from_isometry(&robot.world().tcp_pose());
-    let mut planner = Expert::new(expert.clone(), &scene, task, &tcp, robot.world().gripper_opening_m());
+    let mut planner = Expert::new(
+        expert.clone(),
+        &scene,
+        task,
+        &tcp,
+        robot.world().gripper_opening_m(),
+    );
     let mut monitor = TaskMonitor::new(task);
     let limit_s = task.time_limit_s(&scene);
     let mut step = 0u64;
     let mut last_gripper = scene.gripper.initial_opening_m;
     let outcome = 'episode: loop {
         let state = robot.world().state();
-        let chunk = if planner.finished() { vec![Action::hold(last_gripper); expert.chunk_len] } else { planner.chunk(&state) };
+        let chunk = if planner.finished() {
+            vec![Action::hold(last_gripper); expert.chunk_len]
+        } else {
+            planner.chunk(&state)
+        };
         for action in chunk {
             let applied = robot.write(&action)?;
             last_gripper = action.gripper_m;
@@ -105,7 +115,9 @@ pub fn run_expert_episode(
             step += 1;
             let s = robot.world().state();
             let progress = match monitor.update(&s, &scene) {
-                Progress::Running(_) if s.t_s >= limit_s => Progress::Done(monitor.final_outcome(&s, &scene)),
+                Progress::Running(_) if s.t_s >= limit_s => {
+                    Progress::Done(monitor.final_outcome(&s, &scene))
+                }
                 p => p,
             };
             let obs = robot.read()?;
@@ -135,11 +147,20 @@ pub fn run_expert_episode(
             }
             if !applied.unmodified() {
                 // Re-anchor the plan to what the limits let through.
-                planner.sync(&Pose::from_isometry(&(base * applied.ee_target.to_isometry())));
+                planner.sync(&Pose::from_isometry(
+                    &(base * applied.ee_target.to_isometry()),
+                ));
             }
         }
     };
     robot.deactivate()?;
     let s = robot.world().state();
-    Ok(EpisodeResult { episode, outcome, duration_s: s.t_s, steps: step, starts, egg_peak_force_n: s.egg_peak_force_n })
+    Ok(EpisodeResult {
+        episode,
+        outcome,
+        duration_s: s.t_s,
+        steps: step,
+        starts,
+        egg_peak_force_n: s.egg_peak_force_n,
+    })
 }

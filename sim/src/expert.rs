@@ -144,7 +144,9 @@ const APPROACH_GAP_M: f64 = 0.045;
 fn legs(subtask: Subtask) -> &'static [Leg] {
     use Leg::*;
     match subtask {
-        Subtask::Cup | Subtask::Egg => &[Hover, Descend, Close, Lift, Transfer, Align, Approach, Align, Lower, Open, Retreat],
+        Subtask::Cup | Subtask::Egg => &[
+            Hover, Descend, Close, Lift, Transfer, Align, Approach, Align, Lower, Open, Retreat,
+        ],
         Subtask::Latch => &[Hover, Descend, Close, Flip, Open, Retreat],
     }
 }
@@ -177,7 +179,13 @@ pub struct Expert {
 
 impl Expert {
     /// An expert for `task`, starting from the TCP pose `start` with the gripper at `gripper_m`.
-    pub fn new(config: ExpertConfig, scene: &SceneConfig, task: Task, start: &Pose, gripper_m: f64) -> Self {
+    pub fn new(
+        config: ExpertConfig,
+        scene: &SceneConfig,
+        task: Task,
+        start: &Pose,
+        gripper_m: f64,
+    ) -> Self {
         let iso = start.to_isometry();
         let x = iso.rotation * Vector3::x();
         // For a downward tool, x = (−cos yaw, −sin yaw).
@@ -227,7 +235,11 @@ impl Expert {
             let dp = seg.position_m - self.position_m;
             let dist = dp.norm();
             let step = seg.speed_m_s * dt;
-            self.position_m = if dist <= step { seg.position_m } else { self.position_m + dp * (step / dist) };
+            self.position_m = if dist <= step {
+                seg.position_m
+            } else {
+                self.position_m + dp * (step / dist)
+            };
             let dyaw = wrap(seg.yaw_rad - self.yaw_rad);
             let max_yaw = self.config.yaw_rate_rad_s * dt;
             self.yaw_rad += dyaw.clamp(-max_yaw, max_yaw);
@@ -272,8 +284,21 @@ impl Expert {
         }
     }
 
-    fn seg(&self, position_m: Vector3<f64>, yaw_rad: f64, gripper_m: f64, speed_m_s: f64, dwell_s: f64) -> Segment {
-        Segment { position_m, yaw_rad, gripper_m, speed_m_s, dwell_s }
+    fn seg(
+        &self,
+        position_m: Vector3<f64>,
+        yaw_rad: f64,
+        gripper_m: f64,
+        speed_m_s: f64,
+        dwell_s: f64,
+    ) -> Segment {
+        Segment {
+            position_m,
+            yaw_rad,
+            gripper_m,
+            speed_m_s,
+            dwell_s,
+        }
     }
 
     fn radial_yaw(p: &[f64; 3]) -> f64 {
@@ -325,7 +350,9 @@ impl Expert {
         let yaw = self.yaw_rad;
         let here = self.position_m;
         let grasp = Vector3::new(obj[0], obj[1], grasp_z) + self.grasp_offset();
-        let target = Vector3::new(target_xy[0], target_xy[1], 0.0) + self.grasp_offset_m + self.lateral_offset();
+        let target = Vector3::new(target_xy[0], target_xy[1], 0.0)
+            + self.grasp_offset_m
+            + self.lateral_offset();
         let place_z = place_z - self.press_down();
         match leg {
             Leg::Hover => {
@@ -333,39 +360,77 @@ impl Expert {
                 let up = Vector3::new(here.x, here.y, here.z.max(grasp_z + c.hover_m));
                 vec![
                     self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
-                    self.seg(grasp + Vector3::z() * c.hover_m, yaw, c.open_m, c.travel_speed_m_s, 0.2),
+                    self.seg(
+                        grasp + Vector3::z() * c.hover_m,
+                        yaw,
+                        c.open_m,
+                        c.travel_speed_m_s,
+                        0.2,
+                    ),
                 ]
             }
             Leg::Descend => vec![self.seg(grasp, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
-            Leg::Close => vec![self.seg(here, yaw, closed_m, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Close => {
+                vec![self.seg(here, yaw, closed_m, c.contact_speed_m_s, c.gripper_dwell_s)]
+            }
             Leg::Lift => {
                 // Remember where the object sits relative to the TCP, to place it precisely.
                 self.grasp_offset_m = Vector3::new(here.x - obj[0], here.y - obj[1], 0.0);
-                vec![self.seg(Vector3::new(here.x, here.y, carry_z), yaw, closed_m, c.contact_speed_m_s * 2.0, 0.0)]
+                vec![self.seg(
+                    Vector3::new(here.x, here.y, carry_z),
+                    yaw,
+                    closed_m,
+                    c.contact_speed_m_s * 2.0,
+                    0.0,
+                )]
             }
             Leg::Transfer => {
                 let over = Vector3::new(target.x, target.y, carry_z);
                 if c.perturbation == Perturbation::OpenMidAir {
                     let mid = (here + over) / 2.0;
-                    vec![self.seg(mid, yaw, closed_m, c.travel_speed_m_s, 0.0), self.seg(mid, yaw, c.open_m, c.travel_speed_m_s, 1.0)]
+                    vec![
+                        self.seg(mid, yaw, closed_m, c.travel_speed_m_s, 0.0),
+                        self.seg(mid, yaw, c.open_m, c.travel_speed_m_s, 1.0),
+                    ]
                 } else {
                     vec![self.seg(over, yaw, closed_m, c.travel_speed_m_s, 0.3)]
                 }
             }
             Leg::Align => {
-                let fix = Vector3::new(target_xy[0] - obj[0], target_xy[1] - obj[1], 0.0) + self.lateral_offset();
+                let fix = Vector3::new(target_xy[0] - obj[0], target_xy[1] - obj[1], 0.0)
+                    + self.lateral_offset();
                 vec![self.seg(here + fix, yaw, closed_m, c.contact_speed_m_s, 0.3)]
             }
             Leg::Approach => {
                 let z = place_z + (carry_z - place_z).min(APPROACH_GAP_M);
-                vec![self.seg(Vector3::new(here.x, here.y, z), yaw, closed_m, c.contact_speed_m_s, 0.0)]
+                vec![self.seg(
+                    Vector3::new(here.x, here.y, z),
+                    yaw,
+                    closed_m,
+                    c.contact_speed_m_s,
+                    0.0,
+                )]
             }
-            Leg::Lower => vec![self.seg(Vector3::new(here.x, here.y, place_z), yaw, closed_m, c.contact_speed_m_s, 0.2)],
-            Leg::Open => vec![self.seg(here, yaw, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Lower => vec![self.seg(
+                Vector3::new(here.x, here.y, place_z),
+                yaw,
+                closed_m,
+                c.contact_speed_m_s,
+                0.2,
+            )],
+            Leg::Open => {
+                vec![self.seg(here, yaw, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)]
+            }
             Leg::Retreat => {
                 // Clear the object even when it hung up high (on a rim).
                 let z = (here.z + c.retreat_m).max(carry_z + RETREAT_ABOVE_CARRY_M);
-                vec![self.seg(Vector3::new(here.x, here.y, z), yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.0)]
+                vec![self.seg(
+                    Vector3::new(here.x, here.y, z),
+                    yaw,
+                    c.open_m,
+                    c.contact_speed_m_s * 2.0,
+                    0.0,
+                )]
             }
             Leg::Flip => Vec::new(),
         }
@@ -377,22 +442,46 @@ impl Expert {
         let bottom = s.cup.position_m[2] - cup.height_m / 2.0;
         let grasp_z = bottom + c.cup_grasp_height_m;
         // TCP height above the cup bottom, as grasped (measured when planning each leg).
-        let held = if s.pads_on_cup.iter().all(|t| *t) { self.position_m.z - bottom } else { c.cup_grasp_height_m };
+        let held = if s.pads_on_cup.iter().all(|t| *t) {
+            self.position_m.z - bottom
+        } else {
+            c.cup_grasp_height_m
+        };
         let carry_z = cup.holder_depth_m + c.carry_clearance_m + held;
         let place_z = c.cup_release_height_m + held;
         let closed = self.squeeze(2.0 * cup.radius_m, c.cup_squeeze_m);
-        self.pick_place_leg(leg, &s.cup.position_m, grasp_z, carry_z, cup.holder_xy_m, place_z, closed)
+        self.pick_place_leg(
+            leg,
+            &s.cup.position_m,
+            grasp_z,
+            carry_z,
+            cup.holder_xy_m,
+            place_z,
+            closed,
+        )
     }
 
     fn egg_leg(&mut self, leg: Leg, s: &WorldState) -> Vec<Segment> {
         let egg = self.scene.egg.clone();
         let c = &self.config;
         let seated = egg_seated_center_z(&egg);
-        let held = if s.pads_on_egg.iter().all(|t| *t) { self.position_m.z - s.egg.position_m[2] } else { 0.0 };
+        let held = if s.pads_on_egg.iter().all(|t| *t) {
+            self.position_m.z - s.egg.position_m[2]
+        } else {
+            0.0
+        };
         let carry_z = seated + egg.radius_m + c.carry_clearance_m + held;
         let place_z = seated + c.egg_release_height_m + held;
         let closed = self.squeeze(2.0 * egg.radius_m, c.egg_squeeze_m);
-        self.pick_place_leg(leg, &s.egg.position_m, s.egg.position_m[2], carry_z, egg.holder_xy_m, place_z, closed)
+        self.pick_place_leg(
+            leg,
+            &s.egg.position_m,
+            s.egg.position_m[2],
+            carry_z,
+            egg.holder_xy_m,
+            place_z,
+            closed,
+        )
     }
 
     /// TCP position and yaw that hold the latch handle at hinge angle `angle`.
@@ -400,8 +489,11 @@ impl Expert {
         let l = &self.scene.latch;
         let dir = l.rest_yaw_rad + angle;
         let z = l.arm_height_m + l.arm_section_m[1] + self.config.latch_grasp_height_m;
-        let p = Vector3::new(l.hinge_xy_m[0] + l.arm_length_m * dir.cos(), l.hinge_xy_m[1] + l.arm_length_m * dir.sin(), z)
-            + self.grasp_offset()
+        let p = Vector3::new(
+            l.hinge_xy_m[0] + l.arm_length_m * dir.cos(),
+            l.hinge_xy_m[1] + l.arm_length_m * dir.sin(),
+            z,
+        ) + self.grasp_offset()
             - Vector3::z() * self.press_down();
         // Fingers close along the arc's tangent: gripper y ∥ (−sin dir, cos dir).
         (p, wrap(dir - std::f64::consts::PI))
@@ -418,11 +510,23 @@ impl Expert {
                 let up = Vector3::new(here.x, here.y, here.z.max(grip.z + c.hover_m));
                 vec![
                     self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
-                    self.seg(grip + Vector3::z() * c.hover_m, yaw, c.open_m, c.travel_speed_m_s, 0.2),
+                    self.seg(
+                        grip + Vector3::z() * c.hover_m,
+                        yaw,
+                        c.open_m,
+                        c.travel_speed_m_s,
+                        0.2,
+                    ),
                 ]
             }
             Leg::Descend => vec![self.seg(grip, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
-            Leg::Close => vec![self.seg(here, self.yaw_rad, closed, c.contact_speed_m_s, c.gripper_dwell_s)],
+            Leg::Close => vec![self.seg(
+                here,
+                self.yaw_rad,
+                closed,
+                c.contact_speed_m_s,
+                c.gripper_dwell_s,
+            )],
             Leg::Flip => {
                 let end = match c.perturbation {
                     Perturbation::ShallowPress(f) => f * l.lock_angle_rad,
@@ -437,8 +541,20 @@ impl Expert {
                     })
                     .collect()
             }
-            Leg::Open => vec![self.seg(here, self.yaw_rad, c.open_m, c.contact_speed_m_s, c.gripper_dwell_s)],
-            Leg::Retreat => vec![self.seg(here + Vector3::z() * c.retreat_m, self.yaw_rad, c.open_m, c.contact_speed_m_s * 2.0, 0.0)],
+            Leg::Open => vec![self.seg(
+                here,
+                self.yaw_rad,
+                c.open_m,
+                c.contact_speed_m_s,
+                c.gripper_dwell_s,
+            )],
+            Leg::Retreat => vec![self.seg(
+                here + Vector3::z() * c.retreat_m,
+                self.yaw_rad,
+                c.open_m,
+                c.contact_speed_m_s * 2.0,
+                0.0,
+            )],
             Leg::Lift | Leg::Transfer | Leg::Align | Leg::Approach | Leg::Lower => Vec::new(),
         }
     }

@@ -2,12 +2,12 @@
 //! predicates and outcome labels from physical state, ground-truth stages, the privileged scripted expert,
 //! and [`robot::SimRobot`], the simulator behind the shared `torl_hw::Robot` trait.
 
-pub mod scene;
-pub mod world;
 pub mod robot;
+pub mod scene;
 pub mod seed;
+pub mod world;
 
 pub use robot::SimRobot;
-pub mod task;
-pub mod expert;
 pub mod episode;
+pub mod expert;
+pub mod task;

@@ -9,7 +9,9 @@ use rand::Rng;
 use torl_hw::commander::CartesianCommander;
 use torl_hw::description::{DescriptionError, RobotDescription};
 use torl_hw::kinematics::{ArmKinematics, IkConfig, KinematicsError};
-use torl_hw::robot::{Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured};
+use torl_hw::robot::{
+    Lifecycle, Robot, RobotError, RobotSpec, check_period, require, require_configured,
+};
 use torl_hw::types::{ARM_DOF, Action, Applied, Observation, Pose};
 
 /// Control period of the sim backend, s (20 Hz, as in the paper).
@@ -36,14 +38,23 @@ impl StartPoses {
         let mut draw = |region: &StartRegion| {
             let [cx, cy] = region.center_xy_m;
             let [hx, hy] = region.half_extent_xy_m;
-            [cx + hx * r.random_range(-1.0..=1.0), cy + hy * r.random_range(-1.0..=1.0)]
+            [
+                cx + hx * r.random_range(-1.0..=1.0),
+                cy + hy * r.random_range(-1.0..=1.0),
+            ]
         };
-        StartPoses { cup_xy_m: draw(&scene.cup.start), egg_nest_xy_m: draw(&scene.egg.start) }
+        StartPoses {
+            cup_xy_m: draw(&scene.cup.start),
+            egg_nest_xy_m: draw(&scene.egg.start),
+        }
     }
 
     /// The centres of the start regions.
     pub fn nominal(scene: &SceneConfig) -> Self {
-        StartPoses { cup_xy_m: scene.cup.start.center_xy_m, egg_nest_xy_m: scene.egg.start.center_xy_m }
+        StartPoses {
+            cup_xy_m: scene.cup.start.center_xy_m,
+            egg_nest_xy_m: scene.egg.start.center_xy_m,
+        }
     }
 }
 
@@ -137,11 +148,16 @@ impl SimRobot {
         let mut qd = [0.0; ARM_DOF];
         for i in 0..ARM_DOF {
             q[i] = self.q_from[i] + alpha * (target[i] - self.q_from[i]);
-            qd[i] = if alpha < 1.0 { (target[i] - self.q_from[i]) / CONTROL_PERIOD_S } else { 0.0 };
+            qd[i] = if alpha < 1.0 {
+                (target[i] - self.q_from[i]) / CONTROL_PERIOD_S
+            } else {
+                0.0
+            };
         }
         self.world.set_arm_targets(&q, &qd);
         let max_step = self.scene.gripper.speed_m_s * dt;
-        self.gripper_ramp_m += (self.gripper_command_m - self.gripper_ramp_m).clamp(-max_step, max_step);
+        self.gripper_ramp_m +=
+            (self.gripper_command_m - self.gripper_ramp_m).clamp(-max_step, max_step);
         self.world.set_gripper_target(self.gripper_ramp_m);
         self.world.step();
     }

@@ -58,7 +58,7 @@ pub struct PhysicsConfig {
     /// Gravity magnitude along −z, m/s². Default scene: 9.81.
     pub gravity_m_s2: f64,
     /// Contact constraint natural frequency, Hz (rapier default 30; stiffer contacts penetrate less).
-    /// Default scene: 30.
+    /// Default scene: 60.
     pub contact_natural_frequency_hz: f64,
     /// Contact constraint damping ratio (rapier default 10). Default scene: 10.
     pub contact_damping_ratio: f64,
@@ -199,7 +199,7 @@ pub struct EggConfig {
     pub mass_kg: f64,
     /// Friction coefficient. Default scene: 0.8.
     pub friction: f64,
-    /// Break threshold: mean contact force from any one contact partner over the window, N. Default scene: 10.
+    /// Break threshold: mean contact force from any one contact partner over the window, N. Default scene: 8.
     pub break_force_n: f64,
     /// Window of the break rule, s (a whole number of steps). Default scene: 0.01.
     pub break_window_s: f64,
@@ -275,21 +275,35 @@ pub struct SceneConfig {
 
 /// The built-in default scene file.
 pub fn default_scene_path() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/latch_box.toml"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenes/latch_box.toml"
+    ))
 }
 
 impl SceneConfig {
     /// Loads a scene file, optionally applies a shift preset, and validates every field.
     pub fn load(path: &Path, shift: Option<&str>) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.into(),
+            source,
+        })?;
         let mut table: toml::Table =
-            text.parse().map_err(|e: toml::de::Error| SceneError::Parse { path: path.into(), message: e.to_string() })?;
+            text.parse()
+                .map_err(|e: toml::de::Error| SceneError::Parse {
+                    path: path.into(),
+                    message: e.to_string(),
+                })?;
         if let Some(name) = shift {
             apply_shift(&mut table, name, path)?;
         }
-        let mut scene: SceneConfig = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| SceneError::Parse { path: path.into(), message: e.to_string() })?;
+        let mut scene: SceneConfig =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| SceneError::Parse {
+                    path: path.into(),
+                    message: e.to_string(),
+                })?;
         scene.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         scene.validate(path)?;
         Ok(scene)
@@ -323,9 +337,17 @@ impl SceneConfig {
     fn validate_physics(&self, v: &mut Validator) {
         let p = &self.physics;
         v.range("physics.dt_s", p.dt_s, 1e-5, 0.002);
-        v.check("physics.substeps", p.substeps >= 1 && p.substeps <= 32, "must be in 1..=32", p.substeps);
+        v.check(
+            "physics.substeps",
+            p.substeps >= 1 && p.substeps <= 32,
+            "must be in 1..=32",
+            p.substeps,
+        );
         v.nonneg("physics.gravity_m_s2", p.gravity_m_s2);
-        v.positive("physics.contact_natural_frequency_hz", p.contact_natural_frequency_hz);
+        v.positive(
+            "physics.contact_natural_frequency_hz",
+            p.contact_natural_frequency_hz,
+        );
         v.positive("physics.contact_damping_ratio", p.contact_damping_ratio);
     }
 
@@ -362,8 +384,18 @@ impl SceneConfig {
         v.positive("cup.holder_clearance_m", c.holder_clearance_m);
         v.positive("cup.holder_depth_m", c.holder_depth_m);
         v.positive("cup.holder_wall_m", c.holder_wall_m);
-        v.range("cup.holder_chamfer_m", c.holder_chamfer_m, 0.0, 0.5 * c.holder_depth_m);
-        v.check("cup.holder_segments", c.holder_segments >= 6, "must be at least 6", c.holder_segments);
+        v.range(
+            "cup.holder_chamfer_m",
+            c.holder_chamfer_m,
+            0.0,
+            0.5 * c.holder_depth_m,
+        );
+        v.check(
+            "cup.holder_segments",
+            c.holder_segments >= 6,
+            "must be at least 6",
+            c.holder_segments,
+        );
         v.nonneg("cup.holder_friction", c.holder_friction);
         let l = &self.latch;
         v.positive("latch.arm_length_m", l.arm_length_m);
@@ -383,7 +415,12 @@ impl SceneConfig {
         v.region("egg.start", &e.start);
         v.range("egg.seat_radius_m", e.seat_radius_m, 1e-3, e.radius_m);
         v.positive("egg.seat_ball_radius_m", e.seat_ball_radius_m);
-        v.check("egg.seat_balls", e.seat_balls >= 3, "must be at least 3", e.seat_balls);
+        v.check(
+            "egg.seat_balls",
+            e.seat_balls >= 3,
+            "must be at least 3",
+            e.seat_balls,
+        );
     }
 
     fn validate_criteria(&self, v: &mut Validator) {
@@ -394,7 +431,10 @@ impl SceneConfig {
         v.nonneg("criteria.settle_s", c.settle_s);
         v.positive("criteria.unsafe_contact_force_n", c.unsafe_contact_force_n);
         v.positive("criteria.force_window_s", c.force_window_s);
-        v.positive("criteria.holder_collision_force_n", c.holder_collision_force_n);
+        v.positive(
+            "criteria.holder_collision_force_n",
+            c.holder_collision_force_n,
+        );
         v.range("criteria.rebound_fraction", c.rebound_fraction, 0.0, 1.0);
         for t in c.time_limit_s {
             v.positive("criteria.time_limit_s", t);
@@ -425,7 +465,12 @@ impl Validator<'_> {
         self.check(field, x.is_finite() && x >= 0.0, "must be >= 0", x);
     }
     fn range(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
-        self.check(field, x.is_finite() && x >= lo && x <= hi, &format!("must be in [{lo}, {hi}]"), x);
+        self.check(
+            field,
+            x.is_finite() && x >= lo && x <= hi,
+            &format!("must be in [{lo}, {hi}]"),
+            x,
+        );
     }
     fn region(&mut self, field: &str, r: &StartRegion) {
         for h in r.half_extent_xy_m {
@@ -436,17 +481,34 @@ impl Validator<'_> {
 
 /// Deep-merges the shift preset `name` over the scene table.
 fn apply_shift(table: &mut toml::Table, name: &str, path: &Path) -> Result<(), SceneError> {
-    let shifts = table.get("shifts").and_then(toml::Value::as_table).cloned().unwrap_or_default();
+    let shifts = table
+        .get("shifts")
+        .and_then(toml::Value::as_table)
+        .cloned()
+        .unwrap_or_default();
     let Some(toml::Value::Table(preset)) = shifts.get(name) else {
         let available = shifts.keys().cloned().collect::<Vec<_>>().join(", ");
-        return Err(SceneError::UnknownShift { path: path.into(), name: name.into(), available });
+        return Err(SceneError::UnknownShift {
+            path: path.into(),
+            name: name.into(),
+            available,
+        });
     };
     merge(table, preset, path, "")
 }
 
-fn merge(base: &mut toml::Table, over: &toml::Table, path: &Path, prefix: &str) -> Result<(), SceneError> {
+fn merge(
+    base: &mut toml::Table,
+    over: &toml::Table,
+    path: &Path,
+    prefix: &str,
+) -> Result<(), SceneError> {
     for (key, value) in over {
-        let field = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        let field = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
         match (base.get_mut(key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o, path, &field)?,
             (Some(slot), v) => *slot = v.clone(),
@@ -478,7 +540,10 @@ mod tests {
         let s = SceneConfig::load_default().unwrap();
         for name in s.shift_names() {
             let shifted = SceneConfig::load(&default_scene_path(), Some(&name)).unwrap();
-            assert!(shifted != s || name == "nominal", "shift {name} changed nothing");
+            assert!(
+                shifted != s || name == "nominal",
+                "shift {name} changed nothing"
+            );
         }
     }
 
@@ -486,6 +551,9 @@ mod tests {
     fn unknown_shift_names_the_available_ones() {
         let e = SceneConfig::load(&default_scene_path(), Some("nope")).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("nope") && msg.contains("latch_box.toml"), "{msg}");
+        assert!(
+            msg.contains("nope") && msg.contains("latch_box.toml"),
+            "{msg}"
+        );
     }
 }

@@ -97,7 +97,10 @@ impl fmt::Display for Stage {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let s = serde_json::to_value(self.subtask).ok();
         let p = serde_json::to_value(self.phase).ok();
-        let name = |v: Option<serde_json::Value>| v.and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default();
+        let name = |v: Option<serde_json::Value>| {
+            v.and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        };
         write!(f, "{}/{}", name(s), name(p))
     }
 }
@@ -153,7 +156,10 @@ pub enum Outcome {
 impl Outcome {
     /// The label used in results and traces, e.g. `cup_rim_hang_up`.
     pub fn label(self) -> String {
-        serde_json::to_value(self).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default()
     }
 
     /// Every label, for complete summaries.
@@ -245,7 +251,10 @@ pub struct SubtaskMonitor {
 impl SubtaskMonitor {
     /// A fresh monitor.
     pub fn new(subtask: Subtask) -> Self {
-        SubtaskMonitor { subtask, mem: Memory::default() }
+        SubtaskMonitor {
+            subtask,
+            mem: Memory::default(),
+        }
     }
 
     /// Updates with this step's state.
@@ -258,17 +267,30 @@ impl SubtaskMonitor {
     }
 
     fn stage(&self, phase: Phase) -> Progress {
-        Progress::Running(Stage { subtask: self.subtask, phase })
+        Progress::Running(Stage {
+            subtask: self.subtask,
+            phase,
+        })
     }
 
     /// Tracks grasp and release: an object the robot lets go of in the air — clear of its rest height and
     /// not resting on anything within the last moment — has been dropped.
-    fn track_release(&mut self, t_s: f64, grasped: bool, robot: bool, fixture: bool, height_m: f64) {
+    fn track_release(
+        &mut self,
+        t_s: f64,
+        grasped: bool,
+        robot: bool,
+        fixture: bool,
+        height_m: f64,
+    ) {
         if fixture {
             self.mem.last_supported_s = Some(t_s);
         }
         let released = self.mem.robot_was_on && !robot;
-        let recently_supported = self.mem.last_supported_s.is_some_and(|t0| t_s - t0 < SUPPORT_WINDOW_S);
+        let recently_supported = self
+            .mem
+            .last_supported_s
+            .is_some_and(|t0| t_s - t0 < SUPPORT_WINDOW_S);
         if released && self.mem.lifted && height_m > DROP_HEIGHT_M && !recently_supported {
             self.mem.dropped = true;
         }
@@ -278,7 +300,13 @@ impl SubtaskMonitor {
     }
 
     /// True once an object has lain tilted over, untouched by the robot, for the settle time.
-    fn tilted_over(&mut self, s: &WorldState, tilt_rad: f64, touching: bool, scene: &SceneConfig) -> bool {
+    fn tilted_over(
+        &mut self,
+        s: &WorldState,
+        tilt_rad: f64,
+        touching: bool,
+        scene: &SceneConfig,
+    ) -> bool {
         if touching || tilt_rad <= scene.criteria.large_tilt_rad {
             self.mem.tilted_since_s = None;
             return false;
@@ -310,7 +338,13 @@ impl SubtaskMonitor {
         let grasped = both(s.pads_on_cup);
         // A cup let go over the holder mouth falls into the holder: that is an insertion, not a drop.
         let over_mouth = d < inner;
-        self.track_release(s.t_s, grasped, s.robot_on[0], s.supported[0] || over_mouth, bottom);
+        self.track_release(
+            s.t_s,
+            grasped,
+            s.robot_on[0],
+            s.supported[0] || over_mouth,
+            bottom,
+        );
         if self.mem.dropped || s.cup.position_m[2] < -OFF_TABLE_M {
             return Progress::Done(Outcome::CupDrop);
         }
@@ -345,7 +379,8 @@ impl SubtaskMonitor {
         self.mem.grasped_ever |= gripped;
         self.mem.max_angle_rad = self.mem.max_angle_rad.max(s.latch_angle_rad);
         let closed_on_handle = s.gripper_m < 2.0 * l.handle_radius_m + 0.003;
-        if was_gripped && !s.pads_on_latch.iter().any(|t| *t) && closed_on_handle && !s.latch_locked {
+        if was_gripped && !s.pads_on_latch.iter().any(|t| *t) && closed_on_handle && !s.latch_locked
+        {
             return Progress::Done(Outcome::LatchSlip);
         }
         if self.mem.grasped_ever && self.settled(s, s.robot_on[2], 0.0, scene) {
@@ -373,7 +408,11 @@ impl SubtaskMonitor {
         }
         let held = *self.mem.hold_offset_m.get_or_insert(offset);
         let raised = s.cup.position_m[2] - c.height_m / 2.0;
-        let near = d < c.radius_m + c.holder_clearance_m + c.holder_wall_m + c.holder_chamfer_m + NEAR_HOLDER_MARGIN_M;
+        let near = d < c.radius_m
+            + c.holder_clearance_m
+            + c.holder_wall_m
+            + c.holder_chamfer_m
+            + NEAR_HOLDER_MARGIN_M;
         if near && raised > c.holder_depth_m - RIM_BAND_M && held - offset > RIM_SLIDE_M {
             self.mem.blocked_at_rim = true;
         }
@@ -421,7 +460,9 @@ impl SubtaskMonitor {
             Outcome::Success
         } else if max >= 0.9 * l.lock_angle_rad {
             Outcome::LatchMissedLockingEdge
-        } else if max >= scene.criteria.rebound_fraction * l.lock_angle_rad && s.latch_angle_rad < 0.5 * max {
+        } else if max >= scene.criteria.rebound_fraction * l.lock_angle_rad
+            && s.latch_angle_rad < 0.5 * max
+        {
             Outcome::LatchRebound
         } else if self.mem.grasped_ever {
             Outcome::LatchIncompleteLock
@@ -435,7 +476,11 @@ impl SubtaskMonitor {
         let grasped = both(s.pads_on_egg);
         if s.egg_broken {
             let held = s.pads_on_egg.iter().any(|t| *t);
-            return Progress::Done(if held { Outcome::EggExcessGrip } else { Outcome::EggDamage });
+            return Progress::Done(if held {
+                Outcome::EggExcessGrip
+            } else {
+                Outcome::EggDamage
+            });
         }
         if s.unsafe_contact {
             return Progress::Done(Outcome::EggUnsafeContact);
@@ -449,16 +494,27 @@ impl SubtaskMonitor {
         let near_holder = d < e.seat_radius_m + e.radius_m && lift < 0.03;
         let was_grasped = self.mem.grasped_ever;
         let closed = s.gripper_m < 2.0 * e.radius_m - EGG_SLIP_MARGIN_M;
-        self.track_release(s.t_s, grasped, s.robot_on[1], s.supported[1] || near_holder, lift);
+        self.track_release(
+            s.t_s,
+            grasped,
+            s.robot_on[1],
+            s.supported[1] || near_holder,
+            lift,
+        );
         if self.mem.dropped || s.egg.position_m[2] < -OFF_TABLE_M {
             // Let go while closed means it slipped out; an opened gripper dropped it.
-            return Progress::Done(if closed { Outcome::EggSlip } else { Outcome::EggDrop });
+            return Progress::Done(if closed {
+                Outcome::EggSlip
+            } else {
+                Outcome::EggDrop
+            });
         }
         if was_grasped && self.settled(s, s.robot_on[1], s.egg.speed_m_s, scene) {
             return Progress::Done(self.classify_egg(s, scene));
         }
         // A ball left rolling away from the holder after release never settles: it rolled out.
-        if self.mem.lifted && !s.robot_on[1] && d > e.seat_radius_m + e.radius_m + ROLL_OUT_MARGIN_M {
+        if self.mem.lifted && !s.robot_on[1] && d > e.seat_radius_m + e.radius_m + ROLL_OUT_MARGIN_M
+        {
             return Progress::Done(Outcome::EggRollingOut);
         }
         let tcp = &s.tcp_position_m;
@@ -506,7 +562,11 @@ pub struct TaskMonitor {
 impl TaskMonitor {
     /// A fresh monitor for `task`.
     pub fn new(task: Task) -> Self {
-        TaskMonitor { task, index: 0, current: SubtaskMonitor::new(task.subtasks()[0]) }
+        TaskMonitor {
+            task,
+            index: 0,
+            current: SubtaskMonitor::new(task.subtasks()[0]),
+        }
     }
 
     /// The subtask now being tracked.

@@ -65,7 +65,10 @@ pub struct Arm {
 }
 
 fn shape_error(d: &RobotDescription, detail: impl Into<String>) -> ArmBuildError {
-    ArmBuildError::Shape { file: d.source.clone(), detail: detail.into() }
+    ArmBuildError::Shape {
+        file: d.source.clone(),
+        detail: detail.into(),
+    }
 }
 
 fn link_mass(link: &LinkDesc, in_body: &Isometry3<f64>) -> MassProperties {
@@ -73,14 +76,23 @@ fn link_mass(link: &LinkDesc, in_body: &Isometry3<f64>) -> MassProperties {
     let [ix, iy, iz] = link.inertia_diag_kgm2;
     let q = link.inertia_frame.into_inner();
     let frame = Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32);
-    MassProperties::with_principal_inertia_frame(vec3(cx, cy, cz), link.mass_kg as f32, vec3(ix, iy, iz), frame)
-        .transform_by(&to_pose(in_body))
+    MassProperties::with_principal_inertia_frame(
+        vec3(cx, cy, cz),
+        link.mass_kg as f32,
+        vec3(ix, iy, iz),
+        frame,
+    )
+    .transform_by(&to_pose(in_body))
 }
 
 fn shape_collider(geometry: &Geometry) -> (ColliderBuilder, UnitQuaternion<f64>) {
     match geometry {
         Geometry::Box { size_m } => (
-            ColliderBuilder::cuboid(size_m[0] as f32 / 2.0, size_m[1] as f32 / 2.0, size_m[2] as f32 / 2.0),
+            ColliderBuilder::cuboid(
+                size_m[0] as f32 / 2.0,
+                size_m[1] as f32 / 2.0,
+                size_m[2] as f32 / 2.0,
+            ),
             UnitQuaternion::identity(),
         ),
         // parry cylinders run along y; URDF cylinders along z.
@@ -88,7 +100,10 @@ fn shape_collider(geometry: &Geometry) -> (ColliderBuilder, UnitQuaternion<f64>)
             ColliderBuilder::cylinder(*length_m as f32 / 2.0, *radius_m as f32),
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
         ),
-        Geometry::Sphere { radius_m } => (ColliderBuilder::ball(*radius_m as f32), UnitQuaternion::identity()),
+        Geometry::Sphere { radius_m } => (
+            ColliderBuilder::ball(*radius_m as f32),
+            UnitQuaternion::identity(),
+        ),
     }
 }
 
@@ -105,7 +120,11 @@ fn add_link_colliders(
         let collider = builder
             .position(to_pose(&pose))
             .density(0.0)
-            .collision_groups(InteractionGroups::new(group, GROUP_FIXTURE | GROUP_OBJECT, InteractionTestMode::And))
+            .collision_groups(InteractionGroups::new(
+                group,
+                GROUP_FIXTURE | GROUP_OBJECT,
+                InteractionTestMode::And,
+            ))
             .user_data(Tag::Robot.bits());
         world.insert_collider(collider, Some(body));
     }
@@ -113,7 +132,10 @@ fn add_link_colliders(
 
 fn joint_frames(j: &JointDesc, parent_offset: &Isometry3<f64>) -> (Pose, Pose) {
     let align = Isometry3::from_parts(Translation3::identity(), x_to_axis(&j.axis));
-    (to_pose(&(parent_offset * j.origin * align)), to_pose(&align))
+    (
+        to_pose(&(parent_offset * j.origin * align)),
+        to_pose(&align),
+    )
 }
 
 fn dynamic_body(pose: &Isometry3<f64>, mass: MassProperties) -> RigidBodyBuilder {
@@ -132,14 +154,30 @@ pub fn build_arm(
     q0: &[f64; ARM_DOF],
 ) -> Result<Arm, ArmBuildError> {
     let chain = d.chain("base_link", "link6")?;
-    let revolute: Vec<&JointDesc> = chain.iter().copied().filter(|j| j.kind == JointKind::Revolute).collect();
+    let revolute: Vec<&JointDesc> = chain
+        .iter()
+        .copied()
+        .filter(|j| j.kind == JointKind::Revolute)
+        .collect();
     if revolute.len() != ARM_DOF || chain.len() != ARM_DOF {
-        return Err(shape_error(d, format!("base_link → link6 must be {ARM_DOF} revolute joints, found {}", chain.len())));
+        return Err(shape_error(
+            d,
+            format!(
+                "base_link → link6 must be {ARM_DOF} revolute joints, found {}",
+                chain.len()
+            ),
+        ));
     }
     let cfg = &scene.arm;
     let base_pose = Isometry3::translation(0.0, 0.0, cfg.base_height_m);
     let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&base_pose)));
-    add_link_colliders(world, d.link("base_link")?, base, &Isometry3::identity(), GROUP_ROBOT_PROXIMAL);
+    add_link_colliders(
+        world,
+        d.link("base_link")?,
+        base,
+        &Isometry3::identity(),
+        GROUP_ROBOT_PROXIMAL,
+    );
     let mut parent = base;
     let mut parent_pose = base_pose;
     let mut links = [base; ARM_DOF];
@@ -148,7 +186,11 @@ pub fn build_arm(
         let pose = parent_pose * j.transform(q0[i]);
         let link = d.link(&j.child)?;
         let body = world.insert_body(dynamic_body(&pose, link_mass(link, &Isometry3::identity())));
-        let group = if i < 2 { GROUP_ROBOT_PROXIMAL } else { GROUP_ROBOT };
+        let group = if i < 2 {
+            GROUP_ROBOT_PROXIMAL
+        } else {
+            GROUP_ROBOT
+        };
         add_link_colliders(world, link, body, &Isometry3::identity(), group);
         let (f1, f2) = joint_frames(j, &Isometry3::identity());
         let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
@@ -156,7 +198,12 @@ pub fn build_arm(
             .local_frame2(f2)
             .limits(JointAxis::AngX, [j.lower as f32, j.upper as f32])
             .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-            .motor_position(JointAxis::AngX, q0[i] as f32, cfg.kp_nm_per_rad as f32, cfg.kd_nms_per_rad as f32)
+            .motor_position(
+                JointAxis::AngX,
+                q0[i] as f32,
+                cfg.kp_nm_per_rad as f32,
+                cfg.kd_nms_per_rad as f32,
+            )
             .motor_max_force(JointAxis::AngX, cfg.max_torque_nm[i] as f32)
             .contacts_enabled(false);
         let h = world
@@ -170,7 +217,13 @@ pub fn build_arm(
     let link6 = links[ARM_DOF - 1];
     let gripper_base = d.joint("joint6_to_gripper_base")?;
     let gb_offset = gripper_base.origin;
-    add_link_colliders(world, d.link(&gripper_base.child)?, link6, &gb_offset, GROUP_ROBOT);
+    add_link_colliders(
+        world,
+        d.link(&gripper_base.child)?,
+        link6,
+        &gb_offset,
+        GROUP_ROBOT,
+    );
     let gb_mass = link_mass(d.link(&gripper_base.child)?, &gb_offset);
     if let Some(rb) = world.bodies.get_mut(link6) {
         let own = link_mass(d.link("link6")?, &Isometry3::identity());
@@ -178,12 +231,21 @@ pub fn build_arm(
     }
     let tcp = d.joint("joint_tcp")?;
     let fingers = build_fingers(world, d, scene, link6, &parent_pose, &gb_offset)?;
-    set_initial_coordinates(world, &joints, q0, &fingers.0, scene.gripper.initial_opening_m, &fingers.3);
+    set_initial_coordinates(
+        world,
+        &joints,
+        q0,
+        &fingers.0,
+        scene.gripper.initial_opening_m,
+        &fingers.3,
+    );
     Ok(Arm {
         base,
         base_pose,
         links,
-        joints: joints.try_into().map_err(|_| shape_error(d, "joint count"))?,
+        joints: joints
+            .try_into()
+            .map_err(|_| shape_error(d, "joint count"))?,
         fingers: fingers.0,
         finger_bodies: fingers.1,
         pads: fingers.2,
@@ -193,7 +255,13 @@ pub fn build_arm(
     })
 }
 
-type Fingers = ([MultibodyJointHandle; 2], [RigidBodyHandle; 2], [ColliderHandle; 2], [f64; 2], [Isometry3<f64>; 2]);
+type Fingers = (
+    [MultibodyJointHandle; 2],
+    [RigidBodyHandle; 2],
+    [ColliderHandle; 2],
+    [f64; 2],
+    [Isometry3<f64>; 2],
+);
 
 fn build_fingers(
     world: &mut PhysicsWorld,
@@ -226,7 +294,11 @@ fn build_fingers(
         let (kp, kd, force) = if k == 0 {
             (g.kp_n_per_m, g.kd_ns_per_m, g.max_force_n)
         } else {
-            (g.mimic_kp_n_per_m, g.mimic_kd_ns_per_m, 10.0 * g.max_force_n)
+            (
+                g.mimic_kp_n_per_m,
+                g.mimic_kd_ns_per_m,
+                10.0 * g.max_force_n,
+            )
         };
         let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
             .local_frame1(f1)
@@ -241,7 +313,8 @@ fn build_fingers(
             .ok_or_else(|| shape_error(d, format!("cannot attach {name}")))?;
         // Pad centre in the finger frame: local y runs along the finger (gripper z), local z is the outward
         // normal; the pad fills local z ∈ [0, thickness] at the TCP height.
-        let finger_z0 = (gb_offset * j.origin).translation.vector.z - gb_offset.translation.vector.z;
+        let finger_z0 =
+            (gb_offset * j.origin).translation.vector.z - gb_offset.translation.vector.z;
         let along = tcp_z - finger_z0;
         let [w, l, t] = g.pad_size_m;
         let pad_center = Isometry3::translation(0.0, along, t / 2.0);
@@ -249,8 +322,16 @@ fn build_fingers(
             .position(to_pose(&pad_center))
             .density(0.0)
             .friction(g.pad_friction as f32)
-            .collision_groups(InteractionGroups::new(GROUP_ROBOT, GROUP_FIXTURE | GROUP_OBJECT, InteractionTestMode::And))
-            .user_data(if k == 0 { Tag::PadLeft.bits() } else { Tag::PadRight.bits() });
+            .collision_groups(InteractionGroups::new(
+                GROUP_ROBOT,
+                GROUP_FIXTURE | GROUP_OBJECT,
+                InteractionTestMode::And,
+            ))
+            .user_data(if k == 0 {
+                Tag::PadLeft.bits()
+            } else {
+                Tag::PadRight.bits()
+            });
         pads.push(world.insert_collider(pad, Some(body)));
         // Contact face centre at local z = 0; local z points into the pad (away from the object).
         pad_poses[k] = Isometry3::translation(0.0, along, 0.0);
@@ -276,17 +357,22 @@ fn set_initial_coordinates(
     opening_m: f64,
     signs: &[f64; 2],
 ) {
-    let targets = joints
-        .iter()
-        .zip(q0.iter().copied())
-        .chain(fingers.iter().zip(signs.iter().map(|s| s * opening_m / 2.0)));
+    let targets = joints.iter().zip(q0.iter().copied()).chain(
+        fingers
+            .iter()
+            .zip(signs.iter().map(|s| s * opening_m / 2.0)),
+    );
     for (h, q) in targets {
         if let Some((mb, id)) = world.multibody_joints.get_mut(*h)
-            && let Some(link) = mb.link_mut(id) {
-                link.joint.apply_displacement(&[q as f32]);
-            }
+            && let Some(link) = mb.link_mut(id)
+        {
+            link.joint.apply_displacement(&[q as f32]);
+        }
     }
-    if let Some((mb, _)) = joints.first().and_then(|h| world.multibody_joints.get_mut(*h)) {
+    if let Some((mb, _)) = joints
+        .first()
+        .and_then(|h| world.multibody_joints.get_mut(*h))
+    {
         mb.forward_kinematics(&world.bodies, true);
         mb.update_rigid_bodies(&mut world.bodies, false);
     }
@@ -294,5 +380,9 @@ fn set_initial_coordinates(
 
 /// Pose of a body in the world (f64).
 pub fn body_pose(world: &PhysicsWorld, h: RigidBodyHandle) -> Isometry3<f64> {
-    world.bodies.get(h).map(|b| to_isometry(b.position())).unwrap_or_else(Isometry3::identity)
+    world
+        .bodies
+        .get(h)
+        .map(|b| to_isometry(b.position()))
+        .unwrap_or_else(Isometry3::identity)
 }

@@ -23,20 +23,36 @@ const POST_RADIUS_M: f32 = 0.012;
 const EGG_ANGULAR_DAMPING: f32 = 2.0;
 
 fn fixture_groups() -> InteractionGroups {
-    InteractionGroups::new(GROUP_FIXTURE, GROUP_ROBOT | GROUP_OBJECT, InteractionTestMode::And)
+    InteractionGroups::new(
+        GROUP_FIXTURE,
+        GROUP_ROBOT | GROUP_OBJECT,
+        InteractionTestMode::And,
+    )
 }
 
 fn object_groups() -> InteractionGroups {
-    InteractionGroups::new(GROUP_OBJECT, GROUP_ROBOT | GROUP_ROBOT_PROXIMAL | GROUP_FIXTURE | GROUP_OBJECT, InteractionTestMode::And)
+    InteractionGroups::new(
+        GROUP_OBJECT,
+        GROUP_ROBOT | GROUP_ROBOT_PROXIMAL | GROUP_FIXTURE | GROUP_OBJECT,
+        InteractionTestMode::And,
+    )
 }
 
 /// Inserts the table top (its surface at z = 0).
 pub fn table(world: &mut PhysicsWorld, scene: &SceneConfig) -> ColliderHandle {
-    let body = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.25, 0.0, -TABLE_THICKNESS_M / 2.0)));
-    let c = ColliderBuilder::cuboid(TABLE_HALF_XY_M[0], TABLE_HALF_XY_M[1], TABLE_THICKNESS_M / 2.0)
-        .friction(scene.table.friction as f32)
-        .collision_groups(fixture_groups())
-        .user_data(Tag::Table.bits());
+    let body = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
+        0.25,
+        0.0,
+        -TABLE_THICKNESS_M / 2.0,
+    )));
+    let c = ColliderBuilder::cuboid(
+        TABLE_HALF_XY_M[0],
+        TABLE_HALF_XY_M[1],
+        TABLE_THICKNESS_M / 2.0,
+    )
+    .friction(scene.table.friction as f32)
+    .collision_groups(fixture_groups())
+    .user_data(Tag::Table.bits());
     world.insert_collider(c, Some(body))
 }
 
@@ -61,21 +77,38 @@ pub struct RingSpec {
 /// Inserts a ring fixture: straight wall segments, topped by a 45° lead-in when `chamfer_m > 0`.
 pub fn ring(world: &mut PhysicsWorld, spec: &RingSpec, tag: Tag) -> ColliderHandle {
     let n = spec.segments as f32;
-    let (r_in, wall, c) = (spec.inner_radius_m as f32, spec.wall_m as f32, spec.chamfer_m as f32);
+    let (r_in, wall, c) = (
+        spec.inner_radius_m as f32,
+        spec.wall_m as f32,
+        spec.chamfer_m as f32,
+    );
     let straight_h = spec.height_m as f32 - c;
     let half_tangential = (r_in + wall + c) * (PI / n).tan();
     let mut shapes = Vec::with_capacity(2 * spec.segments);
     for i in 0..spec.segments {
         let yaw = Rotation::from_rotation_z(2.0 * PI * i as f32 / n);
-        let wall_pose = Pose::from_parts(yaw * Vector::new(r_in + wall / 2.0, 0.0, straight_h / 2.0), yaw);
-        shapes.push((wall_pose, SharedShape::cuboid(wall / 2.0, half_tangential, straight_h / 2.0)));
+        let wall_pose = Pose::from_parts(
+            yaw * Vector::new(r_in + wall / 2.0, 0.0, straight_h / 2.0),
+            yaw,
+        );
+        shapes.push((
+            wall_pose,
+            SharedShape::cuboid(wall / 2.0, half_tangential, straight_h / 2.0),
+        ));
         if c > 0.0 {
             // Inner face from (r_in, straight_h) to (r_in + c, straight_h + c); the box sits behind it.
             let s2 = std::f32::consts::FRAC_1_SQRT_2;
-            let mid = Vector::new(r_in + c / 2.0 + wall / 2.0 * s2, 0.0, straight_h + c / 2.0 - wall / 2.0 * s2);
+            let mid = Vector::new(
+                r_in + c / 2.0 + wall / 2.0 * s2,
+                0.0,
+                straight_h + c / 2.0 - wall / 2.0 * s2,
+            );
             let tilt = Rotation::from_rotation_y(PI / 4.0);
             let pose = Pose::from_parts(yaw * mid, yaw * tilt);
-            shapes.push((pose, SharedShape::cuboid(wall / 2.0, half_tangential, c * s2)));
+            shapes.push((
+                pose,
+                SharedShape::cuboid(wall / 2.0, half_tangential, c * s2),
+            ));
         }
     }
     let [x, y] = spec.center_xy_m;
@@ -102,13 +135,21 @@ pub fn cup_holder_spec(cup: &CupConfig) -> RingSpec {
 
 /// Inserts an egg seat (nest or holder): a circle of balls resting on the table, one compound collider.
 /// Smooth ball contacts hold a convex-hull egg steadily (thin box rims let the hull sink and pop).
-pub fn egg_seat(world: &mut PhysicsWorld, egg: &EggConfig, xy: [f64; 2], tag: Tag) -> ColliderHandle {
+pub fn egg_seat(
+    world: &mut PhysicsWorld,
+    egg: &EggConfig,
+    xy: [f64; 2],
+    tag: Tag,
+) -> ColliderHandle {
     let n = egg.seat_balls;
     let (r, rb) = (egg.seat_radius_m as f32, egg.seat_ball_radius_m as f32);
     let shapes = (0..n)
         .map(|i| {
             let a = 2.0 * PI * i as f32 / n as f32;
-            (Pose::translation(r * a.cos(), r * a.sin(), rb), SharedShape::ball(rb))
+            (
+                Pose::translation(r * a.cos(), r * a.sin(), rb),
+                SharedShape::ball(rb),
+            )
         })
         .collect();
     let body = world.insert_body(RigidBodyBuilder::fixed().translation(vec3(xy[0], xy[1], 0.0)));
@@ -122,7 +163,11 @@ pub fn egg_seat(world: &mut PhysicsWorld, egg: &EggConfig, xy: [f64; 2], tag: Ta
 /// Inserts the cup standing upright at `xy`: a convex prism of `CUP_SIDES` sides. A true cylinder
 /// touches a flat pad at a single solver point, so a held cup pivots freely about the grip axis; the
 /// prism's vertical edges give line contacts with torsional friction, as a real grasp has.
-pub fn cup(world: &mut PhysicsWorld, cfg: &CupConfig, xy: [f64; 2]) -> Option<(RigidBodyHandle, ColliderHandle)> {
+pub fn cup(
+    world: &mut PhysicsWorld,
+    cfg: &CupConfig,
+    xy: [f64; 2],
+) -> Option<(RigidBodyHandle, ColliderHandle)> {
     let body = world.insert_body(
         RigidBodyBuilder::dynamic()
             .translation(vec3(xy[0], xy[1], cfg.height_m / 2.0 + SPAWN_GAP_M))
@@ -132,7 +177,10 @@ pub fn cup(world: &mut PhysicsWorld, cfg: &CupConfig, xy: [f64; 2]) -> Option<(R
     let points: Vec<Vector> = (0..CUP_SIDES)
         .flat_map(|i| {
             let a = 2.0 * PI * i as f32 / CUP_SIDES as f32;
-            [Vector::new(r * a.cos(), r * a.sin(), -hz), Vector::new(r * a.cos(), r * a.sin(), hz)]
+            [
+                Vector::new(r * a.cos(), r * a.sin(), -hz),
+                Vector::new(r * a.cos(), r * a.sin(), hz),
+            ]
         })
         .collect();
     let c = ColliderBuilder::convex_hull(&points)?
@@ -146,11 +194,18 @@ pub fn cup(world: &mut PhysicsWorld, cfg: &CupConfig, xy: [f64; 2]) -> Option<(R
 /// Height of the egg's centre when it rests on its seat balls, m above the table.
 pub fn egg_seated_center_z(egg: &EggConfig) -> f64 {
     let reach = egg.radius_m + egg.seat_ball_radius_m;
-    egg.seat_ball_radius_m + (reach * reach - egg.seat_radius_m * egg.seat_radius_m).max(0.0).sqrt()
+    egg.seat_ball_radius_m
+        + (reach * reach - egg.seat_radius_m * egg.seat_radius_m)
+            .max(0.0)
+            .sqrt()
 }
 
 /// Inserts the egg resting in the nest at `xy`.
-pub fn egg(world: &mut PhysicsWorld, cfg: &EggConfig, xy: [f64; 2]) -> (RigidBodyHandle, ColliderHandle) {
+pub fn egg(
+    world: &mut PhysicsWorld,
+    cfg: &EggConfig,
+    xy: [f64; 2],
+) -> (RigidBodyHandle, ColliderHandle) {
     let body = world.insert_body(
         RigidBodyBuilder::dynamic()
             .translation(vec3(xy[0], xy[1], egg_seated_center_z(cfg) + SPAWN_GAP_M))
@@ -203,7 +258,8 @@ pub fn latch(world: &mut PhysicsWorld, cfg: &LatchConfig) -> LatchHandles {
     let l = cfg.arm_length_m as f32;
     let m = cfg.mass_kg as f32;
     let arm = SharedShape::cuboid(l / 2.0, w as f32 / 2.0, t as f32 / 2.0);
-    let handle = SharedShape::cylinder(cfg.handle_height_m as f32 / 2.0, cfg.handle_radius_m as f32);
+    let handle =
+        SharedShape::cylinder(cfg.handle_height_m as f32 / 2.0, cfg.handle_radius_m as f32);
     let handle_pose = Pose::from_parts(
         Vector::new(l, 0.0, t as f32 + cfg.handle_height_m as f32 / 2.0),
         Rotation::from_rotation_x(PI / 2.0),
@@ -211,7 +267,10 @@ pub fn latch(world: &mut PhysicsWorld, cfg: &LatchConfig) -> LatchHandles {
     // The body keeps the post's orientation so the hinge angle reads 0 at rest; the geometry points along
     // the rest direction.
     let rest = Pose::from_rotation(Rotation::from_rotation_z(cfg.rest_yaw_rad as f32));
-    let shapes = vec![(rest * Pose::translation(l / 2.0, 0.0, t as f32 / 2.0), arm), (rest * handle_pose, handle)];
+    let shapes = vec![
+        (rest * Pose::translation(l / 2.0, 0.0, t as f32 / 2.0), arm),
+        (rest * handle_pose, handle),
+    ];
     let collider = world.insert_collider(
         ColliderBuilder::compound(shapes)
             .friction(cfg.friction as f32)
@@ -225,9 +284,19 @@ pub fn latch(world: &mut PhysicsWorld, cfg: &LatchConfig) -> LatchHandles {
         .local_anchor2(Vector::ZERO)
         .limits([0.0, cfg.travel_rad as f32])
         .motor_model(MotorModel::ForceBased)
-        .motor_position(0.0, cfg.spring_nm_per_rad as f32, cfg.spring_damping_nms_per_rad as f32)
+        .motor_position(
+            0.0,
+            cfg.spring_nm_per_rad as f32,
+            cfg.spring_damping_nms_per_rad as f32,
+        )
         .motor_max_force(cfg.detent_torque_nm as f32)
         .contacts_enabled(false);
     let joint = world.insert_impulse_joint(post_body, body, joint);
-    LatchHandles { post_body, post, body, collider, joint }
+    LatchHandles {
+        post_body,
+        post,
+        body,
+        collider,
+        joint,
+    }
 }

@@ -178,23 +178,45 @@ impl World {
         // Millimetre-scale tasks (3 mm holder clearance): rapier's default 1 mm of tolerated penetration
         // per contact is too coarse.
         p.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
-        let (nf, zeta) = (scene.physics.contact_natural_frequency_hz as f32, scene.physics.contact_damping_ratio as f32);
+        let (nf, zeta) = (
+            scene.physics.contact_natural_frequency_hz as f32,
+            scene.physics.contact_damping_ratio as f32,
+        );
         p.contact_softness = SpringCoefficients::new(nf, zeta);
         // Contacts against fixed bodies stay twice as stiff, as in rapier's defaults.
         p.static_contact_softness = SpringCoefficients::new(2.0 * nf, zeta);
         let arm = build_arm(&mut physics, robot, scene, q0)?;
         let table = fixtures::table(&mut physics, scene);
         let cup_holder = fixtures::ring(&mut physics, &cup_holder_spec(&scene.cup), Tag::CupHolder);
-        let egg_nest = fixtures::egg_seat(&mut physics, &scene.egg, starts.egg_nest_xy_m, Tag::EggNest);
-        let egg_holder = fixtures::egg_seat(&mut physics, &scene.egg, scene.egg.holder_xy_m, Tag::EggHolder);
+        let egg_nest =
+            fixtures::egg_seat(&mut physics, &scene.egg, starts.egg_nest_xy_m, Tag::EggNest);
+        let egg_holder = fixtures::egg_seat(
+            &mut physics,
+            &scene.egg,
+            scene.egg.holder_xy_m,
+            Tag::EggHolder,
+        );
         let latch = fixtures::latch(&mut physics, &scene.latch);
-        let cup = fixtures::cup(&mut physics, &scene.cup, starts.cup_xy_m)
-            .ok_or_else(|| WorldError::Shape { scene: scene.name.clone(), what: "cup" })?;
+        let cup = fixtures::cup(&mut physics, &scene.cup, starts.cup_xy_m).ok_or_else(|| {
+            WorldError::Shape {
+                scene: scene.name.clone(),
+                what: "cup",
+            }
+        })?;
         let egg = fixtures::egg(&mut physics, &scene.egg, starts.egg_nest_xy_m);
         let window = |s: f64| (s / scene.physics.dt_s).round().max(1.0) as usize;
         Ok(World {
             physics,
-            handles: Handles { arm, table, cup_holder, egg_nest, egg_holder, cup, egg, latch },
+            handles: Handles {
+                arm,
+                table,
+                cup_holder,
+                egg_nest,
+                egg_holder,
+                cup,
+                egg,
+                latch,
+            },
             starts,
             latch_locked: false,
             egg_forces: PartnerForces::new(window(scene.egg.break_window_s)),
@@ -240,12 +262,18 @@ impl World {
 
     /// Sets the arm joint motor targets (position rad, velocity rad/s).
     pub fn set_arm_targets(&mut self, q: &[f64; ARM_DOF], qd: &[f64; ARM_DOF]) {
-        let (kp, kd) = (self.scene.arm.kp_nm_per_rad as f32, self.scene.arm.kd_nms_per_rad as f32);
+        let (kp, kd) = (
+            self.scene.arm.kp_nm_per_rad as f32,
+            self.scene.arm.kd_nms_per_rad as f32,
+        );
         for (i, h) in self.handles.arm.joints.iter().enumerate() {
             if let Some((mb, id)) = self.physics.multibody_joints.get_mut(*h)
-                && let Some(link) = mb.link_mut(id) {
-                    link.joint.data.set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, kp, kd);
-                }
+                && let Some(link) = mb.link_mut(id)
+            {
+                link.joint
+                    .data
+                    .set_motor(JointAxis::AngX, q[i] as f32, qd[i] as f32, kp, kd);
+            }
         }
     }
 
@@ -258,17 +286,30 @@ impl World {
     }
 
     fn set_finger(&mut self, k: usize, target: f64, kp: f32, kd: f32) {
-        if let Some((mb, id)) = self.physics.multibody_joints.get_mut(self.handles.arm.fingers[k])
-            && let Some(link) = mb.link_mut(id) {
-                link.joint.data.set_motor_position(JointAxis::LinX, target as f32, kp, kd);
-            }
+        if let Some((mb, id)) = self
+            .physics
+            .multibody_joints
+            .get_mut(self.handles.arm.fingers[k])
+            && let Some(link) = mb.link_mut(id)
+        {
+            link.joint
+                .data
+                .set_motor_position(JointAxis::LinX, target as f32, kp, kd);
+        }
     }
 
     fn joint_coordinate(&self, h: MultibodyJointHandle, axis: usize) -> (f64, f64) {
         self.physics
             .multibody_joints
             .get(h)
-            .and_then(|(mb, id)| mb.link(id).map(|l| (l.joint.coords()[axis] as f64, mb.joint_velocity(l)[0] as f64)))
+            .and_then(|(mb, id)| {
+                mb.link(id).map(|l| {
+                    (
+                        l.joint.coords()[axis] as f64,
+                        mb.joint_velocity(l)[0] as f64,
+                    )
+                })
+            })
             .unwrap_or((0.0, 0.0))
     }
 
@@ -285,7 +326,9 @@ impl World {
     /// Measured opening between the pads, m.
     pub fn gripper_opening_m(&self) -> f64 {
         let arm = &self.handles.arm;
-        (0..2).map(|k| arm.finger_sign[k] * self.joint_coordinate(arm.fingers[k], 0).0).sum()
+        (0..2)
+            .map(|k| arm.finger_sign[k] * self.joint_coordinate(arm.fingers[k], 0).0)
+            .sum()
     }
 
     /// One physics step, then the latch keeper, egg and unsafe-contact rules.
@@ -339,7 +382,9 @@ impl World {
         ) else {
             return 0.0;
         };
-        j.data.as_revolute().map_or(0.0, |r| r.angle(b1.rotation(), b2.rotation()) as f64)
+        j.data
+            .as_revolute()
+            .map_or(0.0, |r| r.angle(b1.rotation(), b2.rotation()) as f64)
     }
 
     /// The keeper: once the latch passes the detent edge, the hinge ratchets (it cannot open back past
@@ -359,19 +404,31 @@ impl World {
             cfg.spring_nm_per_rad as f32,
             cfg.spring_damping_nms_per_rad as f32,
         );
-        if let Some(j) = self.physics.impulse_joints.get_mut(self.handles.latch.joint, true) {
+        if let Some(j) = self
+            .physics
+            .impulse_joints
+            .get_mut(self.handles.latch.joint, true)
+        {
             j.data.set_limits(JointAxis::AngX, [edge, travel]);
             j.data.set_motor_position(JointAxis::AngX, travel, k, d);
         }
     }
 
-    fn pair_forces(&self, collider: ColliderHandle, mut keep: impl FnMut(Tag) -> bool) -> Vec<(u32, f64)> {
+    fn pair_forces(
+        &self,
+        collider: ColliderHandle,
+        mut keep: impl FnMut(Tag) -> bool,
+    ) -> Vec<(u32, f64)> {
         let dt = self.scene.physics.dt_s;
         self.physics
             .narrow_phase
             .contact_pairs_with(collider)
             .filter_map(|pair| {
-                let other = if pair.collider1 == collider { pair.collider2 } else { pair.collider1 };
+                let other = if pair.collider1 == collider {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
                 let tag = Tag::of(&self.physics.colliders, other);
                 let f = pair.total_impulse_magnitude() as f64 / dt;
                 (keep(tag) && f > 0.0).then_some((other.0.into_raw_parts().0, f))
@@ -385,7 +442,13 @@ impl World {
         let forces = self.pair_forces(self.handles.egg.1, |_| true);
         let mean = self.egg_forces.step(&forces);
         let holder = self.handles.egg_holder.0.into_raw_parts().0;
-        self.egg_holder_force.push(forces.iter().filter(|(k, _)| *k == holder).map(|(_, f)| f).sum());
+        self.egg_holder_force.push(
+            forces
+                .iter()
+                .filter(|(k, _)| *k == holder)
+                .map(|(_, f)| f)
+                .sum(),
+        );
         if mean > self.scene.egg.break_force_n {
             self.egg_broken = true;
         }
@@ -394,10 +457,21 @@ impl World {
     /// Robot against fixtures or the latch: windowed force per partner, unsafe above the threshold.
     fn update_robot_forces(&mut self) {
         let h = &self.handles;
-        let watched = [h.table, h.cup_holder, h.egg_nest, h.egg_holder, h.latch.post, h.latch.collider];
+        let watched = [
+            h.table,
+            h.cup_holder,
+            h.egg_nest,
+            h.egg_holder,
+            h.latch.post,
+            h.latch.collider,
+        ];
         let mut forces = Vec::new();
         for (i, c) in watched.into_iter().enumerate() {
-            let f: f64 = self.pair_forces(c, Tag::is_robot).iter().map(|(_, f)| f).sum();
+            let f: f64 = self
+                .pair_forces(c, Tag::is_robot)
+                .iter()
+                .map(|(_, f)| f)
+                .sum();
             if f > 0.0 {
                 forces.push((i as u32, f));
             }
@@ -410,7 +484,10 @@ impl World {
     /// Touching = the solver pushed the pair apart this step (speculative contacts within the prediction
     /// distance do not count).
     fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
-        self.physics.narrow_phase.contact_pair(a, b).is_some_and(|p| p.total_impulse_magnitude() > 0.0)
+        self.physics
+            .narrow_phase
+            .contact_pair(a, b)
+            .is_some_and(|p| p.total_impulse_magnitude() > 0.0)
     }
 
     fn pads_on(&self, c: ColliderHandle) -> PadTouch {
@@ -420,7 +497,11 @@ impl World {
 
     fn touches(&self, c: ColliderHandle, kind: impl Fn(Tag) -> bool) -> bool {
         self.physics.narrow_phase.contact_pairs_with(c).any(|p| {
-            let other = if p.collider1 == c { p.collider2 } else { p.collider1 };
+            let other = if p.collider1 == c {
+                p.collider2
+            } else {
+                p.collider1
+            };
             kind(Tag::of(&self.physics.colliders, other)) && p.total_impulse_magnitude() > 0.0
         })
     }
@@ -431,7 +512,12 @@ impl World {
 
     fn object_state(&self, body: RigidBodyHandle) -> ObjectState {
         let Some(b) = self.physics.bodies.get(body) else {
-            return ObjectState { position_m: [0.0; 3], quaternion_xyzw: [0.0, 0.0, 0.0, 1.0], speed_m_s: 0.0, tilt_rad: 0.0 };
+            return ObjectState {
+                position_m: [0.0; 3],
+                quaternion_xyzw: [0.0, 0.0, 0.0, 1.0],
+                speed_m_s: 0.0,
+                tilt_rad: 0.0,
+            };
         };
         let iso = to_isometry(b.position());
         let t = iso.translation.vector;
@@ -447,7 +533,8 @@ impl World {
 
     /// TCP pose from the simulated link6 body.
     pub fn tcp_pose(&self) -> Isometry3<f64> {
-        body_pose(&self.physics, self.handles.arm.links[ARM_DOF - 1]) * self.handles.arm.tcp_in_link6
+        body_pose(&self.physics, self.handles.arm.links[ARM_DOF - 1])
+            * self.handles.arm.tcp_in_link6
     }
 
     /// The physical state the predicates and the expert read.
@@ -470,8 +557,15 @@ impl World {
             pads_on_cup: self.pads_on(h.cup.1),
             pads_on_egg: self.pads_on(h.egg.1),
             pads_on_latch: self.pads_on(h.latch.collider),
-            robot_on: [self.robot_touches(h.cup.1), self.robot_touches(h.egg.1), self.robot_touches(h.latch.collider)],
-            supported: [self.touches(h.cup.1, Tag::is_fixture), self.touches(h.egg.1, Tag::is_fixture)],
+            robot_on: [
+                self.robot_touches(h.cup.1),
+                self.robot_touches(h.egg.1),
+                self.robot_touches(h.latch.collider),
+            ],
+            supported: [
+                self.touches(h.cup.1, Tag::is_fixture),
+                self.touches(h.egg.1, Tag::is_fixture),
+            ],
             egg_holder_force_n: self.egg_holder_force.mean(),
             unsafe_contact: self.unsafe_contact,
             unsafe_peak_force_n: self.robot_forces.peak_mean_n(),

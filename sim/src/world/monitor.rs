@@ -13,7 +13,11 @@ pub struct ForceWindow {
 impl ForceWindow {
     /// A window of `len ≥ 1` steps, initially all zero.
     pub fn new(len: usize) -> Self {
-        ForceWindow { samples: vec![0.0; len.max(1)], next: 0, sum: 0.0 }
+        ForceWindow {
+            samples: vec![0.0; len.max(1)],
+            next: 0,
+            sum: 0.0,
+        }
     }
 
     /// Adds this step's force (N) and returns the window mean (N).
@@ -41,7 +45,11 @@ pub struct PartnerForces {
 impl PartnerForces {
     /// Windows of `len` steps.
     pub fn new(len: usize) -> Self {
-        PartnerForces { len, windows: Vec::new(), peak_mean_n: 0.0 }
+        PartnerForces {
+            len,
+            windows: Vec::new(),
+            peak_mean_n: 0.0,
+        }
     }
 
     /// Records one step: `forces` holds (partner id, force N) for every partner in contact now; partners
@@ -96,7 +104,10 @@ mod tests {
         let mut p = PartnerForces::new(2);
         p.step(&[(1, 6.0), (2, 6.0)]);
         let m = p.step(&[(1, 6.0), (2, 6.0)]);
-        assert!((m - 6.0).abs() < 1e-12, "two partners of 6 N each are not one of 12 N");
+        assert!(
+            (m - 6.0).abs() < 1e-12,
+            "two partners of 6 N each are not one of 12 N"
+        );
         assert!((p.step(&[]) - 3.0).abs() < 1e-12);
         assert!((p.peak_mean_n() - 6.0).abs() < 1e-12);
     }

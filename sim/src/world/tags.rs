@@ -59,7 +59,10 @@ impl Tag {
 
     /// True for fixed parts of the world.
     pub fn is_fixture(self) -> bool {
-        matches!(self, Tag::Table | Tag::CupHolder | Tag::EggNest | Tag::EggHolder | Tag::LatchPost)
+        matches!(
+            self,
+            Tag::Table | Tag::CupHolder | Tag::EggNest | Tag::EggHolder | Tag::LatchPost
+        )
     }
 
     /// The value stored in `user_data`.
