@@ -58,7 +58,7 @@ pub struct PhysicsConfig {
     /// Gravity magnitude along −z, m/s². Default scene: 9.81.
     pub gravity_m_s2: f64,
     /// Contact constraint natural frequency, Hz (rapier default 30; stiffer contacts penetrate less).
-    /// Default scene: 60.
+    /// Default scene: 30.
     pub contact_natural_frequency_hz: f64,
     /// Contact constraint damping ratio (rapier default 10). Default scene: 10.
     pub contact_damping_ratio: f64,
@@ -288,22 +288,17 @@ impl SceneConfig {
             path: path.into(),
             source,
         })?;
-        let mut table: toml::Table =
-            text.parse()
-                .map_err(|e: toml::de::Error| SceneError::Parse {
-                    path: path.into(),
-                    message: e.to_string(),
-                })?;
+        let parse_error = |e: toml::de::Error| SceneError::Parse {
+            path: path.into(),
+            message: e.to_string(),
+        };
+        // Deserialise the file itself first, so schema errors carry its line and column.
+        let mut scene: SceneConfig = toml::from_str(&text).map_err(parse_error)?;
         if let Some(name) = shift {
+            let mut table: toml::Table = text.parse().map_err(parse_error)?;
             apply_shift(&mut table, name, path)?;
+            scene = toml::Value::Table(table).try_into().map_err(parse_error)?;
         }
-        let mut scene: SceneConfig =
-            toml::Value::Table(table)
-                .try_into()
-                .map_err(|e: toml::de::Error| SceneError::Parse {
-                    path: path.into(),
-                    message: e.to_string(),
-                })?;
         scene.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         scene.validate(path)?;
         Ok(scene)
