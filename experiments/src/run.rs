@@ -229,3 +229,56 @@ pub fn perturbation(name: &str, amount: Option<f64>) -> Result<Perturbation> {
         ),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perturbation_names_parse_with_defaults_and_amounts() {
+        assert_eq!(perturbation("none", None).unwrap(), Perturbation::None);
+        assert_eq!(
+            perturbation("lateral-offset", None).unwrap(),
+            Perturbation::LateralOffset(0.006)
+        );
+        assert_eq!(
+            perturbation("shallow-press", Some(0.3)).unwrap(),
+            Perturbation::ShallowPress(0.3)
+        );
+        assert!(perturbation("wobble", None).is_err());
+    }
+
+    #[test]
+    fn summary_counts_every_label_and_the_mean_time() {
+        let scene = SceneConfig::load_default().unwrap();
+        let config = RunConfig {
+            task: Task::Cup,
+            policy: "expert".into(),
+            episodes: 2,
+            seed: 1,
+            scene_file: PathBuf::new(),
+            shift: None,
+            scene: scene.clone(),
+            expert: ExpertConfig::default(),
+        };
+        let ep = |i: u64, outcome, t| EpisodeResult {
+            episode: i,
+            outcome,
+            duration_s: t,
+            steps: 10,
+            starts: StartPoses::nominal(&scene),
+            egg_peak_force_n: 0.0,
+        };
+        let r = summarise(
+            &config,
+            vec![ep(0, Outcome::Success, 10.0), ep(1, Outcome::CupDrop, 4.0)],
+            1.0,
+        );
+        assert_eq!((r.episodes, r.successes), (2, 1));
+        assert_eq!(r.outcomes["cup_drop"], 1);
+        assert_eq!(r.outcomes["latch_rebound"], 0);
+        assert_eq!(r.outcomes.len(), Outcome::ALL.len());
+        assert!((r.mean_episode_time_s - 7.0).abs() < 1e-12);
+        assert!(summary_text(&r).contains("1/2 successes"));
+    }
+}

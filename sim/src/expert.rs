@@ -135,6 +135,9 @@ enum Leg {
     Retreat,
 }
 
+/// Pause after arriving above (and at) a grasp point, s.
+const HOVER_DWELL_S: f64 = 0.2;
+
 /// How far above the carry height the TCP retreats after a release, at least, m.
 const RETREAT_ABOVE_CARRY_M: f64 = 0.03;
 
@@ -301,6 +304,30 @@ impl Expert {
         }
     }
 
+    /// Rise (if needed) and travel to hover above `grasp`, turning to `yaw`, gripper open.
+    fn hover_over(&self, grasp: Vector3<f64>, yaw: f64) -> Vec<Segment> {
+        let c = &self.config;
+        let here = self.position_m;
+        let up = Vector3::new(here.x, here.y, here.z.max(grasp.z + c.hover_m));
+        let above = grasp + Vector3::z() * c.hover_m;
+        vec![
+            self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
+            self.seg(above, yaw, c.open_m, c.travel_speed_m_s, HOVER_DWELL_S),
+        ]
+    }
+
+    /// Descend, gripper open, to the grasp point.
+    fn descend_to(&self, grasp: Vector3<f64>, yaw: f64) -> Segment {
+        let c = &self.config;
+        self.seg(
+            grasp,
+            yaw,
+            c.open_m,
+            c.contact_speed_m_s * 2.0,
+            HOVER_DWELL_S,
+        )
+    }
+
     fn radial_yaw(p: &[f64; 3]) -> f64 {
         p[1].atan2(p[0])
     }
@@ -355,21 +382,8 @@ impl Expert {
             + self.lateral_offset();
         let place_z = place_z - self.press_down();
         match leg {
-            Leg::Hover => {
-                let yaw = Self::radial_yaw(obj);
-                let up = Vector3::new(here.x, here.y, here.z.max(grasp_z + c.hover_m));
-                vec![
-                    self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
-                    self.seg(
-                        grasp + Vector3::z() * c.hover_m,
-                        yaw,
-                        c.open_m,
-                        c.travel_speed_m_s,
-                        0.2,
-                    ),
-                ]
-            }
-            Leg::Descend => vec![self.seg(grasp, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
+            Leg::Hover => self.hover_over(grasp, Self::radial_yaw(obj)),
+            Leg::Descend => vec![self.descend_to(grasp, yaw)],
             Leg::Close => {
                 vec![self.seg(here, yaw, closed_m, c.contact_speed_m_s, c.gripper_dwell_s)]
             }
@@ -506,20 +520,8 @@ impl Expert {
         let (grip, yaw) = self.latch_grip(s.latch_angle_rad);
         let closed = self.squeeze(2.0 * l.handle_radius_m, c.latch_squeeze_m);
         match leg {
-            Leg::Hover => {
-                let up = Vector3::new(here.x, here.y, here.z.max(grip.z + c.hover_m));
-                vec![
-                    self.seg(up, yaw, c.open_m, c.travel_speed_m_s, 0.0),
-                    self.seg(
-                        grip + Vector3::z() * c.hover_m,
-                        yaw,
-                        c.open_m,
-                        c.travel_speed_m_s,
-                        0.2,
-                    ),
-                ]
-            }
-            Leg::Descend => vec![self.seg(grip, yaw, c.open_m, c.contact_speed_m_s * 2.0, 0.2)],
+            Leg::Hover => self.hover_over(grip, yaw),
+            Leg::Descend => vec![self.descend_to(grip, yaw)],
             Leg::Close => vec![self.seg(
                 here,
                 self.yaw_rad,

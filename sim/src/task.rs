@@ -93,15 +93,37 @@ pub struct Stage {
     pub phase: Phase,
 }
 
+impl Subtask {
+    /// Lower-case name, as in stage labels.
+    pub fn name(self) -> &'static str {
+        match self {
+            Subtask::Cup => "cup",
+            Subtask::Latch => "latch",
+            Subtask::Egg => "egg",
+        }
+    }
+}
+
+impl Phase {
+    /// Lower-case name, as in stage labels.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Approach => "approach",
+            Phase::Grasp => "grasp",
+            Phase::Grip => "grip",
+            Phase::Transport => "transport",
+            Phase::Insert => "insert",
+            Phase::Flip => "flip",
+            Phase::Lock => "lock",
+            Phase::Place => "place",
+            Phase::Release => "release",
+        }
+    }
+}
+
 impl fmt::Display for Stage {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let s = serde_json::to_value(self.subtask).ok();
-        let p = serde_json::to_value(self.phase).ok();
-        let name = |v: Option<serde_json::Value>| {
-            v.and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default()
-        };
-        write!(f, "{}/{}", name(s), name(p))
+        write!(f, "{}/{}", self.subtask.name(), self.phase.name())
     }
 }
 
