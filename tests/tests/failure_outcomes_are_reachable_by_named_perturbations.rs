@@ -3,6 +3,8 @@
 //! are not repeated here). Each case is one short episode from the start poses of episode 0 of seed 1, so
 //! `torl run --task T --episodes 1 --seed 1 --perturb P --perturb-amount A [--shift S]` reproduces it.
 
+#![allow(clippy::unwrap_used)] // tests may unwrap
+
 use torl_sim::episode::run_expert_episode;
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::robot::SimRobot;
