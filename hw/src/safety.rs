@@ -17,9 +17,10 @@ pub struct SafetyLimits {
     pub max_translation_step_m: f64,
     /// Largest TCP rotation per control step, rad. Default 0.2.
     pub max_rotation_step_rad: f64,
-    /// Lower corner of the TCP workspace box, m, base frame. Default [0.05, -0.45, 0.005].
+    /// Lower corner of the TCP workspace box, m, base frame. Default [0.05, -0.45, -0.19] (the default
+    /// scene's table top is 0.2 m below the base).
     pub workspace_min_m: [f64; 3],
-    /// Upper corner of the TCP workspace box, m, base frame. Default [0.65, 0.45, 0.6].
+    /// Upper corner of the TCP workspace box, m, base frame. Default [0.6, 0.45, 0.3].
     pub workspace_max_m: [f64; 3],
     /// Accepted gripper opening targets `(min, max)`, m; outside is an error. Default (0, 0.07).
     pub gripper_range_m: (f64, f64),
@@ -34,8 +35,8 @@ impl Default for SafetyLimits {
             max_joint_step_rad: 0.15,
             max_translation_step_m: 0.02,
             max_rotation_step_rad: 0.2,
-            workspace_min_m: [0.05, -0.45, 0.005],
-            workspace_max_m: [0.65, 0.45, 0.6],
+            workspace_min_m: [0.05, -0.45, -0.19],
+            workspace_max_m: [0.6, 0.45, 0.3],
             gripper_range_m: (0.0, 0.07),
             gripper_force_cap_n: 20.0,
         }
