@@ -12,7 +12,7 @@ use torl_sim::task::Task;
 
 /// Tactile-guided online RL testbed: the latch-box world, the Piper arm, the TORL-VLA method.
 #[derive(Debug, Parser)]
-#[command(name = "torl", version, about)]
+#[command(name = "torl", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
