@@ -29,6 +29,8 @@ pub struct SimBench {
     pub physics_share: f64,
     /// Share in the latch/egg/unsafe-contact monitors.
     pub monitors_share: f64,
+    /// Share in the tactile pad model (contact readback, taxel spreading, sensor).
+    pub tactile_share: f64,
     /// Share in everything else (expert, IK and limits, stage labels, world rebuilds).
     pub other_share: f64,
     /// Inside the physics step: share of wall time in collision detection.
@@ -45,7 +47,8 @@ pub fn bench_sim(scene: &SceneConfig, episodes: u64, seed: u64) -> Result<SimBen
         SimRobot::new(scene, StartPoses::nominal(scene)).context("cannot build the simulator")?;
     let expert = ExpertConfig::default();
     robot.enable_profiling();
-    let (mut steps, mut sim_s, mut physics_s, mut monitors_s) = (0u64, 0.0, 0.0, 0.0);
+    let (mut steps, mut sim_s, mut physics_s, mut monitors_s, mut tactile_s) =
+        (0u64, 0.0, 0.0, 0.0, 0.0);
     let (mut cd_s, mut solver_s, mut islands_s) = (0.0, 0.0, 0.0);
     let started = std::time::Instant::now();
     for i in 0..episodes {
@@ -62,6 +65,7 @@ pub fn bench_sim(scene: &SceneConfig, episodes: u64, seed: u64) -> Result<SimBen
         sim_s += w.time_s();
         physics_s += w.timing().physics_s;
         monitors_s += w.timing().monitors_s;
+        tactile_s += w.timing().tactile_s;
         cd_s += w.timing().collision_detection_s;
         solver_s += w.timing().solver_s;
         islands_s += w.timing().islands_s;
@@ -76,7 +80,8 @@ pub fn bench_sim(scene: &SceneConfig, episodes: u64, seed: u64) -> Result<SimBen
         real_time_factor: sim_s / wall,
         physics_share: physics_s / wall,
         monitors_share: monitors_s / wall,
-        other_share: (1.0 - (physics_s + monitors_s) / wall).max(0.0),
+        tactile_share: tactile_s / wall,
+        other_share: (1.0 - (physics_s + monitors_s + tactile_s) / wall).max(0.0),
         collision_detection_share: cd_s / wall,
         solver_share: solver_s / wall,
         islands_share: islands_s / wall,

@@ -92,9 +92,12 @@ struct RunArgs {
     /// fraction of the lock angle for shallow-press (0.7). Negative press-down releases higher.
     #[arg(long, allow_negative_numbers = true)]
     perturb_amount: Option<f64>,
-    /// Write one JSON line per control step to this file.
+    /// Write one JSON line per control step to this file (state, action, stage, objects, 12-D wrench).
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Also write the 2 × 48 × 3 taxel forces into each trace line.
+    #[arg(long, requires = "trace")]
+    trace_taxels: bool,
     /// Run directory (default: a fresh runs/<task>-<policy>-seed<S>-N).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -137,7 +140,15 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     let stem = format!("{}-{}-seed{}", task.name(), config.policy, config.seed);
     let dir = RunDir::create(a.out.as_deref(), &stem)?;
     println!("run directory: {}", dir.path().display());
-    let results = run::run(&config, &dir, a.trace.as_ref())?;
+    let trace = a.trace.map(|path| run::TraceSpec {
+        path,
+        detail: if a.trace_taxels {
+            run::TraceDetail::Taxels
+        } else {
+            run::TraceDetail::Wrench
+        },
+    });
+    let results = run::run(&config, &dir, trace.as_ref())?;
     print!("{}", run::summary_text(&results));
     Ok(())
 }
@@ -152,7 +163,7 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
         );
     } else {
         println!(
-            "{} steps in {:.2} s wall: {:.0} steps/s, {:.1}x real time\n  physics {:.0}% (collision detection {:.0}%, solver {:.0}%, islands {:.0}%), monitors {:.0}%, expert+IK+labels {:.0}%",
+            "{} steps in {:.2} s wall: {:.0} steps/s, {:.1}x real time\n  physics {:.0}% (collision detection {:.0}%, solver {:.0}%, islands {:.0}%), monitors {:.0}%, tactile {:.1}%, expert+IK+labels {:.0}%",
             b.steps,
             b.wall_time_s,
             b.steps_per_s,
@@ -162,6 +173,7 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
             100.0 * b.solver_share,
             100.0 * b.islands_share,
             100.0 * b.monitors_share,
+            100.0 * b.tactile_share,
             100.0 * b.other_share
         );
     }

@@ -102,8 +102,44 @@ fn progress(n: u64) -> ProgressBar {
     bar
 }
 
+/// What the per-step trace holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TraceDetail {
+    /// State, action, stage, object states and the 12-D wrench.
+    Wrench,
+    /// All of that plus the 2 × 48 × 3 taxel forces.
+    Taxels,
+}
+
+/// Where and how much to trace.
+#[derive(Debug, Clone)]
+pub struct TraceSpec {
+    /// The JSON-lines file.
+    pub path: PathBuf,
+    /// How much each line holds.
+    pub detail: TraceDetail,
+}
+
+fn write_trace_line(
+    w: &mut impl Write,
+    rec: &StepRecord,
+    detail: TraceDetail,
+) -> std::io::Result<()> {
+    match detail {
+        TraceDetail::Taxels => serde_json::to_writer(&mut *w, rec)?,
+        TraceDetail::Wrench => serde_json::to_writer(
+            &mut *w,
+            &StepRecord {
+                taxels_n: Vec::new(),
+                ..rec.clone()
+            },
+        )?,
+    }
+    w.write_all(b"\n")
+}
+
 /// Runs the episodes, writing the run directory and (optionally) the trace.
-pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<RunResults> {
+pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&TraceSpec>) -> Result<RunResults> {
     dir.write_json("config.json", config)?;
     let mut robot =
         SimRobot::new(&config.scene, StartPoses::nominal(&config.scene)).with_context(|| {
@@ -113,9 +149,12 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
             )
         })?;
     let mut trace_out = match trace {
-        Some(p) => Some(BufWriter::new(
-            std::fs::File::create(p)
-                .with_context(|| format!("cannot create trace file {}", p.display()))?,
+        Some(t) => Some((
+            BufWriter::new(
+                std::fs::File::create(&t.path)
+                    .with_context(|| format!("cannot create trace file {}", t.path.display()))?,
+            ),
+            t.detail,
         )),
         None => None,
     };
@@ -127,10 +166,8 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
         let starts = StartPoses::sample(&config.scene, config.seed, i);
         let mut trace_err = None;
         let mut on_step = |rec: &StepRecord| {
-            if let (Some(w), None) = (trace_out.as_mut(), &trace_err)
-                && let Err(e) = serde_json::to_writer(&mut *w, rec)
-                    .map_err(std::io::Error::from)
-                    .and_then(|_| w.write_all(b"\n"))
+            if let (Some((w, detail)), None) = (trace_out.as_mut(), &trace_err)
+                && let Err(e) = write_trace_line(w, rec, *detail)
             {
                 trace_err = Some(e);
             }
@@ -162,7 +199,7 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&PathBuf>) -> Result<
         results.push(r);
     }
     bar.finish_and_clear();
-    if let Some(mut w) = trace_out {
+    if let Some((mut w, _)) = trace_out {
         w.flush().context("cannot write the trace")?;
     }
     let summary = summarise(config, results, started.elapsed().as_secs_f64());

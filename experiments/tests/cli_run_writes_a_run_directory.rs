@@ -87,6 +87,11 @@ fn run_writes_config_results_and_trace() {
         assert!(!first[key].is_null(), "trace line lacks {key}");
     }
     assert_eq!(first["q_rad"].as_array().unwrap().len(), 6);
+    assert_eq!(first["wrench"].as_array().unwrap().len(), 12);
+    assert!(
+        first["taxels_n"].is_null(),
+        "taxels only with --trace-taxels"
+    );
     assert!(
         lines
             .windows(2)
@@ -101,6 +106,26 @@ fn run_writes_config_results_and_trace() {
         .unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a finished run"));
+}
+
+#[test]
+fn trace_taxels_adds_both_pads_taxel_forces() {
+    let out = temp_dir("taxels");
+    let trace = out.with_extension("jsonl");
+    let r = torl()
+        .args(["run", "--task", "egg", "--episodes", "1", "--out"])
+        .arg(&out)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--trace-taxels")
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let line: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let taxels = line["taxels_n"].as_array().unwrap();
+    assert_eq!(taxels.len(), 2 * 48);
+    assert_eq!(taxels[0].as_array().unwrap().len(), 3);
 }
 
 #[test]

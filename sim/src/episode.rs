@@ -54,6 +54,13 @@ pub struct StepRecord {
     pub latch_locked: bool,
     /// Pads touching the cup / egg / latch `[left, right]`.
     pub pads_on: [[bool; 2]; 3],
+    /// Latest sensed fingertip wrench `[L fx fy fz τx τy τz, R …]` (pad frames, N and N·m), if sampled yet.
+    pub wrench: Option<[f64; 12]>,
+    /// Time of that tactile sample, s.
+    pub tactile_stamp_s: Option<f64>,
+    /// Latest sensed taxel forces, left pad then right pad (2 × 48 × 3, N); left empty unless asked for.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub taxels_n: Vec<[f64; 3]>,
 }
 
 /// How an episode ended.
@@ -141,6 +148,9 @@ pub fn run_expert_episode(
                 latch_angle_rad: s.latch_angle_rad,
                 latch_locked: s.latch_locked,
                 pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+                wrench: obs.tactile.as_ref().map(|t| t.wrench),
+                tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+                taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
             });
             if let Progress::Done(o) = progress {
                 break 'episode o;

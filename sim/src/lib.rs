@@ -24,6 +24,7 @@ pub mod expert;
 pub mod robot;
 pub mod scene;
 pub mod seed;
+pub mod tactile;
 pub mod task;
 pub mod world;
 

@@ -3,7 +3,7 @@
 //! control period like the arm's own trajectory smoothing, and the gripper target ramps at its speed limit.
 
 use crate::scene::{SceneConfig, StartRegion};
-use crate::seed::{Stream, rng};
+use crate::seed::{Stream, derive, rng};
 use crate::world::{StartPoses, World, WorldError};
 use rand::Rng;
 use torl_hw::commander::CartesianCommander;
@@ -46,6 +46,7 @@ impl StartPoses {
         StartPoses {
             cup_xy_m: draw(&scene.cup.start),
             egg_nest_xy_m: draw(&scene.egg.start),
+            sensor_seed: derive(seed, Stream::Sensor, index),
         }
     }
 
@@ -54,6 +55,7 @@ impl StartPoses {
         StartPoses {
             cup_xy_m: scene.cup.start.center_xy_m,
             egg_nest_xy_m: scene.egg.start.center_xy_m,
+            sensor_seed: 0,
         }
     }
 }
@@ -128,6 +130,11 @@ impl SimRobot {
         &self.world
     }
 
+    /// The simulated world, mutable (tests and tools: probe bodies, changed sensor settings).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
     /// Turns on the world's stage timers (kept across resets).
     pub fn enable_profiling(&mut self) {
         self.profiling = true;
@@ -199,7 +206,7 @@ impl Robot for SimRobot {
             qd_rad_s: qd,
             gripper_m: self.world.gripper_opening_m(),
             ee_pose: Pose::from_isometry(&self.commander.kinematics().fk(&q)),
-            tactile: None,
+            tactile: self.world.tactile_frame(),
         })
     }
 

@@ -262,6 +262,8 @@ pub struct SceneConfig {
     pub egg: EggConfig,
     /// Task criteria.
     pub criteria: CriteriaConfig,
+    /// Tactile pads: taxel grid and sensor model.
+    pub tactile: crate::tactile::TactileConfig,
     /// Host-side safety limits applied to every command (robot base frame).
     #[serde(default)]
     pub safety: torl_hw::safety::SafetyLimits,
@@ -326,6 +328,7 @@ impl SceneConfig {
         self.validate_arm(&mut v);
         self.validate_objects(&mut v);
         self.validate_criteria(&mut v);
+        self.validate_tactile(&mut v);
         v.error.map_or(Ok(()), Err)
     }
 
@@ -418,6 +421,16 @@ impl SceneConfig {
         );
     }
 
+    fn validate_tactile(&self, v: &mut Validator) {
+        let t = &self.tactile;
+        v.check("tactile.rows", t.rows >= 1, "must be at least 1", t.rows);
+        v.check("tactile.cols", t.cols >= 1, "must be at least 1", t.cols);
+        v.positive("tactile.kernel_sigma_m", t.kernel_sigma_m);
+        if let Err((field, detail)) = t.sensor.check() {
+            v.fail(&format!("tactile.sensor.{field}"), detail);
+        }
+    }
+
     fn validate_criteria(&self, v: &mut Validator) {
         let c = &self.criteria;
         v.positive("criteria.seat_tolerance_m", c.seat_tolerance_m);
@@ -450,6 +463,15 @@ impl Validator<'_> {
                 path: self.path.into(),
                 field: field.into(),
                 detail: format!("{rule} (got {value})"),
+            });
+        }
+    }
+    fn fail(&mut self, field: &str, detail: String) {
+        if self.error.is_none() {
+            self.error = Some(SceneError::Invalid {
+                path: self.path.into(),
+                field: field.into(),
+                detail,
             });
         }
     }

@@ -241,3 +241,51 @@ fn a_missing_urdf_is_an_error_naming_it() {
     println!("{msg}");
     assert!(msg.contains(&missing.display().to_string()), "{msg}");
 }
+
+fn sensor_section(t: &mut toml::Table) -> &mut toml::Table {
+    section(t, "tactile")
+        .get_mut("sensor")
+        .and_then(toml::Value::as_table_mut)
+        .unwrap()
+}
+
+#[test]
+fn a_negative_tactile_noise_is_invalid() {
+    let file = scene_file("negative-noise", &piper_urdf(), |t| {
+        sensor_section(t).insert("noise_std_n".into(), toml::Value::Float(-0.01));
+    });
+    assert_invalid(
+        SceneConfig::load(&file.0, None).unwrap_err(),
+        &file.0,
+        "tactile.sensor.noise_std_n",
+    );
+}
+
+#[test]
+fn a_zero_or_negative_tactile_rate_is_invalid() {
+    for rate in [0.0, -200.0] {
+        let file = scene_file("bad-rate", &piper_urdf(), |t| {
+            sensor_section(t).insert("rate_hz".into(), toml::Value::Float(rate));
+        });
+        assert_invalid(
+            SceneConfig::load(&file.0, None).unwrap_err(),
+            &file.0,
+            "tactile.sensor.rate_hz",
+        );
+    }
+}
+
+#[test]
+fn a_pad_larger_than_the_finger_face_is_refused() {
+    let file = scene_file("big-pad", &piper_urdf(), |t| {
+        let pad = [0.03, 0.021, 0.004].map(toml::Value::Float).to_vec();
+        section(t, "gripper").insert("pad_size_m".into(), toml::Value::Array(pad));
+    });
+    let scene = SceneConfig::load(&file.0, None).unwrap();
+    let err = SimRobot::new(&scene, StartPoses::nominal(&scene))
+        .err()
+        .expect("a 30 mm pad on an 18.5 mm finger was accepted");
+    let msg = err.to_string();
+    println!("{msg}");
+    assert!(msg.contains("gripper.pad_size_m"), "{msg}");
+}

@@ -9,6 +9,7 @@ pub mod monitor;
 pub mod tags;
 
 use crate::scene::SceneConfig;
+use crate::tactile::Pads;
 use arm::{Arm, ArmBuildError, body_pose, build_arm};
 use convert::to_isometry;
 use fixtures::{LatchHandles, cup_holder_spec};
@@ -18,7 +19,7 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 use tags::Tag;
 use torl_hw::description::RobotDescription;
-use torl_hw::types::ARM_DOF;
+use torl_hw::types::{ARM_DOF, TactileFrame, WRENCH_DIM};
 
 /// Penetration the solver tolerates without correcting it, m (rapier default 1 mm).
 const ALLOWED_PENETRATION_M: f32 = 0.0002;
@@ -30,6 +31,8 @@ pub struct StartPoses {
     pub cup_xy_m: [f64; 2],
     /// Egg nest centre `[x, y]`, m.
     pub egg_nest_xy_m: [f64; 2],
+    /// Seed of this episode's tactile sensor noise and drift.
+    pub sensor_seed: u64,
 }
 
 /// Errors building the world.
@@ -38,6 +41,16 @@ pub enum WorldError {
     /// The arm could not be built from its URDF.
     #[error(transparent)]
     Arm(#[from] ArmBuildError),
+    /// A tactile pad does not fit on the finger face it is mounted on.
+    #[error(
+        "scene field `gripper.pad_size_m` {pad_m:?} is larger than the finger face {face_m:?} of the URDF"
+    )]
+    PadTooLarge {
+        /// Pad width × length, m.
+        pad_m: [f64; 2],
+        /// Finger face width × length, m.
+        face_m: [f64; 2],
+    },
     /// An object shape could not be built (degenerate geometry).
     #[error("scene {scene}: cannot build the {what} shape")]
     Shape {
@@ -67,6 +80,26 @@ pub struct Handles {
     pub egg: (RigidBodyHandle, ColliderHandle),
     /// Latch parts.
     pub latch: LatchHandles,
+}
+
+/// The pads must fit on the finger face (the first box of the leading finger's link in the URDF).
+fn check_pad_fits(scene: &SceneConfig, robot: &RobotDescription) -> Result<(), WorldError> {
+    let finger = robot
+        .joint("joint7")
+        .and_then(|j| robot.link(&j.child))
+        .map_err(ArmBuildError::from)?;
+    let face = finger.collisions.iter().find_map(|c| match c.geometry {
+        torl_hw::description::Geometry::Box { size_m } => Some([size_m[0], size_m[1]]),
+        _ => None,
+    });
+    let pad = [scene.gripper.pad_size_m[0], scene.gripper.pad_size_m[1]];
+    match face {
+        Some(face_m) if pad[0] <= face_m[0] + 1e-9 && pad[1] <= face_m[1] + 1e-9 => Ok(()),
+        face => Err(WorldError::PadTooLarge {
+            pad_m: pad,
+            face_m: face.unwrap_or([0.0; 2]),
+        }),
+    }
 }
 
 /// Rigid state of a movable object.
@@ -140,6 +173,7 @@ pub struct World {
     egg_holder_force: monitor::ForceWindow,
     robot_forces: PartnerForces,
     unsafe_contact: bool,
+    pads: Pads,
     steps: u64,
     timing: StepTiming,
 }
@@ -151,6 +185,8 @@ pub struct StepTiming {
     pub physics_s: f64,
     /// Latch keeper, egg break and unsafe-contact monitors, s.
     pub monitors_s: f64,
+    /// Tactile pads: contact readback, taxel spreading and the sensor model, s.
+    pub tactile_s: f64,
     /// Inside the physics step: collision detection (broad + narrow phase), s (only when profiling).
     pub collision_detection_s: f64,
     /// Inside the physics step: the constraint solver, s (only when profiling).
@@ -185,6 +221,7 @@ impl World {
         p.contact_softness = SpringCoefficients::new(nf, zeta);
         // Contacts against fixed bodies stay twice as stiff, as in rapier's defaults.
         p.static_contact_softness = SpringCoefficients::new(2.0 * nf, zeta);
+        check_pad_fits(scene, robot)?;
         let arm = build_arm(&mut physics, robot, scene, q0)?;
         let table = fixtures::table(&mut physics, scene);
         let cup_holder = fixtures::ring(&mut physics, &cup_holder_spec(&scene.cup), Tag::CupHolder);
@@ -224,6 +261,7 @@ impl World {
             egg_holder_force: monitor::ForceWindow::new(window(scene.criteria.force_window_s)),
             robot_forces: PartnerForces::new(window(scene.criteria.force_window_s)),
             unsafe_contact: false,
+            pads: Pads::new(&scene.tactile, scene.gripper.pad_size_m, starts.sensor_seed),
             steps: 0,
             timing: StepTiming::default(),
             scene: scene.clone(),
@@ -248,6 +286,11 @@ impl World {
     /// The underlying rapier world (read-only: for snapshots and tests).
     pub fn physics(&self) -> &PhysicsWorld {
         &self.physics
+    }
+
+    /// The underlying rapier world, mutable: for tests and tools that add probe bodies (a weight on a pad).
+    pub fn physics_mut(&mut self) -> &mut PhysicsWorld {
+        &mut self.physics
     }
 
     /// Simulated time, s.
@@ -341,14 +384,54 @@ impl World {
         self.update_latch();
         self.update_egg();
         self.update_robot_forces();
+        let t2 = std::time::Instant::now();
+        self.update_pads();
         self.timing.physics_s += (t1 - t0).as_secs_f64();
-        self.timing.monitors_s += t1.elapsed().as_secs_f64();
+        self.timing.monitors_s += (t2 - t1).as_secs_f64();
+        self.timing.tactile_s += t2.elapsed().as_secs_f64();
         let c = &self.physics.physics_pipeline.counters;
         if c.enabled() {
             self.timing.collision_detection_s += c.collision_detection_time_ms() / 1e3;
             self.timing.solver_s += c.solver_time_ms() / 1e3;
             self.timing.islands_s += c.island_construction_time_ms() / 1e3;
         }
+    }
+
+    /// Samples both pads when their sensor is due (sample-and-hold between samples).
+    fn update_pads(&mut self) {
+        let t = self.time_s();
+        if !self.pads.due(t) {
+            return;
+        }
+        for k in 0..2 {
+            let frame = self.pad_frame(k);
+            self.pads
+                .update(k, t, &self.physics, self.handles.arm.pads[k], &frame);
+        }
+    }
+
+    /// Pad `k`'s frame in the world (see [`crate::tactile`]).
+    pub fn pad_frame(&self, k: usize) -> Isometry3<f64> {
+        let arm = &self.handles.arm;
+        body_pose(&self.physics, arm.finger_bodies[k]) * arm.pad_in_finger[k]
+    }
+
+    /// The tactile pads (true maps and sensor readings).
+    pub fn pads(&self) -> &Pads {
+        &self.pads
+    }
+
+    /// The latest tactile sample of both pads, as the robot reports it.
+    pub fn tactile_frame(&self) -> Option<TactileFrame> {
+        let (l, r) = (self.pads.reading(0)?, self.pads.reading(1)?);
+        let mut wrench = [0.0; WRENCH_DIM];
+        wrench[..6].copy_from_slice(&l.wrench);
+        wrench[6..].copy_from_slice(&r.wrench);
+        Some(TactileFrame {
+            stamp_s: l.stamp_s.min(r.stamp_s),
+            wrench,
+            taxels_n: l.taxels_n.iter().chain(&r.taxels_n).copied().collect(),
+        })
     }
 
     /// Turns on rapier's internal stage timers (costs a little; for benchmarks).
