@@ -54,8 +54,14 @@ impl Pads {
             kernel_sigma_m: cfg.kernel_sigma_m,
         };
         let n = geometry.taxels();
-        let sensors =
-            [0, 1].map(|k| PadSensor::new(&cfg.sensor, k, &geometry, seed.wrapping_add(k as u64)));
+        let sensors = [0, 1].map(|k| {
+            PadSensor::new(
+                &cfg.sensor,
+                k,
+                &geometry,
+                derive(seed, Stream::Sensor, k as u64),
+            )
+        });
         Pads {
             geometry,
             sensors,
