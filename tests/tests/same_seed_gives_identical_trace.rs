@@ -73,6 +73,9 @@ fn float_bits(r: &StepRecord) -> Vec<u64> {
     bits.extend(r.action.iter().map(|v| v.to_bits()));
     bits.extend(object_bits(&r.cup));
     bits.extend(object_bits(&r.egg));
+    // The sensed tactile data (noise and drift come from the seed too).
+    bits.extend(r.wrench.iter().flatten().map(|v| v.to_bits()));
+    bits.extend(r.taxels_n.iter().flatten().map(|v| v.to_bits()));
     bits
 }
 
