@@ -1,5 +1,7 @@
-//! `torl-experiments`: the `torl` command's library: run directories, the `run` command, benchmarks.
+//! `torl-experiments`: the `torl` command's library: run directories, the `run` command, benchmarks and
+//! the rerun adapter ([`viz`], the only place rerun is used).
 
 pub mod bench;
 pub mod run;
 pub mod rundir;
+pub mod viz;

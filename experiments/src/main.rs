@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{bench, run};
+use torl_experiments::{bench, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -98,6 +98,12 @@ struct RunArgs {
     /// Also write the 2 × 48 × 3 taxel forces into each trace line.
     #[arg(long, requires = "trace")]
     trace_taxels: bool,
+    /// Save a rerun recording (scene, taxels, wrenches, stages, outcomes) to this .rrd file.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+    /// Stream the recording to a rerun viewer (spawned if none is running; needs `rerun` on PATH).
+    #[arg(long, conflicts_with = "rrd")]
+    viewer: bool,
     /// Run directory (default: a fresh runs/<task>-<policy>-seed<S>-N).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -137,6 +143,15 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         scene,
         expert,
     };
+    let recording = match (a.rrd, a.viewer) {
+        (Some(path), _) => Some(viz::Sink::File(path)),
+        (None, true) => Some(viz::Sink::Viewer),
+        (None, false) => None,
+    };
+    if let Some(viz::Sink::File(path)) = &recording {
+        // Refuse an unwritable path before any episode runs.
+        viz::check_writable(path)?;
+    }
     let stem = format!("{}-{}-seed{}", task.name(), config.policy, config.seed);
     let dir = RunDir::create(a.out.as_deref(), &stem)?;
     println!("run directory: {}", dir.path().display());
@@ -148,7 +163,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             run::TraceDetail::Wrench
         },
     });
-    let results = run::run(&config, &dir, trace.as_ref())?;
+    let results = run::run(&config, &dir, trace.as_ref(), recording.as_ref())?;
     print!("{}", run::summary_text(&results));
     Ok(())
 }

@@ -2,18 +2,20 @@
 //! episode, a summary, a run directory and an optional per-step JSON-lines trace.
 
 use crate::rundir::RunDir;
+use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
-use torl_sim::episode::{EpisodeResult, StepRecord, run_expert_episode};
+use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord, run_observed_episode};
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::robot::SimRobot;
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::{Outcome, Task};
 use torl_sim::world::StartPoses;
+use torl_sim::world::World;
 
 /// Everything that determines a run (saved as `config.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -138,8 +140,67 @@ fn write_trace_line(
     w.write_all(b"\n")
 }
 
-/// Runs the episodes, writing the run directory and (optionally) the trace.
-pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&TraceSpec>) -> Result<RunResults> {
+/// Feeds every step to the trace file and the recording, whichever are on.
+struct RunObserver {
+    trace: Option<(BufWriter<std::fs::File>, TraceDetail)>,
+    trace_error: Option<std::io::Error>,
+    recording: Option<RecordingObserver>,
+}
+
+impl RunObserver {
+    /// Fails with the first trace or recording error.
+    fn check(&mut self) -> Result<()> {
+        if let Some(e) = self.trace_error.take() {
+            return Err(e).context("cannot write the trace");
+        }
+        match self.recording.as_mut().and_then(|r| r.error.take()) {
+            Some(e) => Err(e.context("cannot write the recording")),
+            None => Ok(()),
+        }
+    }
+
+    fn finish(mut self) -> Result<()> {
+        self.check()?;
+        if let Some((mut w, _)) = self.trace.take() {
+            w.flush().context("cannot write the trace")?;
+        }
+        if let Some(r) = self.recording.take() {
+            r.recorder.finish()?;
+        }
+        Ok(())
+    }
+}
+
+impl EpisodeObserver for RunObserver {
+    fn begin(&mut self, episode: u64, world: &World) {
+        if let Some(r) = self.recording.as_mut() {
+            r.begin(episode, world);
+        }
+    }
+    fn step(&mut self, record: &StepRecord, world: &World) {
+        if let (Some((w, detail)), None) = (self.trace.as_mut(), &self.trace_error)
+            && let Err(e) = write_trace_line(w, record, *detail)
+        {
+            self.trace_error = Some(e);
+        }
+        if let Some(r) = self.recording.as_mut() {
+            r.step(record, world);
+        }
+    }
+    fn end(&mut self, result: &EpisodeResult) {
+        if let Some(r) = self.recording.as_mut() {
+            r.end(result);
+        }
+    }
+}
+
+/// Runs the episodes, writing the run directory and (optionally) the trace and a rerun recording.
+pub fn run(
+    config: &RunConfig,
+    dir: &RunDir,
+    trace: Option<&TraceSpec>,
+    recording: Option<&Sink>,
+) -> Result<RunResults> {
     dir.write_json("config.json", config)?;
     let mut robot =
         SimRobot::new(&config.scene, StartPoses::nominal(&config.scene)).with_context(|| {
@@ -148,42 +209,42 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&TraceSpec>) -> Resul
                 config.scene_file.display()
             )
         })?;
-    let mut trace_out = match trace {
-        Some(t) => Some((
-            BufWriter::new(
-                std::fs::File::create(&t.path)
-                    .with_context(|| format!("cannot create trace file {}", t.path.display()))?,
-            ),
-            t.detail,
-        )),
-        None => None,
-    };
+    let mut observer =
+        RunObserver {
+            trace: match trace {
+                Some(t) => Some((
+                    BufWriter::new(std::fs::File::create(&t.path).with_context(|| {
+                        format!("cannot create trace file {}", t.path.display())
+                    })?),
+                    t.detail,
+                )),
+                None => None,
+            },
+            trace_error: None,
+            recording: match recording {
+                Some(sink) => Some(RecordingObserver {
+                    recorder: Recorder::open(sink)?,
+                    error: None,
+                }),
+                None => None,
+            },
+        };
     let bar = progress(config.episodes);
     let started = std::time::Instant::now();
     let mut results = Vec::new();
     let mut episodes_jsonl = String::new();
     for i in 0..config.episodes {
         let starts = StartPoses::sample(&config.scene, config.seed, i);
-        let mut trace_err = None;
-        let mut on_step = |rec: &StepRecord| {
-            if let (Some((w, detail)), None) = (trace_out.as_mut(), &trace_err)
-                && let Err(e) = write_trace_line(w, rec, *detail)
-            {
-                trace_err = Some(e);
-            }
-        };
-        let r = run_expert_episode(
+        let r = run_observed_episode(
             &mut robot,
             config.task,
             &config.expert,
             i,
             starts,
-            &mut on_step,
+            &mut observer,
         )
         .with_context(|| format!("episode {i} failed"))?;
-        if let Some(e) = trace_err {
-            return Err(e).context("cannot write the trace");
-        }
+        observer.check()?;
         let line = format!(
             "episode {:>3}/{}  {:<26} {:6.2} s",
             i + 1,
@@ -199,9 +260,7 @@ pub fn run(config: &RunConfig, dir: &RunDir, trace: Option<&TraceSpec>) -> Resul
         results.push(r);
     }
     bar.finish_and_clear();
-    if let Some((mut w, _)) = trace_out {
-        w.flush().context("cannot write the trace")?;
-    }
+    observer.finish()?;
     let summary = summarise(config, results, started.elapsed().as_secs_f64());
     dir.write(
         "episodes.csv",

@@ -5,10 +5,10 @@
 use crate::expert::{Expert, ExpertConfig};
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
 use crate::task::{Outcome, Progress, Task, TaskMonitor};
-use crate::world::{ObjectState, StartPoses};
+use crate::world::{ObjectState, StartPoses, World};
 use serde::{Deserialize, Serialize};
 use torl_hw::robot::{Lifecycle, Robot, RobotError};
-use torl_hw::types::{Action, LimitEvent, Pose};
+use torl_hw::types::{Action, ControlSource, LimitEvent, Pose};
 
 /// Errors running an episode.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +40,8 @@ pub struct StepRecord {
     pub ee_pose: Pose,
     /// The action sent `[dx, dy, dz, rx, ry, rz, gripper]`.
     pub action: [f64; 7],
+    /// Who chose the action (the scripted expert drives as the policy).
+    pub source: ControlSource,
     /// Limits that changed the action.
     pub limits: Vec<LimitEvent>,
     /// The cup (world frame).
@@ -80,6 +82,27 @@ pub struct EpisodeResult {
     pub egg_peak_force_n: f64,
 }
 
+/// Sees an episode step by step together with the world: recorders and visualisers.
+pub trait EpisodeObserver {
+    /// Called once after the reset, before the first step.
+    fn begin(&mut self, episode: u64, world: &World);
+    /// Called after every control step.
+    fn step(&mut self, record: &StepRecord, world: &World);
+    /// Called once with the result.
+    fn end(&mut self, result: &EpisodeResult);
+}
+
+/// Adapts a per-step closure to an observer.
+struct StepFn<'a>(&'a mut dyn FnMut(&StepRecord));
+
+impl EpisodeObserver for StepFn<'_> {
+    fn begin(&mut self, _episode: u64, _world: &World) {}
+    fn step(&mut self, record: &StepRecord, _world: &World) {
+        (self.0)(record);
+    }
+    fn end(&mut self, _result: &EpisodeResult) {}
+}
+
 /// Runs one expert episode of `task` from `starts`; `on_step` sees every control step.
 pub fn run_expert_episode(
     robot: &mut SimRobot,
@@ -89,11 +112,24 @@ pub fn run_expert_episode(
     starts: StartPoses,
     on_step: &mut dyn FnMut(&StepRecord),
 ) -> Result<EpisodeResult, EpisodeError> {
+    run_observed_episode(robot, task, expert, episode, starts, &mut StepFn(on_step))
+}
+
+/// Runs one expert episode of `task` from `starts`; `observer` sees the world at every control step.
+pub fn run_observed_episode(
+    robot: &mut SimRobot,
+    task: Task,
+    expert: &ExpertConfig,
+    episode: u64,
+    starts: StartPoses,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult, EpisodeError> {
     robot.reset(starts)?;
     if robot.lifecycle() == Lifecycle::Unconfigured {
         robot.configure()?;
     }
     robot.activate()?;
+    observer.begin(episode, robot.world());
     let scene = robot.world().scene().clone();
     let base = robot.world().handles().arm.base_pose;
     let tcp = Pose::from_isometry(&robot.world().tcp_pose());
@@ -132,7 +168,7 @@ pub fn run_expert_episode(
                 Progress::Running(stage) => stage.to_string(),
                 Progress::Done(o) => o.label(),
             };
-            on_step(&StepRecord {
+            let record = StepRecord {
                 episode,
                 step,
                 t_s: s.t_s,
@@ -141,6 +177,7 @@ pub fn run_expert_episode(
                 gripper_m: obs.gripper_m,
                 ee_pose: obs.ee_pose,
                 action: action.to_array(),
+                source: ControlSource::Policy,
                 limits: applied.limits.clone(),
                 cup: s.cup,
                 egg: s.egg,
@@ -151,7 +188,8 @@ pub fn run_expert_episode(
                 wrench: obs.tactile.as_ref().map(|t| t.wrench),
                 tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
                 taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
-            });
+            };
+            observer.step(&record, robot.world());
             if let Progress::Done(o) = progress {
                 break 'episode o;
             }
@@ -165,12 +203,14 @@ pub fn run_expert_episode(
     };
     robot.deactivate()?;
     let s = robot.world().state();
-    Ok(EpisodeResult {
+    let result = EpisodeResult {
         episode,
         outcome,
         duration_s: s.t_s,
         steps: step,
         starts,
         egg_peak_force_n: s.egg_peak_force_n,
-    })
+    };
+    observer.end(&result);
+    Ok(result)
 }

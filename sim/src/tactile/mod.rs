@@ -40,7 +40,7 @@ pub struct Pads {
     geometry: PadGeometry,
     sensors: [PadSensor; 2],
     truth: [Vec<[f64; 3]>; 2],
-    contacts: Vec<PadContact>,
+    contacts: [Vec<PadContact>; 2],
 }
 
 impl Pads {
@@ -66,7 +66,7 @@ impl Pads {
             geometry,
             sensors,
             truth: [vec![[0.0; 3]; n], vec![[0.0; 3]; n]],
-            contacts: Vec::new(),
+            contacts: [Vec::new(), Vec::new()],
         }
     }
 
@@ -90,15 +90,20 @@ impl Pads {
         pad: ColliderHandle,
         pad_frame: &Isometry3<f64>,
     ) {
-        self.contacts.clear();
-        read_contacts(physics, pad, pad_frame, &mut self.contacts);
-        spread(&self.geometry, &self.contacts, &mut self.truth[k]);
+        self.contacts[k].clear();
+        read_contacts(physics, pad, pad_frame, &mut self.contacts[k]);
+        spread(&self.geometry, &self.contacts[k], &mut self.truth[k]);
         self.sensors[k].sample(t_s, &self.geometry, &self.truth[k]);
     }
 
     /// The true (noise-free) taxel map of pad `k` at the last update, N.
     pub fn true_taxels(&self, k: usize) -> &[[f64; 3]] {
         &self.truth[k]
+    }
+
+    /// The solver contacts on pad `k` at the last update (pad frame).
+    pub fn contacts(&self, k: usize) -> &[PadContact] {
+        &self.contacts[k]
     }
 
     /// The true wrench of pad `k` at the last update `[fx, fy, fz, τx, τy, τz]`.

@@ -299,7 +299,9 @@ mod tests {
         // One component over time...
         let series: Vec<f64> = readings.iter().map(|r| r.taxels_n[13][1]).collect();
         let (mean, std) = mean_and_std(&series);
-        println!("noise: std {std:.5} N, mean {mean:.1e} N over {n} samples (configured {std_n} N)");
+        println!(
+            "noise: std {std:.5} N, mean {mean:.1e} N over {n} samples (configured {std_n} N)"
+        );
         assert!((std - std_n).abs() < 0.1 * std_n, "std {std}");
         assert!(mean.abs() < 4.0 * std_n / (n as f64).sqrt(), "mean {mean}");
         // ...and every component pooled.
@@ -359,7 +361,9 @@ mod tests {
         assert_eq!(bias.len(), 10 * 48 * 3);
         let var = bias.iter().map(|b| b * b).sum::<f64>() / bias.len() as f64;
         let expect = drift * drift * duration_s;
-        println!("drift: bias variance {var:.3e} N² after {duration_s} s vs d²·T = {expect:.3e} N²");
+        println!(
+            "drift: bias variance {var:.3e} N² after {duration_s} s vs d²·T = {expect:.3e} N²"
+        );
         assert!(
             (var - expect).abs() < 0.2 * expect,
             "variance {var} vs {expect}"

@@ -6,6 +6,7 @@ pub mod arm;
 pub mod convert;
 pub mod fixtures;
 pub mod monitor;
+pub mod snapshot;
 pub mod tags;
 
 use crate::scene::SceneConfig;
@@ -80,6 +81,37 @@ pub struct Handles {
     pub egg: (RigidBodyHandle, ColliderHandle),
     /// Latch parts.
     pub latch: LatchHandles,
+}
+
+/// Names of the bodies, for snapshots.
+fn part_names(
+    physics: &PhysicsWorld,
+    arm: &Arm,
+    fixtures: [ColliderHandle; 4],
+    latch: &LatchHandles,
+    cup: RigidBodyHandle,
+    egg: RigidBodyHandle,
+) -> Vec<(String, RigidBodyHandle)> {
+    let mut parts = vec![("arm/base".to_string(), arm.base)];
+    parts.extend(
+        arm.links
+            .iter()
+            .enumerate()
+            .map(|(i, b)| (format!("arm/link{}", i + 1), *b)),
+    );
+    parts.push(("arm/finger_left".into(), arm.finger_bodies[0]));
+    parts.push(("arm/finger_right".into(), arm.finger_bodies[1]));
+    let names = ["table", "cup_holder", "egg_nest", "egg_holder"];
+    for (name, c) in names.iter().zip(fixtures) {
+        if let Some(body) = physics.colliders.get(c).and_then(|c| c.parent()) {
+            parts.push((name.to_string(), body));
+        }
+    }
+    parts.push(("latch/post".into(), latch.post_body));
+    parts.push(("latch/arm".into(), latch.body));
+    parts.push(("cup".into(), cup));
+    parts.push(("egg".into(), egg));
+    parts
 }
 
 /// The pads must fit on the finger face (the first box of the leading finger's link in the URDF).
@@ -174,6 +206,7 @@ pub struct World {
     robot_forces: PartnerForces,
     unsafe_contact: bool,
     pads: Pads,
+    part_bodies: Vec<(String, RigidBodyHandle)>,
     steps: u64,
     timing: StepTiming,
 }
@@ -242,6 +275,14 @@ impl World {
         })?;
         let egg = fixtures::egg(&mut physics, &scene.egg, starts.egg_nest_xy_m);
         let window = |s: f64| (s / scene.physics.dt_s).round().max(1.0) as usize;
+        let part_bodies = part_names(
+            &physics,
+            &arm,
+            [table, cup_holder, egg_nest, egg_holder],
+            &latch,
+            cup.0,
+            egg.0,
+        );
         Ok(World {
             physics,
             handles: Handles {
@@ -261,6 +302,7 @@ impl World {
             egg_holder_force: monitor::ForceWindow::new(window(scene.criteria.force_window_s)),
             robot_forces: PartnerForces::new(window(scene.criteria.force_window_s)),
             unsafe_contact: false,
+            part_bodies,
             pads: Pads::new(&scene.tactile, scene.gripper.pad_size_m, starts.sensor_seed),
             steps: 0,
             timing: StepTiming::default(),
