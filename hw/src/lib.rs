@@ -6,12 +6,14 @@
 //! - [`safety`] and [`commander`]: the shared limits layer and the action → joint-target path (IK).
 //! - [`description`] and [`kinematics`]: the Piper URDF, FK and damped-least-squares IK.
 //! - [`contract`]: the behaviour every backend must show.
+//! - [`piper`]: the AgileX Piper's CAN protocol (pure codec; the driver and emulator build on it).
 
 pub mod commander;
 pub mod contract;
 pub mod description;
 pub mod kinematics;
 pub mod mock;
+pub mod piper;
 pub mod robot;
 pub mod safety;
 pub mod types;
