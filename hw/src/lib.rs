@@ -11,11 +11,13 @@
 pub mod commander;
 pub mod contract;
 pub mod description;
+pub mod intervention;
 pub mod kinematics;
 pub mod mock;
 pub mod piper;
 pub mod robot;
 pub mod safety;
+pub mod tactile_udp;
 pub mod types;
 
 pub use commander::CartesianCommander;

@@ -4,4 +4,6 @@
 //! [`codec`] is that one pure translation (typed commands and feedback in SI units ↔ 8-byte frames),
 //! pinned by tests to the vendor SDK's bytes (shared/piper-facts.md §2).
 
+pub mod bus;
 pub mod codec;
+pub mod emulator;

@@ -1,0 +1,1 @@
+//! Human intervention inputs for the rig (work in progress).

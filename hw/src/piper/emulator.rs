@@ -1,0 +1,1 @@
+//! The Piper arm emulator (work in progress).

@@ -1,0 +1,1 @@
+//! Tactile input for the rig over UDP (work in progress).
