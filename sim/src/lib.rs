@@ -19,8 +19,10 @@
 //!   under a squeeze (the pads sink ~2 mm into a 10 N cup grasp and ~12 mm into an over-squeezed egg).
 //!   60 Hz halves that but jammed 2 of 30 cup insertions; it is a scene setting.
 
+pub mod belief;
 pub mod episode;
 pub mod expert;
+pub mod rig_episode;
 pub mod robot;
 pub mod scene;
 pub mod seed;
