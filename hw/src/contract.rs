@@ -44,6 +44,9 @@ pub struct ContractTolerances {
     pub hold_drift_m: f64,
     /// How far the TCP may miss a commanded 5 cm rise after settling, m.
     pub tracking_m: f64,
+    /// How far one second of `advance` calls may miss one second on the robot clock, s (simulated
+    /// clocks are exact; a real-time backend sleeps to deadlines).
+    pub clock_s: f64,
 }
 
 impl Default for ContractTolerances {
@@ -51,6 +54,7 @@ impl Default for ContractTolerances {
         ContractTolerances {
             hold_drift_m: 0.002,
             tracking_m: 0.004,
+            clock_s: 1e-6,
         }
     }
 }
@@ -136,10 +140,21 @@ fn invalid_actions_change_nothing<R: Robot>(robot: &mut R) -> Result<(), Contrac
         || "accepted".into(),
     )?;
     let after = must(robot.read(), "read")?;
-    ensure(before == after, "refused action changed nothing", || {
-        "state changed".into()
+    // Real-time backends' clocks move on between the reads; the state must not.
+    let moved = before
+        .q_rad
+        .iter()
+        .zip(after.q_rad)
+        .map(|(a, b)| (a - b).abs())
+        .fold((before.gripper_m - after.gripper_m).abs(), f64::max);
+    ensure(moved <= STILL_RAD, "refused action changed nothing", || {
+        format!("state moved by {moved}")
     })
 }
+
+/// How much the measured joints (rad) and gripper (m) may differ between two reads of a robot
+/// that was commanded nothing (feedback quantisation: 0.001° and 0.001 mm on the Piper).
+const STILL_RAD: f64 = 1e-4;
 
 fn settle<R: Robot>(robot: &mut R, action: &Action, steps: usize) -> Result<(), ContractViolation> {
     let period = robot.spec().control_period_s;
@@ -162,7 +177,7 @@ fn holds_and_tracks<R: Robot>(
     settle(robot, &hold, steps)?;
     let held = must(robot.read(), "read")?;
     ensure(
-        (robot.now_s() - t0 - steps as f64 * period).abs() < 1e-6,
+        (robot.now_s() - t0 - steps as f64 * period).abs() < tol.clock_s,
         "advance moves the clock",
         || {
             format!(

@@ -109,11 +109,7 @@ impl NominalBelief {
         s.pads_on_cup = [matches!(self.held, Some(Held::Cup(_))); 2];
         s.pads_on_egg = [matches!(self.held, Some(Held::Egg(_))); 2];
         s.pads_on_latch = [matches!(self.held, Some(Held::Latch)); 2];
-        s.robot_on = [
-            s.pads_on_cup[0],
-            s.pads_on_egg[0],
-            s.pads_on_latch[0],
-        ];
+        s.robot_on = [s.pads_on_cup[0], s.pads_on_egg[0], s.pads_on_latch[0]];
         &self.state
     }
 

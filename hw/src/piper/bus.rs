@@ -23,7 +23,9 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum BusError {
     /// The named interface does not exist.
-    #[error("unknown CAN interface `{iface}`: {sysfs} does not exist (list interfaces with `ip link`)")]
+    #[error(
+        "unknown CAN interface `{iface}`: {sysfs} does not exist (list interfaces with `ip link`)"
+    )]
     UnknownInterface {
         /// The interface name given.
         iface: String,

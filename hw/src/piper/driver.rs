@@ -41,7 +41,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// Joint limits of the Piper as the SDK and firmware document them (piper-facts §3.1), rad.
+/// Joint limits of the Piper as the SDK and firmware document them (piper-facts §3.1), rad. J2's
+/// upper limit is the vendor's 3.14, not π.
+#[allow(clippy::approx_constant)]
 pub const PIPER_JOINT_LIMITS_RAD: [(f64, f64); ARM_DOF] = [
     (-2.6179, 2.6179),
     (0.0, 3.14),
@@ -67,7 +69,8 @@ pub enum SendMode {
     /// Commands are sent to the arm.
     #[default]
     Live,
-    /// Nothing is sent; the loop counts (and a logging bus records) what it would send.
+    /// Nothing is sent (not even the firmware query); the loop counts what it would send. The one
+    /// exception is the quick stop on a fault, because stopping is always safe.
     DryRun,
 }
 
@@ -170,7 +173,10 @@ impl PiperConfig {
             ));
         }
         if self.speed_percent > codec::SPEED_PERCENT_MAX {
-            return Err(format!("speed_percent = {} exceeds 100", self.speed_percent));
+            return Err(format!(
+                "speed_percent = {} exceeds 100",
+                self.speed_percent
+            ));
         }
         let effort_max = f64::from(codec::GRIPPER_EFFORT_MAX_MILLINM) * codec::NM_PER_MILLINM;
         for (name, v) in [
@@ -183,7 +189,9 @@ impl PiperConfig {
         }
         for (i, (lo, hi)) in self.joint_limits_rad.iter().enumerate() {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(format!("joint_limits_rad[{i}] = ({lo}, {hi}) is not a range"));
+                return Err(format!(
+                    "joint_limits_rad[{i}] = ({lo}, {hi}) is not a range"
+                ));
             }
             let p = self.park_pose_rad[i];
             if !(*lo..=*hi).contains(&p) {
@@ -325,9 +333,9 @@ impl ArmFeedback {
 
 /// The health check of one tick: the fault to stop on, if any. Pure, for tests.
 fn health_fault(fb: &ArmFeedback, now: Instant, feedback_timeout_s: f64) -> Option<PiperFault> {
-    let age_s = fb
-        .joint_stamp()
-        .map_or(f64::INFINITY, |t| now.saturating_duration_since(t).as_secs_f64());
+    let age_s = fb.joint_stamp().map_or(f64::INFINITY, |t| {
+        now.saturating_duration_since(t).as_secs_f64()
+    });
     if age_s > feedback_timeout_s {
         return Some(PiperFault::StaleFeedback {
             age_s,
@@ -337,7 +345,10 @@ fn health_fault(fb: &ArmFeedback, now: Instant, feedback_timeout_s: f64) -> Opti
     if fb.arm_status != STATUS_NORMAL {
         return Some(PiperFault::ArmError(arm_status_name(fb.arm_status)));
     }
-    let comms: Vec<usize> = (0..ARM_DOF).filter(|i| fb.comm_errors[*i]).map(|i| i + 1).collect();
+    let comms: Vec<usize> = (0..ARM_DOF)
+        .filter(|i| fb.comm_errors[*i])
+        .map(|i| i + 1)
+        .collect();
     if !comms.is_empty() {
         return Some(PiperFault::ArmError(format!(
             "communication error on joint(s) {comms:?}"
@@ -415,7 +426,13 @@ pub fn tick_target(
 pub fn parse_firmware(bytes: &[u8]) -> Result<String, String> {
     let text: String = bytes
         .iter()
-        .map(|b| if b.is_ascii_graphic() { char::from(*b) } else { ' ' })
+        .map(|b| {
+            if b.is_ascii_graphic() {
+                char::from(*b)
+            } else {
+                ' '
+            }
+        })
         .collect();
     let Some(start) = text.find("S-V") else {
         return Err(format!(
@@ -574,7 +591,9 @@ impl PiperRobot {
         limits: SafetyLimits,
         config: PiperConfig,
     ) -> Result<Self, RobotError> {
-        config.validate().map_err(|d| fault(format!("config: {d}")))?;
+        config
+            .validate()
+            .map_err(|d| fault(format!("config: {d}")))?;
         let spec = RobotSpec {
             name: "piper".into(),
             joint_limits_rad: kinematics.joint_limits(),
@@ -714,8 +733,8 @@ impl PiperRobot {
     pub fn move_to_joints(&mut self, q_goal_rad: &[f64; ARM_DOF]) -> Result<(), RobotError> {
         require("move_to_joints", Lifecycle::Active, self.state)?;
         let limits = self.config.joint_limits_rad;
-        if let Some(i) = (0..ARM_DOF)
-            .find(|i| !(limits[*i].0..=limits[*i].1).contains(&q_goal_rad[*i]))
+        if let Some(i) =
+            (0..ARM_DOF).find(|i| !(limits[*i].0..=limits[*i].1).contains(&q_goal_rad[*i]))
         {
             return Err(RobotError::InvalidAction(format!(
                 "joint goal q_rad[{i}] = {} is outside the joint limits {:?}",
@@ -723,7 +742,10 @@ impl PiperRobot {
             )));
         }
         let start = Instant::now();
-        let gripper_m = lock(&self.shared).goal.as_ref().map_or(0.0, |g| g.gripper_m);
+        let gripper_m = lock(&self.shared)
+            .goal
+            .as_ref()
+            .map_or(0.0, |g| g.gripper_m);
         let from = self.fresh_q()?;
         let dist = (0..ARM_DOF)
             .map(|i| (q_goal_rad[i] - from[i]).abs())
@@ -909,7 +931,11 @@ impl LoopCtx {
                     s.overruns += 1;
                 }
             }
-            deadline = if late > tick { now + tick } else { deadline + tick };
+            deadline = if late > tick {
+                now + tick
+            } else {
+                deadline + tick
+            };
             if let Err(e) = self.tick(now) {
                 self.stop_arm(PiperFault::Bus(e.to_string()));
                 return;
@@ -975,7 +1001,11 @@ impl LoopCtx {
         };
         let age_s = now.saturating_duration_since(goal.fed_at).as_secs_f64();
         let blended_s = now.saturating_duration_since(goal.set_at).as_secs_f64();
-        match watchdog_state(age_s, self.config.watchdog_hold_s, self.config.watchdog_stop_s) {
+        match watchdog_state(
+            age_s,
+            self.config.watchdog_hold_s,
+            self.config.watchdog_stop_s,
+        ) {
             WatchdogState::Stop => {
                 self.stop_arm(PiperFault::Watchdog {
                     age_s,
@@ -1066,14 +1096,17 @@ impl Robot for PiperRobot {
                 self.config.connect_timeout_s
             )));
         }
-        self.queue(Command::FirmwareQuery);
-        std::thread::sleep(Duration::from_secs_f64(self.config.firmware_timeout_s));
-        let reply = lock(&self.shared).fb.firmware_bytes.clone();
-        match parse_firmware(&reply) {
-            Ok(v) => self.firmware = Some(v),
-            Err(e) => {
-                self.shutdown_loop();
-                return Err(fault(format!("unrecognised firmware reply: {e}")));
+        // A dry run sends nothing at all, not even the firmware query.
+        if self.config.send_mode == SendMode::Live {
+            self.queue(Command::FirmwareQuery);
+            std::thread::sleep(Duration::from_secs_f64(self.config.firmware_timeout_s));
+            let reply = lock(&self.shared).fb.firmware_bytes.clone();
+            match parse_firmware(&reply) {
+                Ok(v) => self.firmware = Some(v),
+                Err(e) => {
+                    self.shutdown_loop();
+                    return Err(fault(format!("unrecognised firmware reply: {e}")));
+                }
             }
         }
         let mode = lock(&self.shared).fb.ctrl_mode;
@@ -1334,7 +1367,7 @@ mod tests {
         assert!((limited[0] - 0.015).abs() < 1e-12);
         to[1] = 5.0;
         let clamped = tick_target(&from, &to, 1.0, &to, 10.0, &lim);
-        assert_eq!(clamped[1], 3.14);
+        assert_eq!(clamped[1], PIPER_JOINT_LIMITS_RAD[1].1);
         assert_eq!(tick_target(&from, &to, -3.0, &from, 1.0, &lim), from);
     }
 
@@ -1343,8 +1376,16 @@ mod tests {
         let mut bytes = b"xxS-V1.6-3".to_vec();
         bytes.extend_from_slice(&[0; 6]);
         assert_eq!(parse_firmware(&bytes).unwrap(), "S-V1.6-3");
-        assert!(parse_firmware(b"\0\0\0\0").unwrap_err().contains("no `S-V`"));
-        assert!(parse_firmware(b"S-V1.x").unwrap_err().contains("not of the form"));
+        assert!(
+            parse_firmware(b"\0\0\0\0")
+                .unwrap_err()
+                .contains("no `S-V`")
+        );
+        assert!(
+            parse_firmware(b"S-V1.x")
+                .unwrap_err()
+                .contains("not of the form")
+        );
     }
 
     #[test]
@@ -1363,7 +1404,10 @@ mod tests {
         assert!((fb.q_rad[2] - 0.1).abs() < 1e-5 && (fb.q_rad[5] + 0.2).abs() < 1e-5);
         let q = codec::encode(&Command::FirmwareQuery).unwrap();
         fb.apply(&q[0], now);
-        assert!(fb.firmware_bytes.is_empty(), "the host's query is not a reply");
+        assert!(
+            fb.firmware_bytes.is_empty(),
+            "the host's query is not a reply"
+        );
     }
 
     #[test]
@@ -1375,8 +1419,10 @@ mod tests {
         let mut c = PiperConfig::default();
         c.park_pose_rad[2] = 1.0;
         assert!(c.validate().unwrap_err().contains("park_pose_rad[2]"));
-        let mut c = PiperConfig::default();
-        c.gripper_effort_cap_nm = 9.0;
+        let c = PiperConfig {
+            gripper_effort_cap_nm: 9.0,
+            ..PiperConfig::default()
+        };
         assert!(c.validate().unwrap_err().contains("gripper_effort_cap_nm"));
     }
 }
