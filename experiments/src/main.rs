@@ -1,11 +1,12 @@
-//! `torl`: one binary for the whole method. `torl run` runs episodes in the latch-box world;
-//! `torl bench sim` measures the simulator.
+//! `torl`: one binary for the whole method. `torl run` runs episodes in the latch-box world or on the
+//! Piper (`--backend piper`, real or `--piper-emulator`); `torl piper check` brings the arm up without
+//! moving it; `torl bench sim` / `torl bench piper` measure the simulator and the driver.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{bench, run, viz};
+use torl_experiments::{bench, rig, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -22,12 +23,64 @@ struct Cli {
 enum Command {
     /// Run episodes of a policy on a task and write a run directory (config.json, episodes.jsonl/.csv,
     /// results.json).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
+    /// Piper bring-up tools.
+    Piper {
+        #[command(subcommand)]
+        what: PiperWhat,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
     },
+}
+
+#[derive(Debug, Subcommand)]
+enum PiperWhat {
+    /// Connect, print firmware, state and errors; sends only the firmware query, moves nothing.
+    Check {
+        #[command(flatten)]
+        link: LinkArgs,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// How to reach the Piper.
+#[derive(Debug, Clone, clap::Args)]
+struct LinkArgs {
+    /// SocketCAN interface of the arm (bring it up with `sudo ip link set can0 up type can bitrate 1000000`).
+    #[arg(long, default_value = "can0")]
+    can: String,
+    /// Use the built-in frame-level Piper emulator instead of a CAN interface.
+    #[arg(long, conflicts_with = "replay")]
+    piper_emulator: bool,
+    /// Play the arm's side of a recorded `candump -L` log instead of a CAN interface.
+    #[arg(long)]
+    replay: Option<PathBuf>,
+    /// Record every frame sent and received to this file in `candump -L` format.
+    #[arg(long)]
+    can_log: Option<PathBuf>,
+}
+
+impl LinkArgs {
+    fn link(&self) -> rig::Link {
+        match (&self.replay, self.piper_emulator) {
+            (Some(p), _) => rig::Link::Replay(p.clone()),
+            (None, true) => rig::Link::Emulator,
+            (None, false) => rig::Link::Can(self.can.clone()),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum BackendArg {
+    /// The rapier latch-box world.
+    Sim,
+    /// The AgileX Piper over SocketCAN (or its emulator with --piper-emulator).
+    Piper,
 }
 
 #[derive(Debug, Subcommand)]
@@ -107,6 +160,24 @@ struct RunArgs {
     /// Run directory (default: a fresh runs/<task>-<policy>-seed<S>-N).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Where the episodes run: the simulator, or the Piper.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: BackendArg,
+    #[command(flatten)]
+    link: LinkArgs,
+    /// Piper: send nothing; log what would be sent (with --can-log) and count it.
+    #[arg(long)]
+    dry_run: bool,
+    /// Piper: bind the tactile UDP input here (e.g. 0.0.0.0:9870; packet layout in hw/src/tactile_udp.rs).
+    /// The emulator feeds a local one when not given.
+    #[arg(long)]
+    tactile_udp: Option<String>,
+    /// Piper: SocketCAN interface of a leader arm for human take-over (keyboard `t`/`h` + Enter switch).
+    #[arg(long)]
+    leader_can: Option<String>,
+    /// Cap each episode at this many seconds (default: the task's time limit).
+    #[arg(long)]
+    max_episode_s: Option<f64>,
 }
 
 fn task(t: TaskArg) -> Task {
@@ -125,6 +196,26 @@ fn load_scene(path: Option<PathBuf>, shift: Option<&str>) -> Result<(PathBuf, Sc
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
+    if let Some(m) = a.max_episode_s
+        && !(m.is_finite() && m > 0.0)
+    {
+        anyhow::bail!("--max-episode-s {m} must be a positive number of seconds");
+    }
+    if a.backend == BackendArg::Piper {
+        return cmd_run_piper(a);
+    }
+    for (flag, set) in [
+        ("--piper-emulator", a.link.piper_emulator),
+        ("--replay", a.link.replay.is_some()),
+        ("--can-log", a.link.can_log.is_some()),
+        ("--dry-run", a.dry_run),
+        ("--tactile-udp", a.tactile_udp.is_some()),
+        ("--leader-can", a.leader_can.is_some()),
+    ] {
+        if set {
+            anyhow::bail!("{flag} needs --backend piper");
+        }
+    }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let expert = ExpertConfig {
         perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
@@ -168,6 +259,104 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_run_piper(a: RunArgs) -> Result<()> {
+    if a.link.replay.is_some() {
+        anyhow::bail!(
+            "--replay is for `torl piper check`; an episode needs a live arm or --piper-emulator"
+        );
+    }
+    if a.rrd.is_some() || a.viewer {
+        anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
+    }
+    let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
+    let task = task(a.task);
+    let driver = torl_hw::piper::driver::PiperConfig {
+        send_mode: if a.dry_run {
+            torl_hw::piper::driver::SendMode::DryRun
+        } else {
+            torl_hw::piper::driver::SendMode::Live
+        },
+        ..Default::default()
+    };
+    let config = rig::RigRunConfig {
+        task,
+        policy: "expert-nominal".into(),
+        episodes: a.episodes,
+        time_limit_s: a
+            .max_episode_s
+            .unwrap_or(f64::INFINITY)
+            .min(task.time_limit_s(&scene)),
+        scene_file,
+        expert: ExpertConfig {
+            perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
+            ..Default::default()
+        },
+        scene,
+        rig: rig::RigSetup {
+            link: a.link.link(),
+            can_log: a.link.can_log.clone(),
+            tactile_udp: a.tactile_udp,
+            leader_can: a.leader_can,
+            driver,
+        },
+    };
+    if let Some(log) = &a.link.can_log {
+        // Refuse an unwritable log before the run directory exists or the arm is touched.
+        std::fs::File::create(log)
+            .with_context(|| format!("cannot write the CAN log {}", log.display()))?;
+    }
+    let backend = if a.link.piper_emulator {
+        "piper-emulator"
+    } else {
+        "piper"
+    };
+    let dir = RunDir::create(a.out.as_deref(), &format!("{}-{backend}", task.name()))?;
+    println!("run directory: {}", dir.path().display());
+    let r = rig::run(&config, &dir, a.trace.as_deref())?;
+    let t = r.loop_timing;
+    println!(
+        "{} episode(s) on {}; 200 Hz loop: lateness p50 {:.3} ms, p99 {:.3} ms, period jitter p99 {:.3} ms, {} overruns; {} frames sent, {} received",
+        r.episodes,
+        r.backend,
+        t.lateness_p50_s * 1e3,
+        t.lateness_p99_s * 1e3,
+        t.period_jitter_p99_s * 1e3,
+        t.overruns,
+        r.frames_sent,
+        r.frames_received
+    );
+    Ok(())
+}
+
+fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {
+    let scene = SceneConfig::load_default()?;
+    let setup = rig::RigSetup {
+        link: link.link(),
+        can_log: link.can_log.clone(),
+        tactile_udp: None,
+        leader_can: None,
+        driver: Default::default(),
+    };
+    let r = rig::check(&setup, &scene)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "firmware {}\nstatus {} (control mode {})\nlimit errors on joints {:?}, comms errors on joints {:?}\nenabled J1..J6 {:?}\nq {:.4?} rad, gripper {:.4} m ({} frames)",
+            r.firmware,
+            r.arm_status,
+            r.ctrl_mode,
+            r.limit_errors,
+            r.comm_errors,
+            r.enabled,
+            r.q_rad,
+            r.gripper_m,
+            r.frames
+        );
+    }
+    Ok(())
+}
+
 fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -> Result<()> {
     let (_, scene) = load_scene(scene, None)?;
     let b = bench::bench_sim(&scene, episodes, seed)?;
@@ -198,7 +387,7 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(a) => cmd_run(a),
+        Command::Run(a) => cmd_run(*a),
         Command::Bench {
             what:
                 BenchWhat::Sim {
@@ -208,6 +397,9 @@ fn main() {
                     json,
                 },
         } => cmd_bench_sim(episodes, seed, scene, json),
+        Command::Piper {
+            what: PiperWhat::Check { link, json },
+        } => cmd_piper_check(link, json),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

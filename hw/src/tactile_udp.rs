@@ -335,28 +335,28 @@ impl Default for TactileUdpConfig {
 #[derive(Debug, Error)]
 pub enum TactileError {
     /// The receive socket could not be bound or configured.
-    #[error("cannot bind tactile UDP socket on `{addr}`: {source}")]
+    #[error("cannot bind tactile UDP socket on `{addr}`: {cause}")]
     Bind {
         /// The address given.
         addr: String,
         /// The OS error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The send socket could not be set up for the target.
-    #[error("cannot open tactile UDP link to `{target}`: {source}")]
+    #[error("cannot open tactile UDP link to `{target}`: {cause}")]
     Connect {
         /// The target address given.
         target: String,
         /// The OS error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A packet could not be sent.
-    #[error("cannot send tactile packet to `{target}`: {source}")]
+    #[error("cannot send tactile packet to `{target}`: {cause}")]
     Send {
         /// The target address.
         target: String,
         /// The OS error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The packet could not be encoded.
     #[error(transparent)]
@@ -402,9 +402,9 @@ impl UdpTactileSource {
                 value: config.max_age_s,
             });
         }
-        let bind_err = |source| TactileError::Bind {
+        let bind_err = |cause| TactileError::Bind {
             addr: addr.to_owned(),
-            source,
+            cause,
         };
         let socket = UdpSocket::bind(addr).map_err(bind_err)?;
         socket.set_read_timeout(Some(RECV_POLL)).map_err(bind_err)?;
@@ -541,9 +541,9 @@ impl TactileSender {
     /// Opens an unbound-port socket of the target's address family and connects it to `target`
     /// (e.g. `"127.0.0.1:9870"`).
     pub fn connect(target: &str) -> Result<Self, TactileError> {
-        let connect_err = |source| TactileError::Connect {
+        let connect_err = |cause| TactileError::Connect {
             target: target.to_owned(),
-            source,
+            cause,
         };
         let addr = target
             .to_socket_addrs()
@@ -579,9 +579,9 @@ impl TactileSender {
         self.socket
             .send(bytes)
             .map(|_| ())
-            .map_err(|source| TactileError::Send {
+            .map_err(|cause| TactileError::Send {
                 target: self.target.clone(),
-                source,
+                cause,
             })
     }
 }

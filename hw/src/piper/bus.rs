@@ -52,41 +52,41 @@ pub enum BusError {
         operstate: String,
     },
     /// An I/O error on the socket.
-    #[error("CAN interface `{iface}`: {source}")]
+    #[error("CAN interface `{iface}`: {cause}")]
     Io {
         /// The interface name.
         iface: String,
         /// The OS error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The other end of an in-process bus is gone.
     #[error("bus `{0}` is closed: the other end has gone away")]
     Closed(String),
     /// The candump log could not be written.
-    #[error("cannot write CAN log {}: {source}", .path.display())]
+    #[error("cannot write CAN log {}: {cause}", .path.display())]
     Log {
         /// The log file.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A replayed log could not be read.
-    #[error("cannot read CAN log {}: {source}", .path.display())]
+    #[error("cannot read CAN log {}: {cause}", .path.display())]
     ReplayIo {
         /// The log file.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A line of a replayed log is malformed.
-    #[error("CAN log {}, line {line}: {source}", .path.display())]
+    #[error("CAN log {}, line {line}: {cause}", .path.display())]
     ReplayLine {
         /// The log file.
         path: PathBuf,
         /// 1-based line number.
         line: usize,
         /// What is wrong with it.
-        source: CodecError,
+        cause: CodecError,
     },
 }
 
@@ -185,9 +185,9 @@ pub struct LoggingBus<B: CanBus> {
 impl<B: CanBus> LoggingBus<B> {
     /// Creates (truncates) the log file; an unwritable path is an error before any frame moves.
     pub fn create(inner: B, path: &Path) -> Result<Self, BusError> {
-        let file = File::create(path).map_err(|source| BusError::Log {
+        let file = File::create(path).map_err(|cause| BusError::Log {
             path: path.to_owned(),
-            source,
+            cause,
         })?;
         Ok(LoggingBus {
             inner,
@@ -211,17 +211,17 @@ impl<B: CanBus> LoggingBus<B> {
                 Ok(())
             }
         });
-        io.map_err(|source| BusError::Log {
+        io.map_err(|cause| BusError::Log {
             path: self.path.clone(),
-            source,
+            cause,
         })
     }
 
     /// Flushes the log to the file.
     pub fn flush(&mut self) -> Result<(), BusError> {
-        self.out.flush().map_err(|source| BusError::Log {
+        self.out.flush().map_err(|cause| BusError::Log {
             path: self.path.clone(),
-            source,
+            cause,
         })
     }
 }
@@ -263,9 +263,9 @@ pub fn is_host_frame(frame: &Frame) -> bool {
 
 /// Reads a whole `candump -L` log; a malformed line is an error naming the file and line.
 pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, Frame)>, BusError> {
-    let text = std::fs::read_to_string(path).map_err(|source| BusError::ReplayIo {
+    let text = std::fs::read_to_string(path).map_err(|cause| BusError::ReplayIo {
         path: path.to_owned(),
-        source,
+        cause,
     })?;
     text.lines()
         .enumerate()
@@ -273,10 +273,10 @@ pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, Frame)>, BusError> {
         .map(|(i, l)| {
             codec::parse_candump(l.trim())
                 .map(|(t, _, f)| (t, f))
-                .map_err(|source| BusError::ReplayLine {
+                .map_err(|cause| BusError::ReplayLine {
                     path: path.to_owned(),
                     line: i + 1,
-                    source,
+                    cause,
                 })
         })
         .collect()
@@ -355,9 +355,9 @@ pub fn check_interface(sysfs_net: &Path, iface: &str) -> Result<(), BusError> {
     let read = |file: &str| {
         std::fs::read_to_string(dir.join(file))
             .map(|s| s.trim().to_owned())
-            .map_err(|source| BusError::Io {
+            .map_err(|cause| BusError::Io {
                 iface: iface.to_owned(),
-                source,
+                cause,
             })
     };
     let link_type = read("type")?;
@@ -394,9 +394,9 @@ impl SocketCanBus {
     pub fn open(iface: &str) -> Result<Self, BusError> {
         use socketcan::Socket;
         check_interface(Path::new(Self::SYSFS_NET), iface)?;
-        let socket = socketcan::CanSocket::open(iface).map_err(|source| BusError::Io {
+        let socket = socketcan::CanSocket::open(iface).map_err(|cause| BusError::Io {
             iface: iface.to_owned(),
-            source,
+            cause,
         })?;
         Ok(SocketCanBus {
             name: iface.to_owned(),
@@ -404,10 +404,10 @@ impl SocketCanBus {
         })
     }
 
-    fn io(&self, source: std::io::Error) -> BusError {
+    fn io(&self, cause: std::io::Error) -> BusError {
         BusError::Io {
             iface: self.name.clone(),
-            source,
+            cause,
         }
     }
 }

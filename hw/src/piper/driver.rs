@@ -752,6 +752,13 @@ impl PiperRobot {
             .fold(0.0, f64::max);
         let blend_s = (dist / self.config.move_speed_rad_s).max(self.config.control_period_s);
         self.set_goal(from, *q_goal_rad, gripper_m, blend_s);
+        if self.config.send_mode == SendMode::DryRun {
+            // Nothing moves in a dry run: the move is only counted, and the commander plans from
+            // where the arm would be.
+            std::thread::sleep(Duration::from_secs_f64(self.config.control_period_s));
+            self.commander.reset(q_goal_rad);
+            return Ok(());
+        }
         let refresh = Duration::from_secs_f64(self.config.control_period_s);
         loop {
             std::thread::sleep(refresh);

@@ -779,6 +779,12 @@ impl EmulatorHandle {
         lock(&self.shared).emulator.state()
     }
 
+    /// The gripper opening as a shareable reader (what emulated pads need), m.
+    pub fn gripper_reader(&self) -> impl Fn() -> f64 + Send + 'static {
+        let shared = Arc::clone(&self.shared);
+        move || lock(&shared).emulator.state().gripper_m
+    }
+
     /// The wall-clock instant the first quick stop (0x150 B0 = 0x01) was received, for measuring
     /// the host's reaction time.
     pub fn first_quick_stop(&self) -> Option<Instant> {

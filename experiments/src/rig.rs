@@ -1,0 +1,399 @@
+//! `torl run --backend piper`: the same episodes on the real Piper (SocketCAN) or on the built-in
+//! frame-level emulator (`--piper-emulator`), and `torl piper check` for bring-up.
+//!
+//! The policy path is the one the simulator's belief episodes use
+//! ([`torl_sim::rig_episode::run_belief_episode`]). The expert plans on the nominal belief, writes
+//! 7-D actions through the `Robot` trait, and the driver's 200 Hz loop streams the IK joint targets
+//! under host-side safety. Before each episode the arm moves in joint space to the scene's start
+//! pose; after it, the driver parks the arm on its rest pose and quick-stops it. Nothing here can
+//! judge success on the rig, so the run directory records how each episode ended, the human steps
+//! and the loop timing, never a success label.
+
+use crate::rundir::RunDir;
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use torl_hw::description::RobotDescription;
+use torl_hw::intervention::{
+    KeyboardSwitch, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch,
+};
+use torl_hw::kinematics::ArmKinematics;
+use torl_hw::piper::bus::{BusError, CanBus, LoggingBus, ReplayBus};
+use torl_hw::piper::driver::{ArmReport, DriverStats, LoopTiming, PiperConfig, PiperRobot};
+use torl_hw::piper::emulated_piper;
+use torl_hw::piper::emulator::{EmulatorConfig, EmulatorHandle};
+use torl_hw::robot::Robot;
+use torl_hw::tactile_udp::{
+    SyntheticGripConfig, TactileSender, TactileUdpConfig, UdpTactileSource,
+};
+use torl_sim::belief::{BeliefConfig, NominalBelief};
+use torl_sim::episode::StepRecord;
+use torl_sim::expert::ExpertConfig;
+use torl_sim::rig_episode::{RigEpisodeResult, RigEpisodeSpec, run_belief_episode};
+use torl_sim::scene::SceneConfig;
+use torl_sim::task::Task;
+use torl_sim::world::StartPoses;
+
+/// Where the arm is.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Link {
+    /// A SocketCAN interface, e.g. `can0`.
+    Can(String),
+    /// The in-process emulator.
+    Emulator,
+    /// A recorded `candump -L` log played back (check only).
+    Replay(PathBuf),
+}
+
+/// How the rig is reached and what runs beside the driver (saved in `config.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RigSetup {
+    /// The arm's link.
+    pub link: Link,
+    /// Record every frame to this `candump -L` file.
+    pub can_log: Option<PathBuf>,
+    /// Bind the tactile UDP input here (the emulator feeds a local one by default).
+    pub tactile_udp: Option<String>,
+    /// The leader arm's SocketCAN interface (human take-over), if any.
+    pub leader_can: Option<String>,
+    /// The driver's settings.
+    pub driver: PiperConfig,
+}
+
+/// Everything that determines a rig run (saved as `config.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RigRunConfig {
+    /// The task planned.
+    pub task: Task,
+    /// Policy name.
+    pub policy: String,
+    /// Episodes to run.
+    pub episodes: u64,
+    /// Longest episode, s.
+    pub time_limit_s: f64,
+    /// Scene file (the nominal layout the plan assumes).
+    pub scene_file: PathBuf,
+    /// The resolved scene.
+    pub scene: SceneConfig,
+    /// The expert's settings.
+    pub expert: ExpertConfig,
+    /// The rig.
+    pub rig: RigSetup,
+}
+
+/// `results.json` of a rig run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RigResults {
+    /// The task planned.
+    pub task: Task,
+    /// Backend name.
+    pub backend: String,
+    /// Firmware version read at configure.
+    pub firmware: Option<String>,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Per-episode results (success is the operator's call on the rig).
+    pub per_episode: Vec<RigEpisodeResult>,
+    /// Timing of the 200 Hz command loop over the run.
+    pub loop_timing: LoopTiming,
+    /// Frames received and sent.
+    pub frames_received: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Ticks on which the watchdog held.
+    pub watchdog_holds: u64,
+    /// Control steps whose observation carried a fresh tactile sample.
+    pub steps_with_tactile: u64,
+}
+
+/// The driver, and whatever keeps its far side alive.
+pub struct Rig {
+    /// The driver.
+    pub robot: PiperRobot,
+    /// The emulator, when `--piper-emulator`.
+    pub emulator: Option<EmulatorHandle>,
+    // Kept alive for its thread: the emulated pads' UDP stream.
+    _tactile_feed: Option<TactileFeed>,
+}
+
+fn kinematics(scene: &SceneConfig) -> Result<ArmKinematics> {
+    let path = scene.urdf_path();
+    let d = RobotDescription::from_urdf_file(&path)
+        .with_context(|| format!("cannot read the arm description {}", path.display()))?;
+    Ok(ArmKinematics::piper(&d)?)
+}
+
+fn wrap_log(bus: Box<dyn CanBus>, log: Option<&Path>) -> Result<Box<dyn CanBus>, BusError> {
+    match log {
+        Some(path) => Ok(Box::new(LoggingBus::create(bus, path)?)),
+        None => Ok(bus),
+    }
+}
+
+/// Opens the link (checking the log file first), and the tactile input; nothing is sent yet.
+pub fn open_rig(setup: &RigSetup, scene: &SceneConfig) -> Result<Rig> {
+    let kin = kinematics(scene)?;
+    let limits = scene.safety.clone();
+    let log = setup.can_log.as_deref();
+    let (robot, emulator) = match &setup.link {
+        Link::Emulator => {
+            let (r, h) = emulated_piper(
+                EmulatorConfig::default(),
+                kin,
+                limits,
+                setup.driver.clone(),
+                |b| wrap_log(Box::new(b), log),
+            )?;
+            (r, Some(h))
+        }
+        Link::Can(iface) => {
+            let bus = open_can(iface)?;
+            let bus = wrap_log(bus, log)?;
+            (
+                PiperRobot::new(bus, kin, limits, setup.driver.clone())?,
+                None,
+            )
+        }
+        Link::Replay(path) => {
+            let bus = ReplayBus::open(path)?;
+            let bus = wrap_log(Box::new(bus), log)?;
+            (
+                PiperRobot::new(bus, kin, limits, setup.driver.clone())?,
+                None,
+            )
+        }
+    };
+    let mut rig = Rig {
+        robot,
+        emulator,
+        _tactile_feed: None,
+    };
+    let addr = match (&setup.tactile_udp, &rig.emulator) {
+        (Some(a), _) => Some(a.clone()),
+        (None, Some(_)) => Some("127.0.0.1:0".to_owned()),
+        (None, None) => None,
+    };
+    if let Some(addr) = addr {
+        let source = UdpTactileSource::bind(&addr, TactileUdpConfig::default())
+            .with_context(|| format!("cannot open the tactile input on {addr}"))?;
+        let local = source.local_addr();
+        if let Some(emu) = &rig.emulator {
+            rig._tactile_feed = Some(TactileFeed::spawn(
+                Box::new(emu.gripper_reader()),
+                &local.to_string(),
+            )?);
+        }
+        rig.robot = rig.robot.with_tactile(Box::new(source));
+    }
+    Ok(rig)
+}
+
+#[cfg(target_os = "linux")]
+fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
+    Ok(Box::new(torl_hw::piper::bus::SocketCanBus::open(iface)?))
+}
+
+#[cfg(not(target_os = "linux"))]
+fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
+    bail!("SocketCAN interface `{iface}` needs Linux; use --piper-emulator elsewhere")
+}
+
+/// Emulated pads: sends the synthetic grip wrench of the emulator's gripper over UDP at 100 Hz.
+struct TactileFeed {
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Period of the emulated tactile stream.
+const TACTILE_FEED_PERIOD: Duration = Duration::from_millis(10);
+
+impl TactileFeed {
+    fn spawn(stroke_m: Box<dyn Fn() -> f64 + Send>, target: &str) -> Result<TactileFeed> {
+        let sender = TactileSender::connect(target)?;
+        let quit = Arc::new(AtomicBool::new(false));
+        let q = Arc::clone(&quit);
+        let model = SyntheticGripConfig::default();
+        let t0 = std::time::Instant::now();
+        let thread = std::thread::spawn(move || {
+            while !q.load(Ordering::SeqCst) {
+                let packet = model.packet(t0.elapsed().as_secs_f64(), stroke_m());
+                // A lost packet is a stale sample to the receiver, which is what it checks for.
+                let _ = sender.send(&packet);
+                std::thread::sleep(TACTILE_FEED_PERIOD);
+            }
+        });
+        Ok(TactileFeed {
+            quit,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for TactileFeed {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// `torl piper check`: connect, read firmware and state, move nothing.
+pub fn check(setup: &RigSetup, scene: &SceneConfig) -> Result<ArmReport> {
+    let mut rig = open_rig(setup, scene)?;
+    rig.robot
+        .configure()
+        .context("cannot bring up the arm (nothing was moved)")?;
+    Ok(rig.robot.report()?)
+}
+
+/// The human take-over: keyboard switch on stdin, actions from the leader arm.
+fn takeover(setup: &RigSetup, scene: &SceneConfig) -> Result<Option<LeaderTakeover>> {
+    let Some(iface) = &setup.leader_can else {
+        return Ok(None);
+    };
+    let leader =
+        LeaderArm::spawn(open_can(iface).with_context(|| format!("leader arm on `{iface}`"))?);
+    let switch = TakeoverSwitch::new();
+    KeyboardSwitch::spawn(switch.clone(), std::io::BufReader::new(std::io::stdin()));
+    eprintln!(
+        "human take-over: type `t` + Enter to take over with the leader arm, `h` + Enter to hand back"
+    );
+    Ok(Some(LeaderTakeover::new(
+        switch,
+        leader,
+        kinematics(scene)?,
+        LeaderTakeoverConfig::default(),
+    )?))
+}
+
+/// Runs the episodes on the rig and writes the run directory.
+pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<RigResults> {
+    dir.write_json("config.json", config)?;
+    let mut trace_out = match trace {
+        Some(p) => Some(BufWriter::new(
+            std::fs::File::create(p)
+                .with_context(|| format!("cannot create trace file {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut rig = open_rig(&config.rig, &config.scene)?;
+    let interrupted = rig.robot.stop_flag();
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&interrupted))
+        .context("cannot install the Ctrl-C handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&interrupted))
+        .context("cannot install the SIGTERM handler")?;
+    let mut human = takeover(&config.rig, &config.scene)?;
+    rig.robot.configure().context("cannot bring up the arm")?;
+    println!(
+        "arm firmware {}; {} episode(s) of {}",
+        rig.robot.firmware().unwrap_or("unknown (dry run)"),
+        config.episodes,
+        config.task.name()
+    );
+    let mut results = Vec::new();
+    let mut jsonl = String::new();
+    let mut steps_with_tactile = 0;
+    for i in 0..config.episodes {
+        let r = rig_episode(
+            &mut rig,
+            config,
+            i,
+            human.as_mut().map(|h| h as _),
+            &mut trace_out,
+            &mut steps_with_tactile,
+        )
+        .with_context(|| format!("episode {i} stopped"));
+        let r = match r {
+            Ok(r) => r,
+            Err(e) if interrupted.load(Ordering::SeqCst) => {
+                return Err(e.context("interrupted (Ctrl-C): the arm was quick-stopped"));
+            }
+            Err(e) => return Err(e),
+        };
+        println!(
+            "episode {:>3}/{}  {:<14} {:6.2} s  {} steps ({} human)",
+            i + 1,
+            config.episodes,
+            format!("{:?}", r.end),
+            r.duration_s,
+            r.steps,
+            r.human_steps
+        );
+        jsonl.push_str(&serde_json::to_string(&r)?);
+        jsonl.push('\n');
+        dir.write("episodes.jsonl", jsonl.as_bytes())?;
+        results.push(r);
+    }
+    if let Some(w) = trace_out.as_mut() {
+        w.flush().context("cannot write the trace")?;
+    }
+    let stats: DriverStats = rig.robot.stats();
+    let summary = RigResults {
+        task: config.task,
+        backend: match config.rig.link {
+            Link::Emulator => "piper-emulator".into(),
+            _ => "piper".into(),
+        },
+        firmware: rig.robot.firmware().map(str::to_owned),
+        episodes: results.len() as u64,
+        per_episode: results,
+        loop_timing: rig.robot.loop_timing(),
+        frames_received: stats.frames_received,
+        frames_sent: stats.frames_sent,
+        watchdog_holds: stats.watchdog_holds,
+        steps_with_tactile,
+    };
+    dir.write_json("results.json", &summary)?;
+    Ok(summary)
+}
+
+fn rig_episode(
+    rig: &mut Rig,
+    config: &RigRunConfig,
+    episode: u64,
+    human: Option<&mut dyn torl_hw::intervention::HumanInput>,
+    trace: &mut Option<BufWriter<std::fs::File>>,
+    steps_with_tactile: &mut u64,
+) -> Result<RigEpisodeResult> {
+    let robot = &mut rig.robot;
+    robot.activate()?;
+    robot
+        .move_to_joints(&config.scene.arm.q_initial_rad)
+        .context("cannot reach the start pose")?;
+    let mut belief = NominalBelief::new(
+        &config.scene,
+        StartPoses::nominal(&config.scene),
+        BeliefConfig::default(),
+    )?;
+    let spec = RigEpisodeSpec {
+        task: config.task,
+        expert: config.expert.clone(),
+        episode,
+        time_limit_s: config.time_limit_s,
+        control_period_s: robot.spec().control_period_s,
+    };
+    let mut trace_error = None;
+    let mut on_step = |rec: &StepRecord| {
+        *steps_with_tactile += u64::from(rec.wrench.is_some());
+        if let (Some(w), None) = (trace.as_mut(), &trace_error) {
+            let line = serde_json::to_string(rec).map_err(std::io::Error::other);
+            if let Err(e) = line.and_then(|l| writeln!(w, "{l}")) {
+                trace_error = Some(e);
+            }
+        }
+    };
+    let result = run_belief_episode(robot, &mut belief, &spec, human, &mut on_step);
+    let parked = robot.deactivate();
+    let result = result?;
+    parked.context("cannot park the arm")?;
+    if let Some(e) = trace_error {
+        bail!("cannot write the trace: {e}");
+    }
+    Ok(result)
+}
