@@ -2,6 +2,7 @@
 //! the rerun adapter ([`viz`], the only place rerun is used).
 
 pub mod bench;
+pub mod piper_bench;
 pub mod rig;
 pub mod run;
 pub mod rundir;

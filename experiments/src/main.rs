@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{bench, rig, run, viz};
+use torl_experiments::{bench, piper_bench, rig, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -85,6 +85,16 @@ enum BackendArg {
 
 #[derive(Debug, Subcommand)]
 enum BenchWhat {
+    /// The Piper driver on the emulator: 200 Hz loop jitter while streaming, and the reaction time of
+    /// each safety stop (watchdog, stale feedback, arm error, Ctrl-C).
+    Piper {
+        /// Seconds of streaming for the loop timing.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Physics steps/s and real-time factor of the full scene with the expert running (one thread).
     Sim {
         /// Full-task episodes to run.
@@ -357,6 +367,16 @@ fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {
     Ok(())
 }
 
+fn cmd_bench_piper(seconds: f64, json: bool) -> Result<()> {
+    let b = piper_bench::bench_piper(seconds)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&b)?);
+    } else {
+        print!("{}", piper_bench::bench_text(&b));
+    }
+    Ok(())
+}
+
 fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -> Result<()> {
     let (_, scene) = load_scene(scene, None)?;
     let b = bench::bench_sim(&scene, episodes, seed)?;
@@ -400,6 +420,9 @@ fn main() {
         Command::Piper {
             what: PiperWhat::Check { link, json },
         } => cmd_piper_check(link, json),
+        Command::Bench {
+            what: BenchWhat::Piper { seconds, json },
+        } => cmd_bench_piper(seconds, json),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -174,3 +174,47 @@ fn bad_links_and_logs_fail_clearly() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--piper-emulator needs --backend piper"));
 }
+
+#[test]
+fn ctrl_c_quick_stops_the_arm_and_exits_non_zero() {
+    let d = scratch("sigint");
+    let log = d.join("can.log");
+    let child = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args([
+            "run",
+            "--backend",
+            "piper",
+            "--piper-emulator",
+            "--task",
+            "cup",
+            "--episodes",
+            "1",
+            "--out",
+            d.join("run").to_str().unwrap(),
+            "--can-log",
+            log.to_str().unwrap(),
+        ])
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Mid-episode: bring-up and the move to the start pose take about 2 s.
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("interrupted") && err.contains("quick-stopped"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        text.lines().any(|l| l.ends_with("150#0100000000000000")),
+        "no quick stop frame in the log"
+    );
+}
