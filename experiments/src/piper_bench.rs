@@ -140,7 +140,7 @@ pub fn bench_piper(stream_s: f64) -> Result<PiperBench> {
     let reactions = vec![
         reaction("command watchdog", config.watchdog_stop_s, |r, _| {
             // The last write is the fault: nothing follows it.
-            Ok(stream(r, period, hold)?)
+            stream(r, period, hold)
         })?,
         reaction("stale feedback", config.feedback_timeout_s, |_, h| {
             h.set_faults(Faults {
