@@ -1,0 +1,45 @@
+//! Every hyperparameter of online refinement in one place (cleanrl style), with the paper's values
+//! (Appendix A.3, Table "Key hyperparameters") as documented defaults.
+
+use serde::{Deserialize, Serialize};
+
+/// Critic-target and actor-loss settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetConfig {
+    /// Per-step discount γ. Default 0.99.
+    pub gamma: f64,
+    /// Executed chunk length K, steps. Default 10.
+    pub chunk_len: usize,
+    /// Intervention cost c_int subtracted at a boundary chunk. Default 1.0.
+    pub intervention_cost: f64,
+    /// Human-control threshold ρ_int on the human fraction of a chunk. Default 0.5.
+    pub human_threshold: f64,
+    /// Weight λ_bc of the behaviour-cloning term. Default 1.0.
+    pub lambda_bc: f64,
+    /// Weight λ_task of the task-value term. Default 1.0.
+    pub lambda_task: f64,
+    /// Weight λ_ic of the IC hinge. Default 1.0.
+    pub lambda_ic: f64,
+}
+
+impl Default for TargetConfig {
+    fn default() -> Self {
+        TargetConfig {
+            gamma: 0.99,
+            chunk_len: 10,
+            intervention_cost: 1.0,
+            human_threshold: 0.5,
+            lambda_bc: 1.0,
+            lambda_task: 1.0,
+            lambda_ic: 1.0,
+        }
+    }
+}
+
+impl TargetConfig {
+    /// γ^K, the discount across one executed chunk.
+    pub fn chunk_discount(&self) -> f64 {
+        self.gamma.powi(self.chunk_len as i32)
+    }
+}
