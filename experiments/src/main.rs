@@ -120,10 +120,13 @@ enum TaskArg {
     Full,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 enum PolicyArg {
-    /// The privileged scripted expert (true object poses).
+    /// The privileged scripted expert (true object poses every chunk).
     Expert,
+    /// The scripted reference: the expert planning on the nominal belief (objects as perceived at the
+    /// start, then moving only with the gripper; nominal physics). Imperfect under --shift.
+    Reference,
 }
 
 #[derive(Debug, clap::Args)]
@@ -131,9 +134,10 @@ struct RunArgs {
     /// Which task: cup, latch, egg, or the full Cup → Latch → Egg sequence.
     #[arg(long, value_enum, default_value = "full")]
     task: TaskArg,
-    /// Which policy drives the arm.
-    #[arg(long, value_enum, default_value = "expert")]
-    policy: PolicyArg,
+    /// Which policy drives the arm (default: expert in sim; the rig runs the reference, since the
+    /// expert needs the simulator's true state).
+    #[arg(long, value_enum)]
+    policy: Option<PolicyArg>,
     /// Number of episodes (start poses are randomised per episode from the seed).
     #[arg(long, default_value_t = 30)]
     episodes: u64,
@@ -235,7 +239,8 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     let config = run::RunConfig {
         task,
         policy: match a.policy {
-            PolicyArg::Expert => "expert".into(),
+            None | Some(PolicyArg::Expert) => run::PolicyKind::Expert,
+            Some(PolicyArg::Reference) => run::PolicyKind::Reference,
         },
         episodes: a.episodes,
         seed: a.seed,
@@ -253,7 +258,12 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         // Refuse an unwritable path before any episode runs.
         viz::check_writable(path)?;
     }
-    let stem = format!("{}-{}-seed{}", task.name(), config.policy, config.seed);
+    let stem = format!(
+        "{}-{}-seed{}",
+        task.name(),
+        config.policy.name(),
+        config.seed
+    );
     let dir = RunDir::create(a.out.as_deref(), &stem)?;
     println!("run directory: {}", dir.path().display());
     let trace = a.trace.map(|path| run::TraceSpec {
@@ -278,6 +288,12 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
     if a.rrd.is_some() || a.viewer {
         anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
     }
+    if a.policy == Some(PolicyArg::Expert) {
+        anyhow::bail!(
+            "--policy expert plans from the simulator's true state; on the rig the scripted reference \
+             runs (--policy reference, the default there)"
+        );
+    }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let task = task(a.task);
     let driver = torl_hw::piper::driver::PiperConfig {
@@ -290,7 +306,7 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
     };
     let config = rig::RigRunConfig {
         task,
-        policy: "expert-nominal".into(),
+        policy: run::PolicyKind::Reference.name().into(),
         episodes: a.episodes,
         time_limit_s: a
             .max_episode_s

@@ -9,7 +9,10 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
-use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord, run_observed_episode};
+use torl_sim::belief::{BeliefConfig, NominalBelief};
+use torl_sim::episode::{
+    EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
+};
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::robot::SimRobot;
 use torl_sim::scene::SceneConfig;
@@ -22,8 +25,8 @@ use torl_sim::world::World;
 pub struct RunConfig {
     /// The task.
     pub task: Task,
-    /// Policy name (`expert`).
-    pub policy: String,
+    /// Which policy drives the arm.
+    pub policy: PolicyKind,
     /// Episodes to run.
     pub episodes: u64,
     /// Run seed; episode start poses derive from it.
@@ -36,6 +39,28 @@ pub struct RunConfig {
     pub scene: SceneConfig,
     /// The expert's settings (perturbation included).
     pub expert: ExpertConfig,
+}
+
+/// The policies `torl run` can run in the simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    /// The privileged scripted expert: plans every chunk from the true state.
+    Expert,
+    /// The scripted reference: the same expert planning on the nominal kinematic belief (objects as
+    /// perceived at the start, then moving only with the gripper; nominal physics). Imperfect under
+    /// shift, as the paper's reference is.
+    Reference,
+}
+
+impl PolicyKind {
+    /// The name used in run directories and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyKind::Expert => "expert",
+            PolicyKind::Reference => "reference",
+        }
+    }
 }
 
 /// The machine-readable summary (`results.json`).
@@ -79,7 +104,7 @@ pub fn summarise(config: &RunConfig, results: Vec<EpisodeResult>, wall_time_s: f
     };
     RunResults {
         task: config.task,
-        policy: config.policy.clone(),
+        policy: config.policy.name().to_owned(),
         episodes: n,
         successes,
         success_rate: if n == 0 {
@@ -235,12 +260,24 @@ pub fn run(
     let mut episodes_jsonl = String::new();
     for i in 0..config.episodes {
         let starts = StartPoses::sample(&config.scene, config.seed, i);
-        let r = run_observed_episode(
+        let mut belief = match config.policy {
+            PolicyKind::Expert => None,
+            PolicyKind::Reference => Some(
+                NominalBelief::new(&config.scene, starts, BeliefConfig::default())
+                    .context("cannot build the reference's belief")?,
+            ),
+        };
+        let plan_from = match belief.as_mut() {
+            Some(b) => PlanFrom::Belief(b),
+            None => PlanFrom::TrueState,
+        };
+        let r = run_planned_episode(
             &mut robot,
             config.task,
             &config.expert,
             i,
             starts,
+            plan_from,
             &mut observer,
         )
         .with_context(|| format!("episode {i} failed"))?;
@@ -349,7 +386,7 @@ mod tests {
         let scene = SceneConfig::load_default().unwrap();
         let config = RunConfig {
             task: Task::Cup,
-            policy: "expert".into(),
+            policy: PolicyKind::Expert,
             episodes: 2,
             seed: 1,
             scene_file: PathBuf::new(),

@@ -175,3 +175,44 @@ fn bench_sim_json_has_the_figures() {
     assert!(v["steps_per_s"].as_f64().unwrap() > 0.0);
     assert!(v["real_time_factor"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn reference_policy_runs_in_sim_and_is_refused_as_expert_on_the_rig() {
+    let out = temp_dir("reference");
+    let o = torl()
+        .args([
+            "run",
+            "--task",
+            "latch",
+            "--policy",
+            "reference",
+            "--episodes",
+            "1",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["policy"], "reference");
+    assert_eq!(results["episodes"], 1);
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["policy"], "reference");
+
+    let o = torl()
+        .args([
+            "run",
+            "--backend",
+            "piper",
+            "--piper-emulator",
+            "--policy",
+            "expert",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("true state"));
+}

@@ -2,6 +2,7 @@
 //! the arm through the `Robot` trait chunk by chunk, label every control step with its ground-truth stage,
 //! and end with exactly one outcome.
 
+use crate::belief::NominalBelief;
 use crate::expert::{Expert, ExpertConfig};
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
 use crate::task::{Outcome, Progress, Task, TaskMonitor};
@@ -124,6 +125,38 @@ pub fn run_observed_episode(
     starts: StartPoses,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, EpisodeError> {
+    run_planned_episode(
+        robot,
+        task,
+        expert,
+        episode,
+        starts,
+        PlanFrom::TrueState,
+        observer,
+    )
+}
+
+/// What the expert plans from.
+#[derive(Debug)]
+pub enum PlanFrom<'a> {
+    /// The true physical state every chunk: the privileged expert.
+    TrueState,
+    /// A kinematic belief (objects as perceived at the start, then moving only with the gripper;
+    /// nominal physics): the scripted reference, imperfect under shift.
+    Belief(&'a mut NominalBelief),
+}
+
+/// Runs one expert episode of `task` from `starts`, planned from `plan_from`; stage labels and the
+/// outcome always come from the true physical state.
+pub fn run_planned_episode(
+    robot: &mut SimRobot,
+    task: Task,
+    expert: &ExpertConfig,
+    episode: u64,
+    starts: StartPoses,
+    mut plan_from: PlanFrom<'_>,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult, EpisodeError> {
     robot.reset(starts)?;
     if robot.lifecycle() == Lifecycle::Unconfigured {
         robot.configure()?;
@@ -144,8 +177,14 @@ pub fn run_observed_episode(
     let limit_s = task.time_limit_s(&scene);
     let mut step = 0u64;
     let mut last_gripper = scene.gripper.initial_opening_m;
+    if let PlanFrom::Belief(b) = &mut plan_from {
+        b.update(&robot.read()?);
+    }
     let outcome = 'episode: loop {
-        let state = robot.world().state();
+        let state = match &plan_from {
+            PlanFrom::TrueState => robot.world().state(),
+            PlanFrom::Belief(b) => b.state().clone(),
+        };
         let chunk = if planner.finished() {
             vec![Action::hold(last_gripper); expert.chunk_len]
         } else {
@@ -164,6 +203,9 @@ pub fn run_observed_episode(
                 p => p,
             };
             let obs = robot.read()?;
+            if let PlanFrom::Belief(b) = &mut plan_from {
+                b.update(&obs);
+            }
             let stage = match progress {
                 Progress::Running(stage) => stage.to_string(),
                 Progress::Done(o) => o.label(),
