@@ -1,0 +1,328 @@
+//! Replay at the executed-chunk level (paper Appendix A.3, "Replay buffer and control-source
+//! labels"). Each entry is one K-step chunk with everything the learner and the diagnostics need.
+//! Sampling is seeded, and the buffer saves and loads atomically as part of a checkpoint.
+//!
+//! The boundary mask needs the *next* chunk's human fraction, which is not known when a chunk is
+//! stored. The replay therefore derives it at sample time from the entry that follows in the same
+//! episode. The last chunk of an episode has no successor and is never a boundary.
+
+use crate::config::TargetConfig;
+use crate::targets::{boundary_mask, chunk_return, human_fraction};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+use torl_hw::types::{ACTION_DIM, ControlSource, WRENCH_DIM};
+
+/// One executed chunk.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChunkTransition {
+    /// Episode index.
+    pub episode: u64,
+    /// Chunk index within the episode.
+    pub chunk: u64,
+    /// The refinement context `c_t` at the query.
+    pub context: Vec<f32>,
+    /// The reference chunk `A_ref` (physical units).
+    pub reference: Vec<[f64; ACTION_DIM]>,
+    /// The chunk actually executed `A_data` (policy or human steps).
+    pub executed: Vec<[f64; ACTION_DIM]>,
+    /// Proprioception at the query: joints (rad), gripper (m).
+    pub proprio: Vec<f64>,
+    /// Measured wrench at the query.
+    pub wrench: [f64; WRENCH_DIM],
+    /// Measured wrench history before the query, oldest first.
+    pub wrench_history: Vec<[f64; WRENCH_DIM]>,
+    /// The reference's predicted wrench over the chunk `Ŵ_ref`.
+    pub predicted_wrench: Vec<[f64; WRENCH_DIM]>,
+    /// Per-step rewards.
+    pub rewards: Vec<f64>,
+    /// The episode reached an absorbing state inside this chunk (success or failure).
+    pub terminated: bool,
+    /// The episode was cut off by the time limit inside this chunk (still bootstraps).
+    pub truncated: bool,
+    /// The context at the next query `c_{t+K}`.
+    pub next_context: Vec<f32>,
+    /// Who chose each executed step.
+    pub sources: Vec<ControlSource>,
+}
+
+impl ChunkTransition {
+    /// The human fraction `h_t` of this chunk.
+    pub fn human_fraction(&self) -> f64 {
+        human_fraction(&self.sources)
+    }
+}
+
+/// A transition as the learner consumes it: its stored data plus the derived scalars.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sampled<'a> {
+    /// The stored chunk.
+    pub transition: &'a ChunkTransition,
+    /// Its discounted chunk return `R_t^K`.
+    pub chunk_return: f64,
+    /// Its boundary mask `m_t`.
+    pub boundary: bool,
+}
+
+/// Errors reading or writing a replay file.
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    /// The file could not be written.
+    #[error("cannot write replay {}: {cause}", .path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        cause: std::io::Error,
+    },
+    /// The file could not be read.
+    #[error("cannot read replay {}: {cause}", .path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        cause: std::io::Error,
+    },
+    /// The file is not a replay (truncated or corrupt).
+    #[error("replay {} is truncated or corrupt: {detail}", .path.display())]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        detail: String,
+    },
+    /// A stored chunk does not match the replay's layout.
+    #[error("chunk {index}: {detail}")]
+    Shape {
+        /// Index of the chunk.
+        index: usize,
+        /// What does not fit.
+        detail: String,
+    },
+}
+
+/// The chunk-level replay buffer (unbounded: a paper-budget run stores about 5 k chunks).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Replay {
+    chunks: Vec<ChunkTransition>,
+}
+
+impl Replay {
+    /// An empty buffer.
+    pub fn new() -> Self {
+        Replay::default()
+    }
+
+    /// Number of stored chunks.
+    pub fn len(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.chunks.is_empty()
+    }
+
+    /// All stored chunks, in the order they were added.
+    pub fn chunks(&self) -> &[ChunkTransition] {
+        &self.chunks
+    }
+
+    /// Adds one chunk; its context sizes must match the first chunk's.
+    pub fn push(&mut self, t: ChunkTransition) -> Result<(), ReplayError> {
+        let index = self.chunks.len();
+        if let Some(first) = self.chunks.first()
+            && (first.context.len() != t.context.len()
+                || first.next_context.len() != t.next_context.len())
+        {
+            return Err(ReplayError::Shape {
+                index,
+                detail: format!(
+                    "context has {} values, the replay's have {}",
+                    t.context.len(),
+                    first.context.len()
+                ),
+            });
+        }
+        if t.sources.len() != t.executed.len() || t.rewards.len() != t.executed.len() {
+            return Err(ReplayError::Shape {
+                index,
+                detail: format!(
+                    "{} executed steps but {} source labels and {} rewards",
+                    t.executed.len(),
+                    t.sources.len(),
+                    t.rewards.len()
+                ),
+            });
+        }
+        self.chunks.push(t);
+        Ok(())
+    }
+
+    /// The boundary mask of chunk `i`: mostly policy, followed in the same episode by an
+    /// intervention-dominated chunk.
+    pub fn boundary(&self, i: usize, config: &TargetConfig) -> bool {
+        let Some(this) = self.chunks.get(i) else {
+            return false;
+        };
+        let next = self
+            .chunks
+            .get(i + 1)
+            .filter(|n| n.episode == this.episode && n.chunk == this.chunk + 1)
+            .map(ChunkTransition::human_fraction);
+        boundary_mask(this.human_fraction(), next, config.human_threshold)
+    }
+
+    /// Chunk `i` with its derived return and boundary mask.
+    pub fn get(&self, i: usize, config: &TargetConfig) -> Option<Sampled<'_>> {
+        let transition = self.chunks.get(i)?;
+        Some(Sampled {
+            transition,
+            chunk_return: chunk_return(&transition.rewards, config.gamma),
+            boundary: self.boundary(i, config),
+        })
+    }
+
+    /// `batch` indices drawn uniformly with replacement from `rng` (empty when the buffer is).
+    pub fn sample_indices(&self, batch: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+        if self.chunks.is_empty() {
+            return Vec::new();
+        }
+        (0..batch)
+            .map(|_| rng.random_range(0..self.chunks.len()))
+            .collect()
+    }
+
+    /// Writes the buffer to `path` atomically (a temporary file renamed into place).
+    pub fn save(&self, path: &Path) -> Result<(), ReplayError> {
+        let write_err = |cause| ReplayError::Write {
+            path: path.to_owned(),
+            cause,
+        };
+        let bytes = serde_json::to_vec(self).map_err(|e| write_err(std::io::Error::other(e)))?;
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, bytes).map_err(write_err)?;
+        std::fs::rename(&tmp, path).map_err(write_err)
+    }
+
+    /// Reads a buffer written by [`Replay::save`]; a truncated file is an error naming it.
+    pub fn load(path: &Path) -> Result<Replay, ReplayError> {
+        let bytes = std::fs::read(path).map_err(|cause| ReplayError::Read {
+            path: path.to_owned(),
+            cause,
+        })?;
+        serde_json::from_slice(&bytes).map_err(|e| ReplayError::Corrupt {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use ControlSource::{Human as H, Policy as P};
+    use rand::SeedableRng;
+
+    fn chunk(
+        episode: u64,
+        chunk: u64,
+        sources: [ControlSource; 10],
+        reward_last: f64,
+    ) -> ChunkTransition {
+        let mut rewards = vec![0.0; 10];
+        rewards[9] = reward_last;
+        ChunkTransition {
+            episode,
+            chunk,
+            context: vec![chunk as f32; 4],
+            reference: vec![[0.0; 7]; 10],
+            executed: vec![[0.0; 7]; 10],
+            proprio: vec![0.0; 7],
+            wrench: [0.0; 12],
+            wrench_history: vec![[0.0; 12]; 10],
+            predicted_wrench: vec![[0.0; 12]; 10],
+            rewards,
+            terminated: reward_last > 0.0,
+            truncated: false,
+            next_context: vec![chunk as f32 + 1.0; 4],
+            sources: sources.to_vec(),
+        }
+    }
+
+    fn rescued_episode() -> Replay {
+        let mut r = Replay::new();
+        r.push(chunk(0, 0, [P; 10], 0.0)).unwrap();
+        r.push(chunk(0, 1, [P; 10], 0.0)).unwrap();
+        r.push(chunk(0, 2, [H; 10], 1.0)).unwrap();
+        r.push(chunk(1, 0, [P; 10], 0.0)).unwrap();
+        r
+    }
+
+    #[test]
+    fn boundary_is_derived_from_the_next_chunk_of_the_same_episode() {
+        let r = rescued_episode();
+        let c = TargetConfig::default();
+        assert!(!r.boundary(0, &c));
+        assert!(r.boundary(1, &c), "the policy chunk before the take-over");
+        assert!(!r.boundary(2, &c), "inside the intervention");
+        assert!(!r.boundary(3, &c), "last chunk: no successor");
+        let s = r.get(2, &c).unwrap();
+        assert!((s.chunk_return - 0.99f64.powi(9)).abs() < 1e-12);
+        assert!(s.transition.terminated && !s.transition.truncated);
+    }
+
+    #[test]
+    fn sampling_is_seeded() {
+        let r = rescued_episode();
+        let a = r.sample_indices(64, &mut ChaCha8Rng::seed_from_u64(7));
+        let b = r.sample_indices(64, &mut ChaCha8Rng::seed_from_u64(7));
+        let other = r.sample_indices(64, &mut ChaCha8Rng::seed_from_u64(8));
+        assert_eq!(a, b);
+        assert_ne!(a, other);
+        assert!(a.iter().all(|i| *i < r.len()));
+        assert!(
+            Replay::new()
+                .sample_indices(4, &mut ChaCha8Rng::seed_from_u64(1))
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn mismatched_chunks_are_refused() {
+        let mut r = rescued_episode();
+        let mut wide = chunk(2, 0, [P; 10], 0.0);
+        wide.context = vec![0.0; 5];
+        let err = r.push(wide).unwrap_err().to_string();
+        assert!(err.contains("context has 5 values"), "{err}");
+        let mut short = chunk(2, 0, [P; 10], 0.0);
+        short.sources.pop();
+        assert!(r.push(short).is_err());
+        assert_eq!(r.len(), 4);
+    }
+
+    #[test]
+    fn save_load_round_trips_and_truncation_is_named() {
+        let dir = std::env::temp_dir().join(format!("torl-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("replay.json");
+        let r = rescued_episode();
+        r.save(&path).unwrap();
+        assert_eq!(Replay::load(&path).unwrap(), r);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let err = Replay::load(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("truncated or corrupt") && err.contains("replay.json"),
+            "{err}"
+        );
+        assert!(matches!(
+            Replay::load(&dir.join("none.json")),
+            Err(ReplayError::Read { .. })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
