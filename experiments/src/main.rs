@@ -288,6 +288,9 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
     if a.rrd.is_some() || a.viewer {
         anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
     }
+    if a.shift.is_some() {
+        anyhow::bail!("--shift changes the simulated world; the rig is what it is (--backend sim)");
+    }
     if a.policy == Some(PolicyArg::Expert) {
         anyhow::bail!(
             "--policy expert plans from the simulator's true state; on the rig the scripted reference \

@@ -47,9 +47,10 @@ pub struct RunConfig {
 pub enum PolicyKind {
     /// The privileged scripted expert: plans every chunk from the true state.
     Expert,
-    /// The scripted reference: the same expert planning on the nominal kinematic belief (objects as
-    /// perceived at the start, then moving only with the gripper; nominal physics). Imperfect under
-    /// shift, as the paper's reference is.
+    /// The scripted reference: the same expert planning on the nominal kinematic belief, built on
+    /// the unshifted scene (movable objects as perceived at the start, then moving only with the
+    /// gripper; fixtures, friction and stiffness nominal). Imperfect under shift, as the paper's
+    /// reference is.
     Reference,
 }
 
@@ -254,16 +255,28 @@ pub fn run(
                 None => None,
             },
         };
+    // The reference plans on the unshifted scene: a shift is what it does not know about.
+    let nominal_scene = match config.policy {
+        PolicyKind::Expert => None,
+        PolicyKind::Reference => Some(SceneConfig::load(&config.scene_file, None).with_context(
+            || {
+                format!(
+                    "cannot load the nominal scene {}",
+                    config.scene_file.display()
+                )
+            },
+        )?),
+    };
     let bar = progress(config.episodes);
     let started = std::time::Instant::now();
     let mut results = Vec::new();
     let mut episodes_jsonl = String::new();
     for i in 0..config.episodes {
         let starts = StartPoses::sample(&config.scene, config.seed, i);
-        let mut belief = match config.policy {
-            PolicyKind::Expert => None,
-            PolicyKind::Reference => Some(
-                NominalBelief::new(&config.scene, starts, BeliefConfig::default())
+        let mut belief = match &nominal_scene {
+            None => None,
+            Some(nominal) => Some(
+                NominalBelief::new(nominal, starts, BeliefConfig::default())
                     .context("cannot build the reference's belief")?,
             ),
         };

@@ -141,8 +141,10 @@ pub fn run_observed_episode(
 pub enum PlanFrom<'a> {
     /// The true physical state every chunk: the privileged expert.
     TrueState,
-    /// A kinematic belief (objects as perceived at the start, then moving only with the gripper;
-    /// nominal physics): the scripted reference, imperfect under shift.
+    /// A kinematic belief built on the *nominal* scene: movable objects as perceived at the start,
+    /// then moving only with the gripper; fixtures, friction and stiffness as the unshifted scene
+    /// file says. The expert also plans with that scene. This is the scripted reference, imperfect
+    /// under shift.
     Belief(&'a mut NominalBelief),
 }
 
@@ -166,9 +168,14 @@ pub fn run_planned_episode(
     let scene = robot.world().scene().clone();
     let base = robot.world().handles().arm.base_pose;
     let tcp = Pose::from_isometry(&robot.world().tcp_pose());
+    // The reference plans with the belief's (nominal) scene; the world runs the actual one.
+    let plan_scene = match &plan_from {
+        PlanFrom::TrueState => scene.clone(),
+        PlanFrom::Belief(b) => b.scene().clone(),
+    };
     let mut planner = Expert::new(
         expert.clone(),
-        &scene,
+        &plan_scene,
         task,
         &tcp,
         robot.world().gripper_opening_m(),
