@@ -291,6 +291,7 @@ pub fn run(
             i,
             starts,
             plan_from,
+            None,
             &mut observer,
         )
         .with_context(|| format!("episode {i} failed"))?;

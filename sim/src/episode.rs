@@ -4,10 +4,12 @@
 
 use crate::belief::NominalBelief;
 use crate::expert::{Expert, ExpertConfig};
+use crate::operator::SimOperator;
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
-use crate::task::{Outcome, Progress, Task, TaskMonitor};
+use crate::task::{Outcome, Phase, Progress, Stage, Task, TaskMonitor};
 use crate::world::{ObjectState, StartPoses, World};
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use torl_hw::robot::{Lifecycle, Robot, RobotError};
 use torl_hw::types::{Action, ControlSource, LimitEvent, Pose};
 
@@ -132,6 +134,7 @@ pub fn run_observed_episode(
         episode,
         starts,
         PlanFrom::TrueState,
+        None,
         observer,
     )
 }
@@ -148,8 +151,10 @@ pub enum PlanFrom<'a> {
     Belief(&'a mut NominalBelief),
 }
 
-/// Runs one expert episode of `task` from `starts`, planned from `plan_from`; stage labels and the
-/// outcome always come from the true physical state.
+/// Runs one expert episode of `task` from `starts`, planned from `plan_from`, with an optional
+/// simulated operator who may take over (online collection only); stage labels and the outcome
+/// always come from the true physical state, and every step is labelled policy or human.
+#[allow(clippy::too_many_arguments)]
 pub fn run_planned_episode(
     robot: &mut SimRobot,
     task: Task,
@@ -157,6 +162,7 @@ pub fn run_planned_episode(
     episode: u64,
     starts: StartPoses,
     mut plan_from: PlanFrom<'_>,
+    mut operator: Option<&mut SimOperator>,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, EpisodeError> {
     robot.reset(starts)?;
@@ -187,67 +193,100 @@ pub fn run_planned_episode(
     if let PlanFrom::Belief(b) = &mut plan_from {
         b.update(&robot.read()?);
     }
-    let outcome = 'episode: loop {
-        let state = match &plan_from {
-            PlanFrom::TrueState => robot.world().state(),
-            PlanFrom::Belief(b) => b.state().clone(),
+    let mut pending: VecDeque<Action> = VecDeque::new();
+    let mut last_stage = Stage {
+        subtask: monitor.subtask(),
+        phase: Phase::Approach,
+    };
+    let outcome = loop {
+        let human = match operator.as_deref_mut() {
+            Some(op) => {
+                let tcp_now = Pose::from_isometry(&robot.world().tcp_pose());
+                op.step(&robot.world().state(), monitor.subtask(), &tcp_now, &scene)
+            }
+            None => None,
         };
-        let chunk = if planner.finished() {
-            vec![Action::hold(last_gripper); expert.chunk_len]
-        } else {
-            planner.chunk(&state)
-        };
-        for action in chunk {
-            let applied = robot.write(&action)?;
-            last_gripper = action.gripper_m;
-            robot.advance(CONTROL_PERIOD_S)?;
-            step += 1;
-            let s = robot.world().state();
-            let progress = match monitor.update(&s, &scene) {
-                Progress::Running(_) if s.t_s >= limit_s => {
-                    Progress::Done(monitor.final_outcome(&s, &scene))
+        let (action, source) = match human {
+            // The rest of a chunk planned before the take-over is stale.
+            Some(a) => {
+                pending.clear();
+                (a, ControlSource::Human)
+            }
+            None => {
+                if pending.is_empty() {
+                    let state = match &plan_from {
+                        PlanFrom::TrueState => robot.world().state(),
+                        PlanFrom::Belief(b) => b.state().clone(),
+                    };
+                    if planner.finished() {
+                        pending.extend(vec![Action::hold(last_gripper); expert.chunk_len]);
+                    } else {
+                        pending.extend(planner.chunk(&state));
+                    }
                 }
-                p => p,
-            };
-            let obs = robot.read()?;
-            if let PlanFrom::Belief(b) = &mut plan_from {
-                b.update(&obs);
+                let a = pending.pop_front().unwrap_or(Action::hold(last_gripper));
+                (a, ControlSource::Policy)
             }
-            let stage = match progress {
-                Progress::Running(stage) => stage.to_string(),
-                Progress::Done(o) => o.label(),
-            };
-            let record = StepRecord {
-                episode,
-                step,
-                t_s: s.t_s,
-                stage,
-                q_rad: obs.q_rad,
-                gripper_m: obs.gripper_m,
-                ee_pose: obs.ee_pose,
-                action: action.to_array(),
-                source: ControlSource::Policy,
-                limits: applied.limits.clone(),
-                cup: s.cup,
-                egg: s.egg,
-                egg_broken: s.egg_broken,
-                latch_angle_rad: s.latch_angle_rad,
-                latch_locked: s.latch_locked,
-                pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
-                wrench: obs.tactile.as_ref().map(|t| t.wrench),
-                tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
-                taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
-            };
-            observer.step(&record, robot.world());
-            if let Progress::Done(o) = progress {
-                break 'episode o;
+        };
+        let applied = robot.write(&action)?;
+        last_gripper = action.gripper_m;
+        robot.advance(CONTROL_PERIOD_S)?;
+        step += 1;
+        let s = robot.world().state();
+        let engaged = operator.as_deref().is_some_and(SimOperator::engaged);
+        let progress = match monitor.update(&s, &scene) {
+            Progress::Running(_) if s.t_s >= limit_s => {
+                Progress::Done(monitor.final_outcome(&s, &scene))
             }
-            if !applied.unmodified() {
-                // Re-anchor the plan to what the limits let through.
-                planner.sync(&Pose::from_isometry(
-                    &(base * applied.ee_target.to_isometry()),
-                ));
+            // While the operator deals with it, a failure it can still undo is not final.
+            Progress::Done(o)
+                if engaged && o != Outcome::Success && !o.is_irreversible() && s.t_s < limit_s =>
+            {
+                Progress::Running(last_stage)
             }
+            p => p,
+        };
+        if let Progress::Running(stage) = progress {
+            last_stage = stage;
+        }
+        let obs = robot.read()?;
+        if let PlanFrom::Belief(b) = &mut plan_from {
+            b.update(&obs);
+        }
+        let stage = match progress {
+            Progress::Running(stage) => stage.to_string(),
+            Progress::Done(o) => o.label(),
+        };
+        let record = StepRecord {
+            episode,
+            step,
+            t_s: s.t_s,
+            stage,
+            q_rad: obs.q_rad,
+            gripper_m: obs.gripper_m,
+            ee_pose: obs.ee_pose,
+            action: action.to_array(),
+            source,
+            limits: applied.limits.clone(),
+            cup: s.cup,
+            egg: s.egg,
+            egg_broken: s.egg_broken,
+            latch_angle_rad: s.latch_angle_rad,
+            latch_locked: s.latch_locked,
+            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+            wrench: obs.tactile.as_ref().map(|t| t.wrench),
+            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+            taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
+        };
+        observer.step(&record, robot.world());
+        if let Progress::Done(o) = progress {
+            break o;
+        }
+        if source == ControlSource::Human || !applied.unmodified() {
+            // Re-anchor the plan to where the arm was actually sent.
+            planner.sync(&Pose::from_isometry(
+                &(base * applied.ee_target.to_isometry()),
+            ));
         }
     };
     robot.deactivate()?;

@@ -22,6 +22,7 @@
 pub mod belief;
 pub mod episode;
 pub mod expert;
+pub mod operator;
 pub mod rig_episode;
 pub mod robot;
 pub mod scene;

@@ -184,6 +184,21 @@ impl Outcome {
             .unwrap_or_default()
     }
 
+    /// True when no correction can undo the outcome: a broken egg, excess force on a fixture
+    /// (a safety stop) or the time limit. An operator's take-over may still recover any other
+    /// failure during online collection.
+    pub fn is_irreversible(self) -> bool {
+        matches!(
+            self,
+            Outcome::EggExcessGrip
+                | Outcome::EggDamage
+                | Outcome::CupUnsafeContact
+                | Outcome::LatchUnsafeForce
+                | Outcome::EggUnsafeContact
+                | Outcome::Timeout
+        )
+    }
+
     /// Every label, for complete summaries.
     pub const ALL: [Outcome; 21] = [
         Outcome::Success,
