@@ -189,6 +189,10 @@ struct RunArgs {
     /// Piper: SocketCAN interface of a leader arm for human take-over (keyboard `t`/`h` + Enter switch).
     #[arg(long)]
     leader_can: Option<String>,
+    /// Piper: driver settings (TOML; any field of `PiperConfig`, e.g. `feedback_timeout_s = 0.1`;
+    /// the rest keep their defaults).
+    #[arg(long)]
+    piper_config: Option<PathBuf>,
     /// Cap each episode at this many seconds (default: the task's time limit).
     #[arg(long)]
     max_episode_s: Option<f64>,
@@ -225,6 +229,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         ("--dry-run", a.dry_run),
         ("--tactile-udp", a.tactile_udp.is_some()),
         ("--leader-can", a.leader_can.is_some()),
+        ("--piper-config", a.piper_config.is_some()),
     ] {
         if set {
             anyhow::bail!("{flag} needs --backend piper");
@@ -299,14 +304,13 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
     }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let task = task(a.task);
-    let driver = torl_hw::piper::driver::PiperConfig {
-        send_mode: if a.dry_run {
-            torl_hw::piper::driver::SendMode::DryRun
-        } else {
-            torl_hw::piper::driver::SendMode::Live
-        },
-        ..Default::default()
+    let mut driver = match &a.piper_config {
+        Some(path) => load_piper_config(path)?,
+        None => torl_hw::piper::driver::PiperConfig::default(),
     };
+    if a.dry_run {
+        driver.send_mode = torl_hw::piper::driver::SendMode::DryRun;
+    }
     let config = rig::RigRunConfig {
         task,
         policy: run::PolicyKind::Reference.name().into(),
@@ -355,6 +359,17 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
         r.frames_received
     );
     Ok(())
+}
+
+fn load_piper_config(path: &std::path::Path) -> Result<torl_hw::piper::driver::PiperConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the driver settings {}", path.display()))?;
+    let config: torl_hw::piper::driver::PiperConfig = toml::from_str(&text)
+        .with_context(|| format!("{}: not valid driver settings", path.display()))?;
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(config)
 }
 
 fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {

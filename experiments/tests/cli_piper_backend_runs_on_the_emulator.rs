@@ -39,6 +39,13 @@ fn ids_in(log: &str) -> Vec<String> {
 fn emulator_episode_writes_results_trace_and_a_candump_log() {
     let d = scratch("episode");
     let (out, log, trace) = (d.join("run"), d.join("can.log"), d.join("trace.jsonl"));
+    // Tolerant feedback and watchdog limits: this test shares two cores with the others.
+    let settings = d.join("piper.toml");
+    std::fs::write(
+        &settings,
+        "feedback_timeout_s = 0.25\nwatchdog_stop_s = 1.5\n",
+    )
+    .unwrap();
     let o = torl(&[
         "run",
         "--backend",
@@ -56,6 +63,8 @@ fn emulator_episode_writes_results_trace_and_a_candump_log() {
         log.to_str().unwrap(),
         "--trace",
         trace.to_str().unwrap(),
+        "--piper-config",
+        settings.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let results: serde_json::Value =
@@ -169,6 +178,28 @@ fn bad_links_and_logs_fail_clearly() {
         !out.exists(),
         "a run directory was created for a refused run"
     );
+
+    let settings = d.join("bad.toml");
+    std::fs::write(&settings, "watchdog_stop_s = 0.01\n").unwrap();
+    let o = torl(&[
+        "run",
+        "--backend",
+        "piper",
+        "--piper-emulator",
+        "--episodes",
+        "1",
+        "--piper-config",
+        settings.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("watchdog_stop_s"),
+        "{err}"
+    );
+    assert!(!out.exists());
 
     let o = torl(&["run", "--piper-emulator", "--episodes", "1"]);
     assert!(!o.status.success());
