@@ -7,6 +7,13 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+/// The emulated arm runs in real time; one test at a time, so they do not starve each other.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn torl(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_torl"))
         .args(args)
@@ -37,6 +44,7 @@ fn ids_in(log: &str) -> Vec<String> {
 
 #[test]
 fn emulator_episode_writes_results_trace_and_a_candump_log() {
+    let _serial = serial();
     let d = scratch("episode");
     let (out, log, trace) = (d.join("run"), d.join("can.log"), d.join("trace.jsonl"));
     // Tolerant feedback and watchdog limits: this test shares two cores with the others.
@@ -111,6 +119,7 @@ fn emulator_episode_writes_results_trace_and_a_candump_log() {
 
 #[test]
 fn dry_run_logs_feedback_but_sends_nothing() {
+    let _serial = serial();
     let d = scratch("dry");
     let log = d.join("can.log");
     let o = torl(&[
@@ -140,6 +149,7 @@ fn dry_run_logs_feedback_but_sends_nothing() {
 
 #[test]
 fn bad_links_and_logs_fail_clearly() {
+    let _serial = serial();
     let o = torl(&["piper", "check", "--can", "nosuch0"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown CAN interface `nosuch0`"));
@@ -208,6 +218,7 @@ fn bad_links_and_logs_fail_clearly() {
 
 #[test]
 fn ctrl_c_quick_stops_the_arm_and_exits_non_zero() {
+    let _serial = serial();
     let d = scratch("sigint");
     let log = d.join("can.log");
     let child = Command::new(env!("CARGO_BIN_EXE_torl"))

@@ -17,9 +17,16 @@ use torl_hw::robot::{Robot, RobotError};
 use torl_hw::safety::SafetyLimits;
 use torl_hw::types::{Action, LimitEvent};
 
-/// Upper bound on a reaction beyond its configured limit, s: loose, because the tests of this file
-/// run in parallel on two cores.
+/// Upper bound on a reaction beyond its configured limit, s: loose, because other test binaries
+/// may share the two cores.
 const SLACK_S: f64 = 0.25;
+
+/// These tests run in real time with 200 Hz threads; one at a time, so they do not starve each other.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 fn kinematics() -> ArmKinematics {
     ArmKinematics::piper(&RobotDescription::from_urdf_file(&piper_urdf_path()).unwrap()).unwrap()
@@ -72,6 +79,7 @@ fn quick_stop_after(handle: &EmulatorHandle, since: Instant, within: Duration) -
 
 #[test]
 fn driver_on_the_emulator_keeps_the_robot_contract() {
+    let _serial = serial();
     let (mut robot, handle) = rig(at_ready(), PiperConfig::default());
     let tol = ContractTolerances {
         // The driver sleeps to real-time deadlines: allow one 200 Hz tick over a second.
@@ -96,6 +104,7 @@ fn driver_on_the_emulator_keeps_the_robot_contract() {
 
 #[test]
 fn watchdog_holds_then_quick_stops_when_commands_stop() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     let last_write = hold_for(&mut robot, 0.2);
     let q_before = handle.state().q_rad;
@@ -132,6 +141,7 @@ fn watchdog_holds_then_quick_stops_when_commands_stop() {
 
 #[test]
 fn silent_feedback_quick_stops_and_writes_are_refused() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     let _ = hold_for(&mut robot, 0.2);
     let injected = Instant::now();
@@ -176,6 +186,7 @@ fn silent_feedback_quick_stops_and_writes_are_refused() {
 
 #[test]
 fn arm_error_state_quick_stops() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     let _ = hold_for(&mut robot, 0.2);
     let injected = Instant::now();
@@ -202,6 +213,7 @@ fn arm_error_state_quick_stops() {
 
 #[test]
 fn stop_flag_quick_stops_within_a_tick_or_two() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     let _ = hold_for(&mut robot, 0.2);
     let flag = robot.stop_flag();
@@ -219,6 +231,7 @@ fn stop_flag_quick_stops_within_a_tick_or_two() {
 
 #[test]
 fn out_of_limit_targets_are_clamped_and_reported() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     // Far beyond the per-step and workspace limits, and towards J5's joint limit.
     let mut big = Action::hold(0.05);
@@ -255,6 +268,7 @@ fn out_of_limit_targets_are_clamped_and_reported() {
 
 #[test]
 fn dry_run_sends_nothing() {
+    let _serial = serial();
     let config = PiperConfig {
         send_mode: SendMode::DryRun,
         ..PiperConfig::default()
@@ -271,6 +285,7 @@ fn dry_run_sends_nothing() {
 
 #[test]
 fn unknown_firmware_reply_fails_configure_and_leaves_the_arm_alone() {
+    let _serial = serial();
     let emu = EmulatorConfig {
         firmware: "XJ-9000".into(),
         ..at_ready()
@@ -287,6 +302,7 @@ fn unknown_firmware_reply_fails_configure_and_leaves_the_arm_alone() {
 
 #[test]
 fn no_feedback_fails_configure_with_a_hint() {
+    let _serial = serial();
     let (host, _arm) = InProcessBus::pair("dead");
     let mut robot = PiperRobot::new(
         Box::new(host),
@@ -307,6 +323,7 @@ fn no_feedback_fails_configure_with_a_hint() {
 
 #[test]
 fn a_quick_stopped_raised_arm_is_not_resumed() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     let _ = hold_for(&mut robot, 0.1);
     robot
@@ -322,6 +339,7 @@ fn a_quick_stopped_raised_arm_is_not_resumed() {
 
 #[test]
 fn a_parked_arm_is_resumed_and_enabled_again() {
+    let _serial = serial();
     let (mut robot, handle) = active(EmulatorConfig::default());
     robot.deactivate().unwrap();
     assert!(handle.state().estopped);
@@ -333,6 +351,7 @@ fn a_parked_arm_is_resumed_and_enabled_again() {
 
 #[test]
 fn dropped_feedback_frames_do_not_stop_a_healthy_arm() {
+    let _serial = serial();
     let (mut robot, handle) = active(at_ready());
     handle.set_faults(Faults {
         drop_probability: 0.3,
