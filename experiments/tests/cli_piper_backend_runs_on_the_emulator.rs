@@ -11,7 +11,9 @@ use std::process::{Command, Output};
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 fn torl(args: &[&str]) -> Output {
@@ -240,8 +242,16 @@ fn ctrl_c_quick_stops_the_arm_and_exits_non_zero() {
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Mid-episode: bring-up and the move to the start pose take about 2 s.
-    std::thread::sleep(std::time::Duration::from_secs(3));
+    // Mid-motion: wait until joint targets stream (the arm is moving), then a little more.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while !std::fs::read_to_string(&log).is_ok_and(|t| t.contains(" 155#")) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the arm never started moving"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
     let kill = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
