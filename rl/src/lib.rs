@@ -5,6 +5,11 @@
 //!   critic targets of eq. (3), the behaviour-cloning targets by control source, the IC hinge and
 //!   the actor loss of eq. (4).
 //! - [`config`]: every hyperparameter of online refinement, with the paper's values as defaults.
+//! - [`refiner`]: the neural refiner (actor, twin task and IC critics, targets, Adam, EMA) on burn
+//!   0.22's `flex` CPU backend; save/load.
+//! - [`learner_bench`]: updates/s of the exact learner update on fixed random inputs.
 
 pub mod config;
+pub mod learner_bench;
+pub mod refiner;
 pub mod targets;

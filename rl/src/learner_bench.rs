@@ -1,0 +1,142 @@
+//! Speed of the exact learner update ([`Refiner::update`]) on fixed random inputs.
+//!
+//! For figures comparable with `/work/shared/notes/learner-speed.md` and with the PyTorch twin
+//! `scripts/learner_update.py`, run on one thread with glibc's malloc thresholds raised:
+//!
+//! ```text
+//! RAYON_NUM_THREADS=1 \
+//! GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824 \
+//!   cargo test --release -p torl-rl ...
+//! ```
+//!
+//! Without the tuning, glibc mmaps and unmaps the ~1 MB activation buffers on every step, which
+//! cost 17–39% of updates/s in the notes' measurements.
+
+use std::time::Instant;
+
+use burn::tensor::Device;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::refiner::{Batch, RefinerConfig, RefinerError};
+
+/// What [`bench_learner`] measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerBench {
+    /// Learner updates (critic steps; one actor step per `actor_every`) per wall-clock second.
+    pub updates_per_s: f64,
+    /// Updates per second of process CPU time (all threads), from `/proc/self/stat`; `None` where
+    /// that is unavailable. Less distorted than wall time on a shared box.
+    pub cpu_updates_per_s: Option<f64>,
+    /// Timed updates.
+    pub updates: usize,
+    /// Untimed warm-up updates before them.
+    pub warmup: usize,
+    /// Context width C.
+    pub context_dim: usize,
+    /// Action width A.
+    pub action_dim: usize,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Actor hidden layers.
+    pub actor_layers: usize,
+    /// Critic hidden layers.
+    pub critic_layers: usize,
+    /// Batch size B.
+    pub batch: usize,
+    /// Critics trained: 4 with IC, 2 without.
+    pub critics: usize,
+    /// The burn backend.
+    pub backend: String,
+    /// Whether the `fast-x86-v4` feature (AVX-512 gemm kernels) was compiled in.
+    pub x86_v4: bool,
+    /// `RAYON_NUM_THREADS` as set (`None`: rayon's default, one thread per core).
+    pub rayon_threads: Option<String>,
+    /// The last update's task-critic loss (a sanity value: finite).
+    pub last_critic_loss_task: f32,
+}
+
+/// A batch of uniform random values in [−1, 1] (returns in [0, 1], ~10% terminal, ~10% boundary).
+pub fn random_batch(config: &RefinerConfig, batch_size: usize, seed: u64) -> Batch {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut b = Batch::zeros(batch_size, config.context_dim, config.action_dim);
+    for v in [
+        &mut b.context,
+        &mut b.next_context,
+        &mut b.a_data,
+        &mut b.a_ref,
+        &mut b.a_bc,
+    ] {
+        v.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+    }
+    b.ret
+        .iter_mut()
+        .for_each(|x| *x = rng.random_range(0.0..1.0));
+    for v in [&mut b.terminated, &mut b.boundary] {
+        v.iter_mut()
+            .for_each(|x| *x = if rng.random_bool(0.1) { 1.0 } else { 0.0 });
+    }
+    b
+}
+
+/// Runs `warmup` then `updates` timed learner updates of a fresh refiner (`config`, weights seeded
+/// by `seed`) on one fixed random batch of `batch_size`, on burn's `flex` CPU backend.
+pub fn bench_learner(
+    config: &RefinerConfig,
+    batch_size: usize,
+    updates: usize,
+    warmup: usize,
+    seed: u64,
+) -> Result<LearnerBench, RefinerError> {
+    let device = Device::flex();
+    let config = RefinerConfig {
+        seed,
+        ..config.clone()
+    };
+    let mut refiner = config.init(&device);
+    let batch = random_batch(&config, batch_size, seed ^ 0x5eed);
+    let mut last = f32::NAN;
+    for _ in 0..warmup {
+        last = refiner.update(&batch)?.critic_loss_task;
+    }
+    let cpu0 = process_cpu_seconds();
+    let t0 = Instant::now();
+    for _ in 0..updates {
+        last = refiner.update(&batch)?.critic_loss_task;
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = match (cpu0, process_cpu_seconds()) {
+        (Some(a), Some(b)) if b > a => Some(updates as f64 / (b - a)),
+        _ => None,
+    };
+    Ok(LearnerBench {
+        updates_per_s: updates as f64 / wall.max(1e-9),
+        cpu_updates_per_s: cpu,
+        updates,
+        warmup,
+        context_dim: config.context_dim,
+        action_dim: config.action_dim,
+        hidden: config.hidden,
+        actor_layers: config.actor_layers,
+        critic_layers: config.critic_layers,
+        batch: batch_size,
+        critics: config.critics(),
+        backend: "burn-flex".into(),
+        x86_v4: cfg!(feature = "fast-x86-v4"),
+        rayon_threads: std::env::var("RAYON_NUM_THREADS").ok(),
+        last_critic_loss_task: last,
+    })
+}
+
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`, assuming 100 ticks/s, the
+/// kernel's fixed `USER_HZ` on Linux); `None` elsewhere.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}

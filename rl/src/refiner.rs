@@ -1,0 +1,926 @@
+//! The refiner: a deterministic chunk actor with twin task critics and twin intervention-censored
+//! (IC) critics, trained TD3-style (paper §3.2, eqs. 3–4; Appendix "online adaptation"). One file,
+//! cleanrl style: the config, the networks, the batched targets and losses, the update, and
+//! save/load.
+//!
+//! Backend: burn 0.22's backend-free [`Tensor`] API. The caller passes a plain (non-autodiff)
+//! [`Device`], normally [`Device::flex()`]; the online networks live on `device.autodiff()`, the
+//! target networks on the plain device.
+//!
+//! The batched formulas ([`task_targets`], [`ic_targets`], [`bc_losses`], [`ic_hinges`],
+//! [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are tested against them.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::nn::Linear;
+use burn::optim::ModuleOptimizer;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::TargetConfig;
+
+/// Whether the intervention-censored critics are trained and used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IcMode {
+    /// Twin Q_ic critics trained to eq. (3), and the IC hinge in the actor loss (the method).
+    On,
+    /// The `no-ic` ablation: no Q_ic critics and no hinge (task critics and BC only).
+    #[serde(rename = "no-ic")]
+    Off,
+}
+
+/// Every setting of one refiner (one stage head). Defaults: the Latch stage of the paper.
+///
+/// # Context layout (`context_dim`, default 329)
+///
+/// The refinement context `c_t`, row-major, in this order:
+///
+/// | part | size | what |
+/// |---|---|---|
+/// | `q_t` | 7 | 6 joint angles (rad) + gripper opening |
+/// | `w_t` | 12 | current measured wrench (two fingertip pads × [force 3, torque 3]) |
+/// | `W_{t−L:t−1}` | L × 12 = 120 | measured wrench history, L = 10, oldest first |
+/// | `Ŵ_t^ref` | K × 12 = 120 | the reference model's predicted wrench for the chunk |
+/// | `A_t^ref` | K × 7 = 70 | the reference action chunk (normalised to [−1, 1]) |
+///
+/// 7 + 12 + 120 + 120 + 70 = 329 (no VLA tokens in this testbed). Action chunks are `K × 7 = 70`
+/// values, step-major (`a_{t,0}` first), normalised to [−1, 1].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefinerConfig {
+    /// Context width C (see the layout above). Default 329.
+    pub context_dim: usize,
+    /// Action chunk width A = K × 7. Default 70.
+    pub action_dim: usize,
+    /// Hidden width of every layer (actor and critics). Default 256.
+    pub hidden: usize,
+    /// Hidden layers of the actor. Default 4 (Latch; 3 for the other stages).
+    pub actor_layers: usize,
+    /// Hidden layers of each critic. Default 4 (Latch; 3 for the other stages).
+    pub critic_layers: usize,
+    /// Polyak rate τ of the target networks, per update. Default 0.005.
+    pub tau: f64,
+    /// Adam learning rate of the actor. Default 3e-4.
+    pub actor_lr: f64,
+    /// Adam learning rate of the critics. Default 3e-4.
+    pub critic_lr: f64,
+    /// One actor update (and target-actor EMA) every this many learner steps. Default 2.
+    pub actor_every: usize,
+    /// IC critics on (the method) or off (`no-ic`). Default on.
+    pub ic: IcMode,
+    /// Discount, chunk length, intervention cost, loss weights.
+    pub targets: TargetConfig,
+    /// Seed of the weight initialisation. Default 0. Not compared by [`Refiner::load`] (a
+    /// resumed run may use any seed; the weights come from the files).
+    pub seed: u64,
+}
+
+impl Default for RefinerConfig {
+    fn default() -> Self {
+        RefinerConfig {
+            context_dim: 329,
+            action_dim: 70,
+            hidden: 256,
+            actor_layers: 4,
+            critic_layers: 4,
+            tau: 0.005,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            actor_every: 2,
+            ic: IcMode::On,
+            targets: TargetConfig::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl RefinerConfig {
+    /// Number of critics: 4 with IC (task ×2, IC ×2), 2 without.
+    pub fn critics(&self) -> usize {
+        match self.ic {
+            IcMode::On => 4,
+            IcMode::Off => 2,
+        }
+    }
+
+    /// A fresh refiner with seeded weights (same seed → identical weights) and empty Adam state.
+    /// `device` is the plain device (e.g. [`Device::flex()`]).
+    pub fn init(&self, device: &Device) -> Refiner {
+        let ad = device.clone().autodiff();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let mut ids = 0u64;
+        let actor = mlp(
+            self.context_dim,
+            self.hidden,
+            self.actor_layers,
+            self.action_dim,
+            &mut rng,
+            &mut ids,
+            &ad,
+        );
+        let critics: Vec<Mlp> = (0..self.critics())
+            .map(|_| {
+                mlp(
+                    self.context_dim + self.action_dim,
+                    self.hidden,
+                    self.critic_layers,
+                    1,
+                    &mut rng,
+                    &mut ids,
+                    &ad,
+                )
+            })
+            .collect();
+        let actor_target = actor.clone().valid();
+        let critics_target = critics.clone().valid();
+        Refiner {
+            config: self.clone(),
+            device: device.clone(),
+            actor,
+            critics,
+            actor_target,
+            critics_target,
+            actor_opt: adam(),
+            critic_opt: adam(),
+            step: 0,
+        }
+    }
+}
+
+impl std::fmt::Debug for Refiner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Refiner")
+            .field("config", &self.config)
+            .field("learner_step", &self.step)
+            .finish_non_exhaustive()
+    }
+}
+
+fn adam() -> ModuleOptimizer {
+    // PyTorch's defaults (burn's ε default is 1e-5).
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .init()
+}
+
+/// An MLP as a list of linear layers; ReLU between them, none after the last.
+type Mlp = Vec<Linear>;
+
+/// Layers `input → hidden × layers → output`, PyTorch's default init `U(±1/√fan_in)` for weights
+/// and biases, drawn from `rng` in layer order; parameter ids numbered from `ids` (deterministic,
+/// so saved optimizer state matches the parameters of any refiner built from the same config).
+fn mlp(
+    input: usize,
+    hidden: usize,
+    layers: usize,
+    output: usize,
+    rng: &mut ChaCha8Rng,
+    ids: &mut u64,
+    device: &Device,
+) -> Mlp {
+    let mut dims = vec![input];
+    dims.extend(std::iter::repeat_n(hidden, layers));
+    dims.push(output);
+    dims.windows(2)
+        .map(|w| {
+            let (i, o) = (w[0], w[1]);
+            let k = 1.0 / (i as f32).sqrt();
+            let weight: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
+            let bias: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
+            let mut next_id = || {
+                *ids += 1;
+                ParamId::from(*ids)
+            };
+            Linear {
+                weight: Param::initialized(
+                    next_id(),
+                    Tensor::from_data(TensorData::new(weight, [i, o]), device).require_grad(),
+                ),
+                bias: Some(Param::initialized(
+                    next_id(),
+                    Tensor::from_data(TensorData::new(bias, [o]), device).require_grad(),
+                )),
+            }
+        })
+        .collect()
+}
+
+/// The MLP forward pass.
+///
+/// # Shapes
+/// - `x`: `[B, in]` → `[B, out]`
+fn mlp_forward(net: &Mlp, x: Tensor<2>) -> Tensor<2> {
+    let last = net.len().saturating_sub(1);
+    net.iter().enumerate().fold(x, |h, (i, layer)| {
+        let y = layer.forward(h);
+        if i < last { relu(y) } else { y }
+    })
+}
+
+/// The actor: `tanh(MLP(c))`.
+///
+/// # Shapes
+/// - `context`: `[B, C]` → `[B, A]`, in [−1, 1]
+fn actor_forward(net: &Mlp, context: Tensor<2>) -> Tensor<2> {
+    mlp_forward(net, context).tanh()
+}
+
+/// The smaller of a critic pair at one (context, action) input.
+///
+/// # Shapes
+/// - `input`: `[B, C + A]` (`[c; a]`) → `[B, 1]`
+fn twin_min(pair: &[Mlp], input: &Tensor<2>) -> Tensor<2> {
+    match pair {
+        [a, b] => mlp_forward(a, input.clone()).min_pair(mlp_forward(b, input.clone())),
+        [a] => mlp_forward(a, input.clone()),
+        _ => Tensor::zeros([input.dims()[0], 1], &input.device()),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The batched formulas (eqs. 3–4), exactly those of `crate::targets`.
+// ---------------------------------------------------------------------------------------------
+
+/// `y_task = R + (1 − d) γ^K min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]).
+///
+/// # Shapes
+/// - `ret`, `terminated` (0/1), `next_q_min`: `[B, 1]` → `[B, 1]`
+pub fn task_targets(
+    ret: Tensor<2>,
+    terminated: Tensor<2>,
+    next_q_min: Tensor<2>,
+    chunk_discount: f64,
+) -> Tensor<2> {
+    let keep = terminated.neg().add_scalar(1.0);
+    ret + keep * next_q_min.mul_scalar(chunk_discount)
+}
+
+/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^K min_i Q_ic^(i)(c', Ā')` per sample (eq. 3,
+/// [`crate::targets::ic_target`]).
+///
+/// # Shapes
+/// - `ret`, `boundary` (0/1), `terminated` (0/1), `next_q_min`: `[B, 1]` → `[B, 1]`
+pub fn ic_targets(
+    ret: Tensor<2>,
+    boundary: Tensor<2>,
+    terminated: Tensor<2>,
+    next_q_min: Tensor<2>,
+    intervention_cost: f64,
+    chunk_discount: f64,
+) -> Tensor<2> {
+    let keep = terminated.neg().add_scalar(1.0) * boundary.clone().neg().add_scalar(1.0);
+    ret - boundary.mul_scalar(intervention_cost) + keep * next_q_min.mul_scalar(chunk_discount)
+}
+
+/// `L_bc = Σ_j ‖a_φ,j − a_bc,j‖²` per sample ([`crate::targets::bc_loss`]).
+///
+/// # Shapes
+/// - `actor`, `bc`: `[B, A]` → `[B, 1]`
+pub fn bc_losses(actor: Tensor<2>, bc: Tensor<2>) -> Tensor<2> {
+    let d = actor - bc;
+    (d.clone() * d).sum_dim(1)
+}
+
+/// `ΔQ_ic = [min Q_ic(c, A_ref) − min Q_ic(c, A_φ)]_+` per sample ([`crate::targets::ic_hinge`]).
+///
+/// # Shapes
+/// - `q_ref_min`, `q_actor_min`: `[B, 1]` → `[B, 1]`
+pub fn ic_hinges(q_ref_min: Tensor<2>, q_actor_min: Tensor<2>) -> Tensor<2> {
+    relu(q_ref_min - q_actor_min)
+}
+
+/// The actor loss of eq. (4): `λ_bc mean(L_bc) − λ_task mean(min Q_task(c, A_φ)) + λ_ic mean(ΔQ_ic)`
+/// ([`crate::targets::actor_loss`]); `hinge = None` drops the IC term (`no-ic`).
+///
+/// # Shapes
+/// - `bc`, `q_task_actor_min`, `hinge`: `[B, 1]` → `[1]`
+pub fn actor_objective(
+    bc: Tensor<2>,
+    q_task_actor_min: Tensor<2>,
+    hinge: Option<Tensor<2>>,
+    config: &TargetConfig,
+) -> Tensor<1> {
+    let loss = bc.mean().mul_scalar(config.lambda_bc)
+        - q_task_actor_min.mean().mul_scalar(config.lambda_task);
+    match hinge {
+        Some(h) => loss + h.mean().mul_scalar(config.lambda_ic),
+        None => loss,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Batch, stats, errors.
+// ---------------------------------------------------------------------------------------------
+
+/// One training batch of `batch_size` chunk transitions, as plain row-major `f32` buffers (the
+/// replay's own layout; no backend types leak into the replay). [`Refiner::update`] copies each
+/// buffer once into a tensor, which is ~1 MB per step at the default sizes and batch 256, small
+/// beside the ~3.5 GFLOP of the update; the caller can reuse the `Batch` buffers between steps.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Batch {
+    /// B.
+    pub batch_size: usize,
+    /// Context `c_t`, `[B, C]`.
+    pub context: Vec<f32>,
+    /// Executed chunk `A_t^data`, `[B, A]` (the critics' action).
+    pub a_data: Vec<f32>,
+    /// Reference chunk `A_t^ref`, `[B, A]` (the IC hinge's baseline).
+    pub a_ref: Vec<f32>,
+    /// Per-step BC target, `[B, A]`: the reference where the policy acted, the executed action where
+    /// the human did (already selected by the caller, see [`crate::targets::bc_targets`]).
+    pub a_bc: Vec<f32>,
+    /// Chunk return `R_t^K`, `[B]`.
+    pub ret: Vec<f32>,
+    /// Terminated `d_t` (1.0 / 0.0), `[B]`. A time-limit truncation is not terminal.
+    pub terminated: Vec<f32>,
+    /// Intervention-boundary mask `m_t` (1.0 / 0.0), `[B]`.
+    pub boundary: Vec<f32>,
+    /// Next context `c_{t+K}`, `[B, C]`.
+    pub next_context: Vec<f32>,
+}
+
+impl Batch {
+    /// An all-zero batch of the given sizes (buffers to fill in place).
+    pub fn zeros(batch_size: usize, context_dim: usize, action_dim: usize) -> Batch {
+        let (bc, ba) = (batch_size * context_dim, batch_size * action_dim);
+        Batch {
+            batch_size,
+            context: vec![0.0; bc],
+            a_data: vec![0.0; ba],
+            a_ref: vec![0.0; ba],
+            a_bc: vec![0.0; ba],
+            ret: vec![0.0; batch_size],
+            terminated: vec![0.0; batch_size],
+            boundary: vec![0.0; batch_size],
+            next_context: vec![0.0; bc],
+        }
+    }
+
+    fn check(&self, c: usize, a: usize) -> Result<(), RefinerError> {
+        let b = self.batch_size;
+        let fields: [(&'static str, usize, usize); 8] = [
+            ("context", self.context.len(), b * c),
+            ("a_data", self.a_data.len(), b * a),
+            ("a_ref", self.a_ref.len(), b * a),
+            ("a_bc", self.a_bc.len(), b * a),
+            ("ret", self.ret.len(), b),
+            ("terminated", self.terminated.len(), b),
+            ("boundary", self.boundary.len(), b),
+            ("next_context", self.next_context.len(), b * c),
+        ];
+        if b == 0 {
+            return Err(RefinerError::Batch("empty batch".into()));
+        }
+        for (name, got, want) in fields {
+            if got != want {
+                return Err(RefinerError::Batch(format!(
+                    "{name}: {got} values, expected {want}"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one learner step did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// The learner step after this update (1 for the first).
+    pub learner_step: u64,
+    /// Sum of the two task critics' MSE to `y_task`.
+    pub critic_loss_task: f32,
+    /// Sum of the two IC critics' MSE to `y_ic`; `None` without IC.
+    pub critic_loss_ic: Option<f32>,
+    /// The actor loss of eq. (4), when the actor was updated this step.
+    pub actor_loss: Option<f32>,
+    /// Mean of `Q_task^(1)(c, A_data)` over the batch (before the step).
+    pub q_task_mean: f32,
+    /// Mean of `Q_ic^(1)(c, A_data)` over the batch (before the step); `None` without IC.
+    pub q_ic_mean: Option<f32>,
+    /// Mean task target `y_task`.
+    pub y_task_mean: f32,
+}
+
+/// Errors of the refiner.
+#[derive(Debug, thiserror::Error)]
+pub enum RefinerError {
+    /// A malformed batch or input.
+    #[error("bad batch: {0}")]
+    Batch(String),
+    /// Reading or writing a file failed.
+    #[error("{file}: {message}")]
+    File {
+        /// The file.
+        file: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The saved config differs from the expected one.
+    #[error("refiner config mismatch in `{field}`: expected {expected}, found {found}")]
+    ConfigMismatch {
+        /// Dotted path of the first differing field (e.g. `targets.gamma`).
+        field: String,
+        /// The expected value (JSON).
+        expected: String,
+        /// The saved value (JSON).
+        found: String,
+    },
+}
+
+fn file_err(file: &Path, e: impl std::fmt::Display) -> RefinerError {
+    RefinerError::File {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The refiner.
+// ---------------------------------------------------------------------------------------------
+
+/// Actor, critics, their targets and optimizers, and the learner step counter.
+pub struct Refiner {
+    config: RefinerConfig,
+    device: Device,
+    actor: Mlp,
+    /// `[task1, task2]` or `[task1, task2, ic1, ic2]`.
+    critics: Vec<Mlp>,
+    actor_target: Mlp,
+    critics_target: Vec<Mlp>,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    step: u64,
+}
+
+/// Collects a module's float parameters (plain values, flattened) in visiting order.
+struct Collect(Vec<Tensor<1>>);
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val().inner();
+        let n = t.shape().num_elements();
+        self.0.push(t.reshape([n]));
+    }
+}
+
+/// Polyak-averages each parameter toward the collected online value: `θ' ← θ' + τ(θ − θ')`.
+struct Polyak {
+    src: std::vec::IntoIter<Tensor<1>>,
+    tau: f64,
+}
+
+impl ModuleMapper for Polyak {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        match self.src.next() {
+            Some(src) => {
+                let tau = self.tau;
+                param.map(|t| {
+                    let s: Tensor<D> = src.reshape(t.dims());
+                    t.mul_scalar(1.0 - tau) + s.mul_scalar(tau)
+                })
+            }
+            None => param,
+        }
+    }
+}
+
+fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
+    let mut c = Collect(Vec::new());
+    online.visit(&mut c);
+    target.map(&mut Polyak {
+        src: c.0.into_iter(),
+        tau,
+    })
+}
+
+/// The 2-D tensor of a row-major buffer.
+fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v.to_vec(), [rows, cols]), device)
+}
+
+fn scalar(t: Tensor<1>) -> f32 {
+    t.into_scalar::<f32>()
+}
+
+impl Refiner {
+    /// The config this refiner was built from.
+    pub fn config(&self) -> &RefinerConfig {
+        &self.config
+    }
+
+    /// Learner steps (critic updates) done so far.
+    pub fn learner_step(&self) -> u64 {
+        self.step
+    }
+
+    /// The actor's chunks for a batch of contexts (no grad).
+    ///
+    /// # Shapes
+    /// - `context`: `[B, C]` row-major, `context.len() = B·C` → `[B, A]` row-major, in [−1, 1]
+    pub fn act(&self, context: &[f32]) -> Result<Vec<f32>, RefinerError> {
+        let b = self.rows(context.len(), self.config.context_dim, "context")?;
+        let c = tensor2(context, b, self.config.context_dim, &self.device);
+        let actor = self.actor.clone().valid();
+        to_vec(actor_forward(&actor, c))
+    }
+
+    /// `min_i Q_task^(i)(c, a)` (diagnostics, no grad).
+    ///
+    /// # Shapes
+    /// - `context`: `[B, C]`, `action`: `[B, A]`, row-major → `[B]`
+    pub fn q_task(&self, context: &[f32], action: &[f32]) -> Result<Vec<f32>, RefinerError> {
+        self.q_min(context, action, 0)
+    }
+
+    /// `min_i Q_ic^(i)(c, a)` (diagnostics, no grad); an error without IC critics.
+    ///
+    /// # Shapes
+    /// - `context`: `[B, C]`, `action`: `[B, A]`, row-major → `[B]`
+    pub fn q_ic(&self, context: &[f32], action: &[f32]) -> Result<Vec<f32>, RefinerError> {
+        if self.config.ic == IcMode::Off {
+            return Err(RefinerError::Batch("no IC critics (ic = no-ic)".into()));
+        }
+        self.q_min(context, action, 2)
+    }
+
+    fn rows(&self, len: usize, width: usize, what: &str) -> Result<usize, RefinerError> {
+        if width == 0 || !len.is_multiple_of(width) || len == 0 {
+            return Err(RefinerError::Batch(format!(
+                "{what}: {len} values is not a whole number of rows of {width}"
+            )));
+        }
+        Ok(len / width)
+    }
+
+    fn q_min(
+        &self,
+        context: &[f32],
+        action: &[f32],
+        first: usize,
+    ) -> Result<Vec<f32>, RefinerError> {
+        let (cd, ad) = (self.config.context_dim, self.config.action_dim);
+        let b = self.rows(context.len(), cd, "context")?;
+        if self.rows(action.len(), ad, "action")? != b {
+            return Err(RefinerError::Batch("context and action rows differ".into()));
+        }
+        let x = Tensor::cat(
+            vec![
+                tensor2(context, b, cd, &self.device),
+                tensor2(action, b, ad, &self.device),
+            ],
+            1,
+        );
+        let critics = self.critics.clone().valid();
+        to_vec(twin_min(&critics[first..first + 2], &x))
+    }
+
+    /// One learner step (the paper's cadence): the critic update (every step), the actor update
+    /// (every `actor_every` steps), the critic-target EMA (every step) and the actor-target EMA
+    /// (on actor steps).
+    ///
+    /// Critic loss: `Σ_{i=1,2} mean (Q_task^(i)(c, A_data) − y_task)² + Σ_{i=1,2} mean (Q_ic^(i)(c,
+    /// A_data) − y_ic)²` with `y` from the target critics at `c'` and the *target actor's* chunk
+    /// (no grad). Actor loss: eq. (4) at the updated critics, whose weights the actor step leaves
+    /// unchanged (they are frozen: no weight gradients are taken).
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats, RefinerError> {
+        let cfg = &self.config;
+        let (cd, adim) = (cfg.context_dim, cfg.action_dim);
+        batch.check(cd, adim)?;
+        let b = batch.batch_size;
+        let dev = &self.device;
+        let gk = cfg.targets.chunk_discount();
+        let ic = cfg.ic == IcMode::On;
+
+        let context = tensor2(&batch.context, b, cd, dev);
+        let next_context = tensor2(&batch.next_context, b, cd, dev);
+        let a_data = tensor2(&batch.a_data, b, adim, dev);
+        let ret = tensor2(&batch.ret, b, 1, dev);
+        let term = tensor2(&batch.terminated, b, 1, dev);
+        let bound = tensor2(&batch.boundary, b, 1, dev);
+
+        // Targets (plain tensors: no graph).
+        let next_a = actor_forward(&self.actor_target, next_context.clone());
+        let next_x = Tensor::cat(vec![next_context, next_a], 1);
+        let y_task = task_targets(
+            ret.clone(),
+            term.clone(),
+            twin_min(&self.critics_target[0..2], &next_x),
+            gk,
+        );
+        let y_ic = ic.then(|| {
+            ic_targets(
+                ret,
+                bound,
+                term,
+                twin_min(&self.critics_target[2..4], &next_x),
+                cfg.targets.intervention_cost,
+                gk,
+            )
+        });
+
+        // Critic step.
+        let x = Tensor::cat(vec![context.clone(), a_data], 1).autodiff();
+        let qs: Vec<Tensor<2>> = self
+            .critics
+            .iter()
+            .map(|q| mlp_forward(q, x.clone()))
+            .collect();
+        let mse = |q: &Tensor<2>, y: &Tensor<2>| {
+            let d = q.clone() - y.clone();
+            (d.clone() * d).mean()
+        };
+        let y_task_ad = y_task.clone().autodiff();
+        let loss_task = mse(&qs[0], &y_task_ad) + mse(&qs[1], &y_task_ad);
+        let loss_ic = y_ic.as_ref().map(|y| {
+            let y = y.clone().autodiff();
+            mse(&qs[2], &y) + mse(&qs[3], &y)
+        });
+        let q_task_mean = scalar(qs[0].clone().inner().mean());
+        let q_ic_mean = ic.then(|| scalar(qs[2].clone().inner().mean()));
+        let loss = match &loss_ic {
+            Some(l) => loss_task.clone() + l.clone(),
+            None => loss_task.clone(),
+        };
+        let critic_loss_task = scalar(loss_task.inner());
+        let critic_loss_ic = loss_ic.map(|l| scalar(l.inner()));
+        drop(qs);
+        let grads = loss.backward();
+        let critics = std::mem::take(&mut self.critics);
+        let grads = GradientsParams::from_grads(grads, &critics);
+        self.critics = self.critic_opt.step(cfg.critic_lr, critics, grads);
+
+        self.step += 1;
+        let actor_every = cfg.actor_every.max(1) as u64;
+        let actor_loss = if self.step.is_multiple_of(actor_every) {
+            let ctx = context.autodiff();
+            let a_phi = actor_forward(&self.actor, ctx.clone());
+            let frozen = self.critics.clone().no_grad();
+            let x_phi = Tensor::cat(vec![ctx.clone(), a_phi.clone()], 1);
+            let q_task_phi = twin_min(&frozen[0..2], &x_phi);
+            let hinge = ic.then(|| {
+                let a_ref = tensor2(&batch.a_ref, b, adim, dev).autodiff();
+                let x_ref = Tensor::cat(vec![ctx.clone(), a_ref], 1);
+                let q_ref = twin_min(&frozen[2..4], &x_ref).detach();
+                ic_hinges(q_ref, twin_min(&frozen[2..4], &x_phi))
+            });
+            let a_bc = tensor2(&batch.a_bc, b, adim, dev).autodiff();
+            let loss = actor_objective(bc_losses(a_phi, a_bc), q_task_phi, hinge, &cfg.targets);
+            let value = scalar(loss.clone().inner());
+            let grads = loss.backward();
+            let actor = std::mem::take(&mut self.actor);
+            let grads = GradientsParams::from_grads(grads, &actor);
+            self.actor = self.actor_opt.step(cfg.actor_lr, actor, grads);
+            let target = std::mem::take(&mut self.actor_target);
+            self.actor_target = polyak(target, &self.actor, cfg.tau);
+            Some(value)
+        } else {
+            None
+        };
+        let target = std::mem::take(&mut self.critics_target);
+        self.critics_target = polyak(target, &self.critics, cfg.tau);
+
+        Ok(UpdateStats {
+            learner_step: self.step,
+            critic_loss_task,
+            critic_loss_ic,
+            actor_loss,
+            q_task_mean,
+            q_ic_mean,
+            y_task_mean: scalar(y_task.mean()),
+        })
+    }
+
+    /// Writes the networks (online and target), both optimizers' state, the learner step and
+    /// `refiner_config.json` into `dir` (created if needed). Each file is written under a temporary
+    /// name and renamed into place, so a crash never leaves a half-written file under a final name.
+    pub fn save(&self, dir: &Path) -> Result<(), RefinerError> {
+        fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+        let put = |name: &str, write: &dyn Fn(&Path) -> Result<(), String>| {
+            let fin = dir.join(name);
+            let tmp = dir.join(format!(".{name}.tmp"));
+            write(&tmp).map_err(|e| file_err(&tmp, e))?;
+            fs::rename(&tmp, &fin).map_err(|e| file_err(&fin, e))
+        };
+        let json = |v: &dyn erased::Json| v.json();
+        put(CONFIG_FILE, &|p| {
+            fs::write(p, json(&self.config)?).map_err(|e| e.to_string())
+        })?;
+        put(STATE_FILE, &|p| {
+            fs::write(
+                p,
+                json(&LearnerState {
+                    learner_step: self.step,
+                })?,
+            )
+            .map_err(|e| e.to_string())
+        })?;
+        put(ACTOR, &|p| {
+            self.actor.clone().save_file(p).map_err(|e| e.to_string())
+        })?;
+        put(CRITICS, &|p| {
+            self.critics.clone().save_file(p).map_err(|e| e.to_string())
+        })?;
+        put(ACTOR_TARGET, &|p| {
+            self.actor_target
+                .clone()
+                .save_file(p)
+                .map_err(|e| e.to_string())
+        })?;
+        put(CRITICS_TARGET, &|p| {
+            self.critics_target
+                .clone()
+                .save_file(p)
+                .map_err(|e| e.to_string())
+        })?;
+        put(ACTOR_OPT, &|p| {
+            self.actor_opt.save(p).map_err(|e| e.to_string())
+        })?;
+        put(CRITIC_OPT, &|p| {
+            self.critic_opt.save(p).map_err(|e| e.to_string())
+        })?;
+        Ok(())
+    }
+
+    /// Loads a refiner saved by [`Refiner::save`]. Refuses a directory whose `refiner_config.json`
+    /// differs from `expected` (every field but `seed`), naming the first differing field, and a
+    /// missing or unreadable file, naming the file.
+    pub fn load(
+        dir: &Path,
+        expected: &RefinerConfig,
+        device: &Device,
+    ) -> Result<Refiner, RefinerError> {
+        let cfg_path = dir.join(CONFIG_FILE);
+        let text = fs::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
+        let saved: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| file_err(&cfg_path, e))?;
+        let want = serde_json::to_value(expected).map_err(|e| file_err(&cfg_path, e))?;
+        if let Some((field, e, f)) = first_difference("", &want, &saved) {
+            return Err(RefinerError::ConfigMismatch {
+                field,
+                expected: e,
+                found: f,
+            });
+        }
+        let mut r = expected.init(device);
+        let state_path = dir.join(STATE_FILE);
+        let state: LearnerState = fs::read_to_string(&state_path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+            .map_err(|e| file_err(&state_path, e))?;
+        r.step = state.learner_step;
+        let need = |name: &str| -> Result<PathBuf, RefinerError> {
+            let p = dir.join(name);
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(file_err(&p, "missing"))
+            }
+        };
+        let p = need(ACTOR)?;
+        r.actor = r.actor.try_load_file(&p).map_err(|e| file_err(&p, e))?;
+        let p = need(CRITICS)?;
+        r.critics = r.critics.try_load_file(&p).map_err(|e| file_err(&p, e))?;
+        let p = need(ACTOR_TARGET)?;
+        r.actor_target = r
+            .actor_target
+            .try_load_file(&p)
+            .map_err(|e| file_err(&p, e))?;
+        let p = need(CRITICS_TARGET)?;
+        r.critics_target = r
+            .critics_target
+            .try_load_file(&p)
+            .map_err(|e| file_err(&p, e))?;
+        let p = need(ACTOR_OPT)?;
+        r.actor_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
+        let p = need(CRITIC_OPT)?;
+        r.critic_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
+        Ok(r)
+    }
+}
+
+/// The file names of a saved refiner.
+pub const CONFIG_FILE: &str = "refiner_config.json";
+const STATE_FILE: &str = "learner_state.json";
+const ACTOR: &str = "actor.bpk";
+const CRITICS: &str = "critics.bpk";
+const ACTOR_TARGET: &str = "actor_target.bpk";
+const CRITICS_TARGET: &str = "critics_target.bpk";
+const ACTOR_OPT: &str = "actor_adam.bpk";
+const CRITIC_OPT: &str = "critics_adam.bpk";
+
+#[derive(Serialize, Deserialize)]
+struct LearnerState {
+    learner_step: u64,
+}
+
+mod erased {
+    /// Object-safe JSON serialisation for the save helper.
+    pub trait Json {
+        fn json(&self) -> Result<String, String>;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn json(&self) -> Result<String, String> {
+            serde_json::to_string_pretty(self).map_err(|e| e.to_string())
+        }
+    }
+}
+
+/// The first field (dotted path) where `found` differs from `want`, ignoring the top-level `seed`.
+fn first_difference(
+    path: &str,
+    want: &serde_json::Value,
+    found: &serde_json::Value,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    match (want, found) {
+        (Value::Object(w), Value::Object(f)) => {
+            let keys: std::collections::BTreeSet<&String> = w.keys().chain(f.keys()).collect();
+            keys.into_iter()
+                .filter(|k| !(path.is_empty() && k.as_str() == "seed"))
+                .find_map(|k| {
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    match (w.get(k), f.get(k)) {
+                        (Some(a), Some(b)) => first_difference(&p, a, b),
+                        (a, b) => Some((p, show(a), show(b))),
+                    }
+                })
+        }
+        _ if want == found => None,
+        _ => Some((path.to_string(), want.to_string(), found.to_string())),
+    }
+}
+
+fn show(v: Option<&serde_json::Value>) -> String {
+    v.map_or_else(|| "(absent)".into(), ToString::to_string)
+}
+
+fn to_vec(t: Tensor<2>) -> Result<Vec<f32>, RefinerError> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| RefinerError::Batch(format!("tensor read-back: {e:?}")))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::learner_bench::random_batch;
+
+    /// The round trip restores the Adam state: a loaded refiner whose optimizers are replaced by
+    /// fresh ones updates differently from the original, the loaded one identically.
+    #[test]
+    fn loaded_optimizer_state_is_what_makes_the_next_update_match() {
+        let dev = Device::flex();
+        let cfg = RefinerConfig {
+            context_dim: 5,
+            action_dim: 3,
+            hidden: 8,
+            actor_layers: 1,
+            critic_layers: 1,
+            ..RefinerConfig::default()
+        };
+        let batch = random_batch(&cfg, 4, 1);
+        let mut r = cfg.init(&dev);
+        for _ in 0..3 {
+            r.update(&batch).unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("torl-refiner-opt-{}", std::process::id()));
+        r.save(&dir).unwrap();
+        let mut l = Refiner::load(&dir, &cfg, &dev).unwrap();
+        let mut f = Refiner::load(&dir, &cfg, &dev).unwrap();
+        f.actor_opt = adam();
+        f.critic_opt = adam();
+        let (sr, sl, sf) = (
+            r.update(&batch).unwrap(),
+            l.update(&batch).unwrap(),
+            f.update(&batch).unwrap(),
+        );
+        assert_eq!(sr, sl);
+        assert_eq!(
+            r.act(&batch.context).unwrap(),
+            l.act(&batch.context).unwrap()
+        );
+        assert_ne!(
+            r.act(&batch.context).unwrap(),
+            f.act(&batch.context).unwrap()
+        );
+        assert_eq!(
+            sr.critic_loss_task, sf.critic_loss_task,
+            "same weights before the step"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
+}

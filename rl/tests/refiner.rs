@@ -1,0 +1,418 @@
+//! The refiner: batched targets and actor loss against the scalar formulas, determinism,
+//! save/load, a learning sanity check, the `no-ic` variant, and the bench.
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::float_cmp,
+    missing_docs
+)]
+
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use torl_rl::config::TargetConfig;
+use torl_rl::learner_bench::{bench_learner, random_batch};
+use torl_rl::refiner::{
+    IcMode, Refiner, RefinerConfig, RefinerError, actor_objective, bc_losses, ic_hinges,
+    ic_targets, task_targets,
+};
+use torl_rl::targets;
+
+fn small(ic: IcMode) -> RefinerConfig {
+    RefinerConfig {
+        context_dim: 6,
+        action_dim: 4,
+        hidden: 16,
+        actor_layers: 2,
+        critic_layers: 2,
+        ic,
+        seed: 7,
+        ..RefinerConfig::default()
+    }
+}
+
+fn col(v: &[f32], dev: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v.to_vec(), [v.len(), 1]), dev)
+}
+
+fn read(t: Tensor<2>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * (1.0 + b.abs())
+}
+
+/// The batched tensor formulas equal `targets.rs` on random inputs (0/1 flags mixed).
+#[test]
+fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
+    let dev = Device::flex();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let cfg = TargetConfig {
+        lambda_bc: 0.7,
+        lambda_task: 1.3,
+        lambda_ic: 2.1,
+        intervention_cost: 0.8,
+        ..TargetConfig::default()
+    };
+    let (b, a) = (33, 70);
+    let gk = cfg.chunk_discount();
+    let mut u = |lo: f32, hi: f32, n: usize| -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(lo..hi)).collect()
+    };
+    let ret = u(-1.0, 2.0, b);
+    let qn = u(-3.0, 3.0, b);
+    let term: Vec<f32> = u(0.0, 1.0, b).iter().map(|x| f32::from(*x < 0.3)).collect();
+    let bound: Vec<f32> = u(0.0, 1.0, b).iter().map(|x| f32::from(*x < 0.4)).collect();
+    let a_phi = u(-1.0, 1.0, b * a);
+    let a_bc = u(-1.0, 1.0, b * a);
+    let q_task = u(-2.0, 2.0, b);
+    let q_ref = u(-2.0, 2.0, b);
+    let q_phi = u(-2.0, 2.0, b);
+
+    let yt = read(task_targets(
+        col(&ret, &dev),
+        col(&term, &dev),
+        col(&qn, &dev),
+        gk,
+    ));
+    let yi = read(ic_targets(
+        col(&ret, &dev),
+        col(&bound, &dev),
+        col(&term, &dev),
+        col(&qn, &dev),
+        cfg.intervention_cost,
+        gk,
+    ));
+    let mat = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, a]), &dev);
+    let bc = bc_losses(mat(&a_phi), mat(&a_bc));
+    let hinge = ic_hinges(col(&q_ref, &dev), col(&q_phi, &dev));
+    let loss = actor_objective(bc.clone(), col(&q_task, &dev), Some(hinge.clone()), &cfg)
+        .into_scalar::<f32>();
+    let loss_no_ic =
+        actor_objective(bc.clone(), col(&q_task, &dev), None, &cfg).into_scalar::<f32>();
+    let bc = read(bc);
+    let hinge = read(hinge);
+
+    let mut terms = Vec::new();
+    for i in 0..b {
+        let (d, m) = (term[i] == 1.0, bound[i] == 1.0);
+        let want_t = targets::task_target(f64::from(ret[i]), d, gk, f64::from(qn[i]));
+        let want_i = targets::ic_target(
+            f64::from(ret[i]),
+            m,
+            cfg.intervention_cost,
+            d,
+            gk,
+            f64::from(qn[i]),
+        );
+        assert!(
+            close(f64::from(yt[i]), want_t, 1e-5),
+            "{i}: {} vs {want_t}",
+            yt[i]
+        );
+        assert!(
+            close(f64::from(yi[i]), want_i, 1e-5),
+            "{i}: {} vs {want_i}",
+            yi[i]
+        );
+        let steps = |v: &[f32]| -> Vec<[f64; 7]> {
+            v[i * a..(i + 1) * a]
+                .chunks(7)
+                .map(|s| std::array::from_fn(|k| f64::from(s[k])))
+                .collect()
+        };
+        let (phi, tgt) = (steps(&a_phi), steps(&a_bc));
+        let tgt_refs: Vec<&[f64; 7]> = tgt.iter().collect();
+        let want_bc = targets::bc_loss(&phi, &tgt_refs);
+        assert!(
+            close(f64::from(bc[i]), want_bc, 1e-5),
+            "{i}: {} vs {want_bc}",
+            bc[i]
+        );
+        let want_h = targets::ic_hinge(f64::from(q_ref[i]), f64::from(q_phi[i]));
+        assert!(close(f64::from(hinge[i]), want_h, 1e-5));
+        terms.push(targets::ActorTerms {
+            bc_loss: want_bc,
+            q_task_actor_min: f64::from(q_task[i]),
+            ic_hinge: want_h,
+        });
+    }
+    let want = targets::actor_loss(&terms, &cfg);
+    assert!(close(f64::from(loss), want, 1e-5), "{loss} vs {want}");
+    let no_ic = TargetConfig {
+        lambda_ic: 0.0,
+        ..cfg.clone()
+    };
+    let want = targets::actor_loss(&terms, &no_ic);
+    assert!(
+        close(f64::from(loss_no_ic), want, 1e-5),
+        "{loss_no_ic} vs {want}"
+    );
+}
+
+/// End to end: with the critics frozen (critic_lr = 0), the actor loss the second update reports
+/// is eq. (4) computed with the scalar formulas from `act`, `q_task` and `q_ic`; and the actor
+/// step leaves the critics untouched while it moves the actor.
+#[test]
+fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor_step() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        critic_lr: 0.0,
+        actor_lr: 1e-2,
+        ..small(IcMode::On)
+    };
+    let mut r = cfg.init(&dev);
+    let batch = random_batch(&cfg, 16, 3);
+    let s1 = r.update(&batch).unwrap();
+    assert_eq!(s1.learner_step, 1);
+    assert!(s1.actor_loss.is_none());
+    assert!(s1.critic_loss_ic.is_some());
+    let a_phi = r.act(&batch.context).unwrap();
+    let q_task = r.q_task(&batch.context, &a_phi).unwrap();
+    let q_ref = r.q_ic(&batch.context, &batch.a_ref).unwrap();
+    let q_phi = r.q_ic(&batch.context, &a_phi).unwrap();
+    let a = cfg.action_dim;
+    let terms: Vec<targets::ActorTerms> = (0..16)
+        .map(|i| {
+            let bc: f64 = (0..a)
+                .map(|k| f64::from(a_phi[i * a + k] - batch.a_bc[i * a + k]).powi(2))
+                .sum();
+            targets::ActorTerms {
+                bc_loss: bc,
+                q_task_actor_min: f64::from(q_task[i]),
+                ic_hinge: targets::ic_hinge(f64::from(q_ref[i]), f64::from(q_phi[i])),
+            }
+        })
+        .collect();
+    let want = targets::actor_loss(&terms, &cfg.targets);
+    let s2 = r.update(&batch).unwrap();
+    let got = f64::from(s2.actor_loss.expect("actor runs on step 2"));
+    assert!(close(got, want, 1e-5), "{got} vs {want}");
+    // Critics unchanged (lr 0, and the actor step does not touch them); actor moved.
+    assert_eq!(r.q_task(&batch.context, &a_phi).unwrap(), q_task);
+    assert_eq!(r.q_ic(&batch.context, &batch.a_ref).unwrap(), q_ref);
+    assert_ne!(r.act(&batch.context).unwrap(), a_phi);
+    assert!(r.update(&batch).unwrap().actor_loss.is_none());
+    assert!(r.update(&batch).unwrap().actor_loss.is_some());
+    assert_eq!(r.learner_step(), 4);
+}
+
+#[test]
+fn same_seed_gives_identical_weights_and_updates() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::On);
+    let batch = random_batch(&cfg, 8, 11);
+    let run = |cfg: &RefinerConfig| {
+        let mut r = cfg.init(&dev);
+        let a0 = r.act(&batch.context).unwrap();
+        let stats: Vec<_> = (0..5).map(|_| r.update(&batch).unwrap()).collect();
+        (
+            a0,
+            stats,
+            r.act(&batch.context).unwrap(),
+            r.q_ic(&batch.context, &batch.a_ref).unwrap(),
+        )
+    };
+    let (a, b) = (run(&cfg), run(&cfg));
+    assert_eq!(a, b);
+    let other = run(&RefinerConfig {
+        seed: 8,
+        ..cfg.clone()
+    });
+    assert_ne!(a.0, other.0);
+}
+
+#[test]
+fn save_load_round_trip_restores_outputs_and_optimizer_state() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::On);
+    let batch = random_batch(&cfg, 8, 5);
+    let mut r = cfg.init(&dev);
+    for _ in 0..3 {
+        r.update(&batch).unwrap();
+    }
+    let dir = std::env::temp_dir().join(format!("torl-refiner-rt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    r.save(&dir).unwrap();
+    assert!(
+        std::fs::read_dir(&dir).unwrap().all(|e| !e
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .ends_with(".tmp")),
+        "no temporary files left"
+    );
+    let mut l = Refiner::load(&dir, &cfg, &dev).unwrap();
+    assert_eq!(l.learner_step(), 3);
+    let a = r.act(&batch.context).unwrap();
+    assert_eq!(l.act(&batch.context).unwrap(), a);
+    assert_eq!(
+        l.q_task(&batch.context, &a).unwrap(),
+        r.q_task(&batch.context, &a).unwrap()
+    );
+    assert_eq!(
+        l.q_ic(&batch.context, &a).unwrap(),
+        r.q_ic(&batch.context, &a).unwrap()
+    );
+    // Step 4 runs the actor too: the Adam moments and step counts of both optimizers matter.
+    let (sr, sl) = (r.update(&batch).unwrap(), l.update(&batch).unwrap());
+    assert_eq!(sr, sl);
+    let (sr, sl) = (r.update(&batch).unwrap(), l.update(&batch).unwrap());
+    assert_eq!(sr, sl);
+    assert_eq!(
+        l.act(&batch.context).unwrap(),
+        r.act(&batch.context).unwrap()
+    );
+    // A different seed is accepted (weights come from the files).
+    assert!(
+        Refiner::load(
+            &dir,
+            &RefinerConfig {
+                seed: 99,
+                ..cfg.clone()
+            },
+            &dev
+        )
+        .is_ok()
+    );
+    // A differing config field is named.
+    let other = RefinerConfig {
+        targets: TargetConfig {
+            gamma: 0.9,
+            ..cfg.targets.clone()
+        },
+        ..cfg.clone()
+    };
+    match Refiner::load(&dir, &other, &dev) {
+        Err(RefinerError::ConfigMismatch { field, .. }) => assert_eq!(field, "targets.gamma"),
+        other => panic!("expected a mismatch, got {other:?}"),
+    }
+    let other = RefinerConfig {
+        ic: IcMode::Off,
+        ..cfg.clone()
+    };
+    let e = Refiner::load(&dir, &other, &dev).unwrap_err().to_string();
+    assert!(e.contains("`ic`"), "{e}");
+    // A truncated weights file and a missing optimizer file are named.
+    let critics = dir.join("critics.bpk");
+    let bytes = std::fs::read(&critics).unwrap();
+    std::fs::write(&critics, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Refiner::load(&dir, &cfg, &dev).unwrap_err().to_string();
+    assert!(e.contains("critics.bpk"), "{e}");
+    std::fs::write(&critics, &bytes).unwrap();
+    std::fs::remove_file(dir.join("actor_adam.bpk")).unwrap();
+    let e = Refiner::load(&dir, &cfg, &dev).unwrap_err().to_string();
+    assert!(e.contains("actor_adam.bpk"), "{e}");
+    std::fs::remove_file(dir.join("refiner_config.json")).unwrap();
+    let e = Refiner::load(&dir, &cfg, &dev).unwrap_err().to_string();
+    assert!(e.contains("refiner_config.json"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Tiny problem, terminal transitions (fixed targets y = R, a smooth function of the inputs): the
+/// critic loss falls by a large factor in a few hundred updates.
+#[test]
+fn critic_loss_falls_toward_fixed_targets() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        context_dim: 4,
+        action_dim: 2,
+        hidden: 32,
+        actor_layers: 2,
+        critic_layers: 2,
+        critic_lr: 3e-3,
+        ..small(IcMode::On)
+    };
+    let mut batch = random_batch(&cfg, 64, 2);
+    batch.terminated.iter_mut().for_each(|d| *d = 1.0);
+    batch.boundary.iter_mut().for_each(|m| *m = 0.0);
+    for i in 0..64 {
+        let c = &batch.context[i * 4..i * 4 + 4];
+        let a = &batch.a_data[i * 2..i * 2 + 2];
+        batch.ret[i] = 0.5 * c[0] - 0.3 * c[1] * c[2] + 0.8 * a[0] - 0.2 * a[1];
+    }
+    let mut r = cfg.init(&dev);
+    let first = r.update(&batch).unwrap();
+    let mut last = first;
+    for _ in 0..400 {
+        last = r.update(&batch).unwrap();
+    }
+    let (l0, l1) = (first.critic_loss_task, last.critic_loss_task);
+    assert!(l1 < l0 / 20.0, "task critic loss {l0} → {l1}");
+    let (i0, i1) = (first.critic_loss_ic.unwrap(), last.critic_loss_ic.unwrap());
+    assert!(i1 < i0 / 20.0, "IC critic loss {i0} → {i1}");
+}
+
+#[test]
+fn no_ic_variant_has_no_ic_critics() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::Off);
+    assert_eq!(cfg.critics(), 2);
+    let mut r = cfg.init(&dev);
+    let batch = random_batch(&cfg, 8, 1);
+    let s = r.update(&batch).unwrap();
+    assert!(s.critic_loss_ic.is_none() && s.q_ic_mean.is_none());
+    assert!(r.update(&batch).unwrap().actor_loss.is_some());
+    assert!(r.q_ic(&batch.context, &batch.a_ref).is_err());
+    let json = serde_json::to_string(&cfg).unwrap();
+    assert!(json.contains("\"no-ic\""), "{json}");
+}
+
+#[test]
+fn bad_batch_is_an_error() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::On);
+    let mut r = cfg.init(&dev);
+    let mut batch = random_batch(&cfg, 8, 1);
+    batch.a_ref.pop();
+    let e = r.update(&batch).unwrap_err().to_string();
+    assert!(e.contains("a_ref"), "{e}");
+    assert_eq!(r.learner_step(), 0);
+}
+
+#[test]
+fn default_config_matches_the_paper_sizes() {
+    let c = RefinerConfig::default();
+    assert_eq!(c.context_dim, 7 + 12 + 10 * 12 + 10 * 12 + 10 * 7);
+    assert_eq!(c.action_dim, c.targets.chunk_len * 7);
+    assert_eq!(
+        (c.hidden, c.actor_layers, c.critic_layers, c.actor_every),
+        (256, 4, 4, 2)
+    );
+    assert_eq!(c.critics(), 4);
+    let back: RefinerConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    assert_eq!(back, c);
+}
+
+#[test]
+fn bench_learner_returns_sane_fields() {
+    let b = bench_learner(&small(IcMode::On), 8, 4, 1, 3).unwrap();
+    assert!(b.updates_per_s.is_finite() && b.updates_per_s > 0.0);
+    assert_eq!(
+        (b.context_dim, b.action_dim, b.hidden, b.batch, b.critics),
+        (6, 4, 16, 8, 4)
+    );
+    assert_eq!(
+        (b.actor_layers, b.critic_layers, b.updates, b.warmup),
+        (2, 2, 4, 1)
+    );
+    assert_eq!(b.backend, "burn-flex");
+    assert!(b.last_critic_loss_task.is_finite());
+    assert!(serde_json::to_string(&b).unwrap().contains("updates_per_s"));
+    let b = bench_learner(&small(IcMode::Off), 8, 2, 0, 3).unwrap();
+    assert_eq!(b.critics, 2);
+}
+
+/// The figure for the report: default sizes, batch 256. Run with
+/// `RAYON_NUM_THREADS=1 GLIBC_TUNABLES=... cargo test -p torl-rl --test refiner -- --ignored --nocapture`.
+#[test]
+#[ignore = "a benchmark: minutes in a debug build"]
+fn bench_default_sizes_batch_256() {
+    let updates: usize = std::env::var("TORL_BENCH_UPDATES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(40);
+    let b = bench_learner(&RefinerConfig::default(), 256, updates, 4, 0).unwrap();
+    println!("{}", serde_json::to_string(&b).unwrap());
+}
