@@ -9,6 +9,11 @@
 //!   cargo test --release -p torl-rl ...
 //! ```
 //!
+//! Use a release build (`--release`): the dev profile keeps debug assertions on in the
+//! dependencies, and burn/gemm ran ~2.6× slower there (7.1 vs 18–20 updates/s at the default
+//! sizes, batch 256, one thread). Measured on the 2-core build box, release, 1 thread, malloc
+//! tuning: 16.7–19.9 updates/s in the default build, 21–27 with `fast-x86-v4`.
+//!
 //! Without the tuning, glibc mmaps and unmaps the ~1 MB activation buffers on every step, which
 //! cost 17–39% of updates/s in the notes' measurements.
 

@@ -416,3 +416,33 @@ fn bench_default_sizes_batch_256() {
     let b = bench_learner(&RefinerConfig::default(), 256, updates, 4, 0).unwrap();
     println!("{}", serde_json::to_string(&b).unwrap());
 }
+
+/// The actor's gradient flows through the (frozen) critics: with only the task term (λ_bc =
+/// λ_ic = 0) and the critics held fixed, actor steps raise min Q_task(c, π(c)).
+#[test]
+fn actor_climbs_the_frozen_task_critic() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        critic_lr: 0.0,
+        actor_lr: 1e-2,
+        targets: TargetConfig {
+            lambda_bc: 0.0,
+            lambda_ic: 0.0,
+            ..TargetConfig::default()
+        },
+        ..small(IcMode::On)
+    };
+    let mut r = cfg.init(&dev);
+    let batch = random_batch(&cfg, 32, 4);
+    let mean_q = |r: &Refiner| {
+        let a = r.act(&batch.context).unwrap();
+        let q = r.q_task(&batch.context, &a).unwrap();
+        q.iter().sum::<f32>() / q.len() as f32
+    };
+    let before = mean_q(&r);
+    for _ in 0..40 {
+        r.update(&batch).unwrap();
+    }
+    let after = mean_q(&r);
+    assert!(after > before + 1e-3, "mean Q_task {before} → {after}");
+}
