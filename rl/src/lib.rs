@@ -7,8 +7,13 @@
 //! - [`context`]: the refinement context `c_t` and action-chunk normalisation.
 //! - [`replay`]: the chunk-level replay with per-step control-source labels.
 //! - [`config`]: every hyperparameter of online refinement, with the paper's values as defaults.
+//! - [`refiner`]: the neural refiner (actor, twin task and IC critics, targets, Adam, EMA) on burn
+//!   0.22's `flex` CPU backend; save/load.
+//! - [`learner_bench`]: updates/s of the exact learner update on fixed random inputs.
 
 pub mod config;
 pub mod context;
+pub mod learner_bench;
+pub mod refiner;
 pub mod replay;
 pub mod targets;
