@@ -85,6 +85,26 @@ enum BackendArg {
 
 #[derive(Debug, Subcommand)]
 enum BenchWhat {
+    /// Updates/s of the exact Latch refiner update (twin task + twin IC critics, actor every 2nd
+    /// step, Adam, EMA) on fixed random inputs. For figures to compare, run it on one thread:
+    /// `RAYON_NUM_THREADS=1`; `scripts/learner_update.py` is the PyTorch twin with the same flags.
+    Learner {
+        /// Batch size.
+        #[arg(long, default_value_t = 256)]
+        batch: usize,
+        /// Timed updates.
+        #[arg(long, default_value_t = 40)]
+        updates: usize,
+        /// Untimed warm-up updates.
+        #[arg(long, default_value_t = 4)]
+        warmup: usize,
+        /// The no-ic variant: 2 critics, no hinge.
+        #[arg(long)]
+        no_ic: bool,
+        /// Print JSON (`updates_per_s` and the sizes) instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// The Piper driver on the emulator: 200 Hz loop jitter while streaming, and the reaction time of
     /// each safety stop (watchdog, stale feedback, arm error, Ctrl-C).
     Piper {
@@ -401,6 +421,48 @@ fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {
     Ok(())
 }
 
+fn cmd_bench_learner(
+    batch: usize,
+    updates: usize,
+    warmup: usize,
+    no_ic: bool,
+    json: bool,
+) -> Result<()> {
+    if batch == 0 || updates == 0 {
+        anyhow::bail!("--batch and --updates must be at least 1");
+    }
+    let config = torl_rl::refiner::RefinerConfig {
+        ic: if no_ic {
+            torl_rl::refiner::IcMode::Off
+        } else {
+            torl_rl::refiner::IcMode::On
+        },
+        ..Default::default()
+    };
+    let b = torl_rl::learner_bench::bench_learner(&config, batch, updates, warmup, 1)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&b)?);
+    } else {
+        println!(
+            "{:.1} updates/s wall ({} per CPU-second), batch {}, context {}, action {}, hidden {}, {}/{} layers, {} critics, {}{}, RAYON_NUM_THREADS={}",
+            b.updates_per_s,
+            b.cpu_updates_per_s
+                .map_or("n/a".to_owned(), |c| format!("{c:.1}")),
+            b.batch,
+            b.context_dim,
+            b.action_dim,
+            b.hidden,
+            b.actor_layers,
+            b.critic_layers,
+            b.critics,
+            b.backend,
+            if b.x86_v4 { " (x86-v4)" } else { "" },
+            b.rayon_threads.as_deref().unwrap_or("unset")
+        );
+    }
+    Ok(())
+}
+
 fn cmd_bench_piper(seconds: f64, json: bool) -> Result<()> {
     let b = piper_bench::bench_piper(seconds)?;
     if json {
@@ -457,6 +519,16 @@ fn main() {
         Command::Bench {
             what: BenchWhat::Piper { seconds, json },
         } => cmd_bench_piper(seconds, json),
+        Command::Bench {
+            what:
+                BenchWhat::Learner {
+                    batch,
+                    updates,
+                    warmup,
+                    no_ic,
+                    json,
+                },
+        } => cmd_bench_learner(batch, updates, warmup, no_ic, json),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
