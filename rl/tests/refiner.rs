@@ -404,19 +404,6 @@ fn bench_learner_returns_sane_fields() {
     assert_eq!(b.critics, 2);
 }
 
-/// The figure for the report: default sizes, batch 256. Run with
-/// `RAYON_NUM_THREADS=1 GLIBC_TUNABLES=... cargo test -p torl-rl --test refiner -- --ignored --nocapture`.
-#[test]
-#[ignore = "a benchmark: minutes in a debug build"]
-fn bench_default_sizes_batch_256() {
-    let updates: usize = std::env::var("TORL_BENCH_UPDATES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(40);
-    let b = bench_learner(&RefinerConfig::default(), 256, updates, 4, 0).unwrap();
-    println!("{}", serde_json::to_string(&b).unwrap());
-}
-
 /// The actor's gradient flows through the (frozen) critics: with only the task term (λ_bc =
 /// λ_ic = 0) and the critics held fixed, actor steps raise min Q_task(c, π(c)).
 #[test]

@@ -249,7 +249,6 @@ struct ArmFeedback {
     qd_rad_s: [f64; ARM_DOF],
     pair_stamps: [Option<Instant>; 3],
     gripper_m: f64,
-    gripper_stamp: Option<Instant>,
     ctrl_mode: u8,
     arm_status: u8,
     mode_feed: u8,
@@ -257,7 +256,6 @@ struct ArmFeedback {
     comm_errors: [bool; ARM_DOF],
     status_stamp: Option<Instant>,
     enabled: [bool; ARM_DOF],
-    enabled_stamps: [Option<Instant>; ARM_DOF],
     firmware_bytes: Vec<u8>,
     frames: u64,
 }
@@ -285,12 +283,10 @@ impl ArmFeedback {
                 let i = usize::from(joint).wrapping_sub(1);
                 if i < ARM_DOF {
                     self.enabled[i] = enabled;
-                    self.enabled_stamps[i] = Some(now);
                 }
             }
             Feedback::Gripper { stroke_m, .. } => {
                 self.gripper_m = stroke_m;
-                self.gripper_stamp = Some(now);
             }
             Feedback::ArmStatus {
                 ctrl_mode,
