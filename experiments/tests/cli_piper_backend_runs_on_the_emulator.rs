@@ -142,10 +142,20 @@ fn dry_run_logs_feedback_but_sends_nothing() {
         log.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ids = ids_in(&std::fs::read_to_string(&log).unwrap());
-    assert!(ids.iter().any(|i| i == "2A5"), "feedback was logged");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let (unsent, wire): (Vec<&str>, Vec<&str>) =
+        text.lines().partition(|l| l.contains("-dry-run "));
+    let wire_ids = ids_in(&wire.join("\n"));
+    assert!(wire_ids.iter().any(|i| i == "2A5"), "feedback was logged");
     for id in ["155", "159", "471", "151", "150", "4AF"] {
-        assert!(!ids.iter().any(|i| i == id), "a dry run sent {id}");
+        assert!(!wire_ids.iter().any(|i| i == id), "a dry run sent {id}");
+    }
+    let unsent_ids = ids_in(&unsent.join("\n"));
+    for id in ["151", "155", "156", "157", "159"] {
+        assert!(
+            unsent_ids.iter().any(|i| i == id),
+            "the log does not show the unsent {id}"
+        );
     }
 }
 

@@ -8,7 +8,8 @@
 //!   interface exists, is a CAN device and is up.
 //! - [`InProcessBus::pair`]: two connected ends in one process (driver ↔ emulator).
 //! - [`LoggingBus`]: wraps any bus and writes every frame sent and received as a `candump -L` line
-//!   (`--can-log FILE`); the file replays in can-utils' `canplayer` and in [`ReplayBus`].
+//!   (`--can-log FILE`); the file replays in can-utils' `canplayer` and in [`ReplayBus`]. In a dry
+//!   run, the frames that would have been sent are logged under `<iface>-dry-run`.
 //! - [`ReplayBus`]: plays the arm's side of a recorded log back, paced by its timestamps.
 
 use super::codec::{self, CodecError, Frame, decode_command};
@@ -101,6 +102,11 @@ pub trait CanBus: Send {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, BusError>;
     /// The interface name, as it appears in logs.
     fn name(&self) -> &str;
+    /// Records a frame a dry run would have sent (it is not sent). Only logging buses keep it.
+    fn note_unsent(&mut self, frame: &Frame) -> Result<(), BusError> {
+        let _ = frame;
+        Ok(())
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -112,6 +118,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn name(&self) -> &str {
         (**self).name()
+    }
+    fn note_unsent(&mut self, frame: &Frame) -> Result<(), BusError> {
+        (**self).note_unsent(frame)
     }
 }
 
@@ -198,11 +207,16 @@ impl<B: CanBus> LoggingBus<B> {
     }
 
     fn log(&mut self, frame: &Frame) -> Result<(), BusError> {
+        let iface = self.inner.name().to_owned();
+        self.log_as(frame, &iface)
+    }
+
+    fn log_as(&mut self, frame: &Frame, iface: &str) -> Result<(), BusError> {
         let t_s = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_secs_f64())
             .unwrap_or(0.0);
-        let line = codec::to_candump(frame, t_s, self.inner.name());
+        let line = codec::to_candump(frame, t_s, iface);
         let io = writeln!(self.out, "{line}").and_then(|()| {
             if self.last_flush.elapsed() >= LOG_FLUSH_PERIOD {
                 self.last_flush = Instant::now();
@@ -226,10 +240,20 @@ impl<B: CanBus> LoggingBus<B> {
     }
 }
 
+/// Suffix of the interface name on the log lines of frames a dry run did not send.
+pub const DRY_RUN_SUFFIX: &str = "-dry-run";
+
 impl<B: CanBus> CanBus for LoggingBus<B> {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         self.inner.send(frame)?;
         self.log(frame)
+    }
+
+    /// Logs the frame under `<iface>-dry-run`, so the log shows what a dry run would have sent
+    /// apart from what went on the wire.
+    fn note_unsent(&mut self, frame: &Frame) -> Result<(), BusError> {
+        let iface = format!("{}{DRY_RUN_SUFFIX}", self.inner.name());
+        self.log_as(frame, &iface)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, BusError> {

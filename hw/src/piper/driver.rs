@@ -69,8 +69,9 @@ pub enum SendMode {
     /// Commands are sent to the arm.
     #[default]
     Live,
-    /// Nothing is sent (not even the firmware query); the loop counts what it would send. The one
-    /// exception is the quick stop on a fault, because stopping is always safe.
+    /// Nothing is sent (not even the firmware query); the loop counts what it would send, and a
+    /// logging bus records it under `<iface>-dry-run`. The one exception is the quick stop on a
+    /// fault, because stopping is always safe.
     DryRun,
 }
 
@@ -972,7 +973,10 @@ impl LoopCtx {
                     self.bus.send(f)?;
                     lock(&self.shared).frames_sent += 1;
                 }
-                SendMode::DryRun => lock(&self.shared).frames_suppressed += 1,
+                SendMode::DryRun => {
+                    self.bus.note_unsent(f)?;
+                    lock(&self.shared).frames_suppressed += 1;
+                }
             }
         }
         Ok(())
