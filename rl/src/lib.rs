@@ -6,6 +6,7 @@
 //!   the actor loss of eq. (4).
 //! - [`context`]: the refinement context `c_t` and action-chunk normalisation.
 //! - [`replay`]: the chunk-level replay with per-step control-source labels.
+//! - [`routing`]: the route gate (confidence > 0.9 and the same route twice in a row).
 //! - [`config`]: every hyperparameter of online refinement, with the paper's values as defaults.
 //! - [`refiner`]: the neural refiner (actor, twin task and IC critics, targets, Adam, EMA) on burn
 //!   0.22's `flex` CPU backend; save/load.
@@ -16,4 +17,5 @@ pub mod context;
 pub mod learner_bench;
 pub mod refiner;
 pub mod replay;
+pub mod routing;
 pub mod targets;

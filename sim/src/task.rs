@@ -93,6 +93,35 @@ pub struct Stage {
     pub phase: Phase,
 }
 
+/// The contact-rich windows that get a stage-specific refiner (paper §3.2, Appendix A.3): cup
+/// insertion, latch engagement and locking, egg grasping and egg placement. Everything else is
+/// the base route, where the reference chunk runs unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactWindow {
+    /// `cup/insert`.
+    CupInsert,
+    /// `latch/flip` and `latch/lock`: engaging the detent and pushing past it.
+    Latch,
+    /// `egg/grasp`.
+    EggGrasp,
+    /// `egg/place`.
+    EggPlace,
+}
+
+impl Stage {
+    /// The contact window this stage belongs to, if any (the oracle route).
+    pub fn contact_window(&self) -> Option<ContactWindow> {
+        match (self.subtask, self.phase) {
+            (Subtask::Cup, Phase::Insert) => Some(ContactWindow::CupInsert),
+            (Subtask::Latch, Phase::Flip | Phase::Lock) => Some(ContactWindow::Latch),
+            (Subtask::Egg, Phase::Grasp) => Some(ContactWindow::EggGrasp),
+            (Subtask::Egg, Phase::Place) => Some(ContactWindow::EggPlace),
+            _ => None,
+        }
+    }
+}
+
 impl Subtask {
     /// Lower-case name, as in stage labels.
     pub fn name(self) -> &'static str {
@@ -625,6 +654,40 @@ impl TaskMonitor {
                 self.current.update(s, scene)
             }
             p => p,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contact_windows_cover_the_papers_refined_stages_only() {
+        let stage = |subtask, phase| Stage { subtask, phase };
+        assert_eq!(
+            stage(Subtask::Cup, Phase::Insert).contact_window(),
+            Some(ContactWindow::CupInsert)
+        );
+        assert_eq!(
+            stage(Subtask::Latch, Phase::Lock).contact_window(),
+            Some(ContactWindow::Latch)
+        );
+        assert_eq!(
+            stage(Subtask::Latch, Phase::Flip).contact_window(),
+            Some(ContactWindow::Latch)
+        );
+        assert_eq!(
+            stage(Subtask::Egg, Phase::Place).contact_window(),
+            Some(ContactWindow::EggPlace)
+        );
+        for (s, p) in [
+            (Subtask::Cup, Phase::Transport),
+            (Subtask::Latch, Phase::Approach),
+            (Subtask::Latch, Phase::Release),
+            (Subtask::Egg, Phase::Transport),
+        ] {
+            assert_eq!(stage(s, p).contact_window(), None, "{s:?}/{p:?} is base");
         }
     }
 }
