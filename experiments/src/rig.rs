@@ -311,8 +311,9 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         .with_context(|| format!("episode {i} stopped"));
         let r = match r {
             Ok(r) => r,
-            Err(e) if interrupted.load(Ordering::SeqCst) => {
-                return Err(e.context("interrupted (Ctrl-C): the arm was quick-stopped"));
+            // The chain below would only repeat the interrupt; say it once.
+            Err(_) if interrupted.load(Ordering::SeqCst) => {
+                bail!("interrupted (Ctrl-C) in episode {i}: the arm was quick-stopped");
             }
             Err(e) => return Err(e),
         };
