@@ -323,6 +323,13 @@ impl ArmFeedback {
         Some(a?.min(b?).min(c?))
     }
 
+    /// Age of the joint vector at `now`, s; infinite before the first complete one.
+    fn joint_age_s(&self, now: Instant) -> f64 {
+        self.joint_stamp().map_or(f64::INFINITY, |t| {
+            now.saturating_duration_since(t).as_secs_f64()
+        })
+    }
+
     fn all_enabled(&self) -> bool {
         self.enabled.iter().all(|e| *e)
     }
@@ -330,9 +337,7 @@ impl ArmFeedback {
 
 /// The health check of one tick: the fault to stop on, if any. Pure, for tests.
 fn health_fault(fb: &ArmFeedback, now: Instant, feedback_timeout_s: f64) -> Option<PiperFault> {
-    let age_s = fb.joint_stamp().map_or(f64::INFINITY, |t| {
-        now.saturating_duration_since(t).as_secs_f64()
-    });
+    let age_s = fb.joint_age_s(now);
     if age_s > feedback_timeout_s {
         return Some(PiperFault::StaleFeedback {
             age_s,
@@ -800,19 +805,22 @@ impl PiperRobot {
         });
     }
 
-    /// The measured joints, or an error when the feedback is stale or the loop stopped.
-    fn fresh_q(&self) -> Result<[f64; ARM_DOF], RobotError> {
-        let s = lock(&self.shared);
-        let age_s = s.fb.joint_stamp().map_or(f64::INFINITY, |t| {
-            Instant::now().saturating_duration_since(t).as_secs_f64()
-        });
+    /// The latest feedback and the age of its joint vector, or an error when that is stale.
+    fn fresh_feedback(&self) -> Result<(ArmFeedback, f64), RobotError> {
+        let fb = lock(&self.shared).fb.clone();
+        let age_s = fb.joint_age_s(Instant::now());
         if age_s > self.config.feedback_timeout_s {
             return Err(RobotError::StaleFeedback {
                 age_s,
                 limit_s: self.config.feedback_timeout_s,
             });
         }
-        Ok(s.fb.q_rad)
+        Ok((fb, age_s))
+    }
+
+    /// The measured joints, or an error when the feedback is stale.
+    fn fresh_q(&self) -> Result<[f64; ARM_DOF], RobotError> {
+        Ok(self.fresh_feedback()?.0.q_rad)
     }
 
     fn check_running(&self) -> Result<(), RobotError> {
@@ -1191,20 +1199,7 @@ impl Robot for PiperRobot {
 
     fn read(&mut self) -> Result<Observation, RobotError> {
         crate::robot::require_configured(self.state)?;
-        let (fb, joint_stamp) = {
-            let s = lock(&self.shared);
-            (s.fb.clone(), s.fb.joint_stamp())
-        };
-        let now = Instant::now();
-        let age_s = joint_stamp.map_or(f64::INFINITY, |t| {
-            now.saturating_duration_since(t).as_secs_f64()
-        });
-        if age_s > self.config.feedback_timeout_s {
-            return Err(RobotError::StaleFeedback {
-                age_s,
-                limit_s: self.config.feedback_timeout_s,
-            });
-        }
+        let (fb, age_s) = self.fresh_feedback()?;
         let t_s = self.now_s();
         let joint_stamp_s = (t_s - age_s).max(0.0);
         let tactile = self.tactile.as_mut().and_then(|t| t.latest(t_s));
