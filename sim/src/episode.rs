@@ -3,13 +3,12 @@
 //! and end with exactly one outcome.
 
 use crate::belief::NominalBelief;
-use crate::expert::{Expert, ExpertConfig};
+use crate::expert::{Expert, ExpertConfig, PlanCursor};
 use crate::operator::SimOperator;
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
 use crate::task::{Outcome, Phase, Progress, Stage, Task, TaskMonitor};
 use crate::world::{ObjectState, StartPoses, World};
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
 use torl_hw::robot::{Lifecycle, Robot, RobotError};
 use torl_hw::types::{Action, ControlSource, LimitEvent, Pose};
 
@@ -179,13 +178,13 @@ pub fn run_planned_episode(
         PlanFrom::TrueState => scene.clone(),
         PlanFrom::Belief(b) => b.scene().clone(),
     };
-    let mut planner = Expert::new(
+    let mut planner = PlanCursor::new(Expert::new(
         expert.clone(),
         &plan_scene,
         task,
         &tcp,
         robot.world().gripper_opening_m(),
-    );
+    ));
     let mut monitor = TaskMonitor::new(task);
     let limit_s = task.time_limit_s(&scene);
     let mut step = 0u64;
@@ -193,7 +192,6 @@ pub fn run_planned_episode(
     if let PlanFrom::Belief(b) = &mut plan_from {
         b.update(&robot.read()?);
     }
-    let mut pending: VecDeque<Action> = VecDeque::new();
     let mut last_stage = Stage {
         subtask: monitor.subtask(),
         phase: Phase::Approach,
@@ -209,22 +207,17 @@ pub fn run_planned_episode(
         let (action, source) = match human {
             // The rest of a chunk planned before the take-over is stale.
             Some(a) => {
-                pending.clear();
+                planner.interrupt();
                 (a, ControlSource::Human)
             }
+            // Once the plan has run out, hold until the outcome settles.
             None => {
-                if pending.is_empty() {
-                    let state = match &plan_from {
+                let a = planner
+                    .next(|| match &plan_from {
                         PlanFrom::TrueState => robot.world().state(),
                         PlanFrom::Belief(b) => b.state().clone(),
-                    };
-                    if planner.finished() {
-                        pending.extend(vec![Action::hold(last_gripper); expert.chunk_len]);
-                    } else {
-                        pending.extend(planner.chunk(&state));
-                    }
-                }
-                let a = pending.pop_front().unwrap_or(Action::hold(last_gripper));
+                    })
+                    .unwrap_or(Action::hold(last_gripper));
                 (a, ControlSource::Policy)
             }
         };

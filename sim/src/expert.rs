@@ -566,3 +566,41 @@ impl Expert {
 pub fn expert_pose(position_m: Vector3<f64>, yaw_rad: f64) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(position_m), down_orientation(yaw_rad))
 }
+
+/// The expert's plan as one action per control step. Chunks of K are planned from the state at
+/// each chunk boundary (the state is only built then). Both episode loops use this: the sim's,
+/// planning on the true state or a belief, and the rig's.
+#[derive(Debug, Clone)]
+pub struct PlanCursor {
+    expert: Expert,
+    pending: VecDeque<Action>,
+}
+
+impl PlanCursor {
+    /// Steps through `expert`'s plan.
+    pub fn new(expert: Expert) -> Self {
+        PlanCursor {
+            expert,
+            pending: VecDeque::new(),
+        }
+    }
+
+    /// The next planned action; `state` is asked for only when a new chunk is planned. `None` once
+    /// the whole plan has been handed out.
+    pub fn next(&mut self, state: impl FnOnce() -> WorldState) -> Option<Action> {
+        if self.pending.is_empty() && !self.expert.finished() {
+            self.pending.extend(self.expert.chunk(&state()));
+        }
+        self.pending.pop_front()
+    }
+
+    /// Drops the rest of the current chunk (someone else acted; it was planned from a stale pose).
+    pub fn interrupt(&mut self) {
+        self.pending.clear();
+    }
+
+    /// Re-anchors the plan to the TCP target actually commanded (world frame).
+    pub fn sync(&mut self, applied_target: &Pose) {
+        self.expert.sync(applied_target);
+    }
+}

@@ -9,11 +9,10 @@
 
 use crate::belief::NominalBelief;
 use crate::episode::StepRecord;
-use crate::expert::{Expert, ExpertConfig};
+use crate::expert::{Expert, ExpertConfig, PlanCursor};
 use crate::task::Task;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
 use torl_hw::intervention::{HumanControl, HumanInput};
 use torl_hw::robot::{Robot, RobotError};
 use torl_hw::types::{Action, ControlSource, Pose};
@@ -77,42 +76,33 @@ pub fn run_belief_episode(
     belief.update(&obs);
     let tcp_world = Pose::from_isometry(&(base * obs.ee_pose.to_isometry()));
     let scene = belief.scene().clone();
-    let mut planner = Expert::new(
+    let mut planner = PlanCursor::new(Expert::new(
         spec.expert.clone(),
         &scene,
         spec.task,
         &tcp_world,
         obs.gripper_m,
-    );
+    ));
     let mut commanded: Isometry3<f64> = obs.ee_pose.to_isometry();
     let mut last_gripper = obs.gripper_m;
     let (mut step, mut human_steps, mut limited_steps) = (0u64, 0u64, 0u64);
-    let mut pending: VecDeque<Action> = VecDeque::new();
     let end = loop {
         let control = match human.as_deref_mut() {
             Some(h) => h.poll(&commanded),
             None => HumanControl::Policy,
         };
         let (action, source) = match control {
-            HumanControl::Policy => {
-                if pending.is_empty() {
-                    if planner.finished() {
-                        break RigEnd::PlanComplete;
-                    }
-                    pending.extend(planner.chunk(belief.state()));
-                }
-                match pending.pop_front() {
-                    Some(a) => (a, ControlSource::Policy),
-                    None => break RigEnd::PlanComplete,
-                }
-            }
+            HumanControl::Policy => match planner.next(|| belief.state().clone()) {
+                Some(a) => (a, ControlSource::Policy),
+                None => break RigEnd::PlanComplete,
+            },
             // The rest of a chunk planned before the take-over is stale: drop it, replan after.
             HumanControl::Human(a) => {
-                pending.clear();
+                planner.interrupt();
                 (a, ControlSource::Human)
             }
             HumanControl::HumanHold => {
-                pending.clear();
+                planner.interrupt();
                 (Action::hold(last_gripper), ControlSource::Human)
             }
         };
