@@ -253,7 +253,7 @@ pub fn check(setup: &RigSetup, scene: &SceneConfig) -> Result<ArmReport> {
 }
 
 /// The human take-over: keyboard switch on stdin, actions from the leader arm.
-fn takeover(setup: &RigSetup, scene: &SceneConfig) -> Result<Option<LeaderTakeover>> {
+fn takeover(setup: &RigSetup, kinematics: &ArmKinematics) -> Result<Option<LeaderTakeover>> {
     let Some(iface) = &setup.leader_can else {
         return Ok(None);
     };
@@ -267,7 +267,7 @@ fn takeover(setup: &RigSetup, scene: &SceneConfig) -> Result<Option<LeaderTakeov
     Ok(Some(LeaderTakeover::new(
         switch,
         leader,
-        kinematics(scene)?,
+        kinematics.clone(),
         LeaderTakeoverConfig::default(),
     )?))
 }
@@ -288,7 +288,7 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         .context("cannot install the Ctrl-C handler")?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&interrupted))
         .context("cannot install the SIGTERM handler")?;
-    let mut human = takeover(&config.rig, &config.scene)?;
+    let mut human = takeover(&config.rig, rig.robot.commander().kinematics())?;
     rig.robot.configure().context("cannot bring up the arm")?;
     println!(
         "arm firmware {}; {} episode(s) of {}",
