@@ -1,6 +1,7 @@
 //! `torl-experiments`: the `torl` command's library: run directories, the `run` command, benchmarks and
 //! the rerun adapter ([`viz`], the only place rerun is used).
 
+pub mod adapt;
 pub mod bench;
 pub mod piper_bench;
 pub mod rig;

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{bench, piper_bench, rig, run, viz};
+use torl_experiments::{adapt, bench, piper_bench, rig, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -29,11 +29,57 @@ enum Command {
         #[command(subcommand)]
         what: PiperWhat,
     },
+    /// Online refinement of one contact window under a shift (paper §3.2): collect with the
+    /// simulated operator, learn with the intervention-censored critic, evaluate autonomously.
+    /// Writes config.json, checkpoint/, episodes.jsonl, curve.csv and results.json.
+    Adapt(Box<AdaptArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
     },
+}
+
+/// `torl adapt` options.
+#[derive(Debug, clap::Args)]
+struct AdaptArgs {
+    /// The contact window to refine.
+    #[arg(long, value_enum, default_value = "latch")]
+    stage: adapt::config::StageArg,
+    /// The variant: full (the method), no-ic, no-wrench, rlt (neither), ref-only (no refinement).
+    #[arg(long, value_enum, default_value = "full")]
+    variant: adapt::config::Variant,
+    /// Online budget in simulated robot minutes (resets excluded).
+    #[arg(long, default_value_t = 40.3)]
+    budget_min: f64,
+    /// Run seed; every random stream derives from it.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run directory (default: a fresh runs/adapt-<stage>-<variant>-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint (repeat the original command and add --resume).
+    #[arg(long, requires = "out")]
+    resume: bool,
+    /// Final evaluation trials (autonomous, no updates).
+    #[arg(long, default_value_t = 30)]
+    eval_trials: u64,
+    /// Evaluation trials at each adaptation-curve point (0 = none).
+    #[arg(long, default_value_t = 10)]
+    curve_eval_trials: u64,
+    /// Shift preset met online and in evaluation.
+    #[arg(long, default_value = "worn_keeper")]
+    shift: String,
+    /// Scene file (default: the built-in scenes/latch_box.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Route source (only the ground-truth stage until the learned estimator lands).
+    #[arg(long, value_enum, default_value = "oracle")]
+    router: adapt::config::Router,
+    /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
+    /// `[refiner] hidden = 128`); config.json of a run shows every field.
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -500,10 +546,73 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
     Ok(())
 }
 
+fn cmd_adapt(a: AdaptArgs) -> Result<()> {
+    let scene = a.scene.unwrap_or_else(default_scene_path);
+    let mut cfg = adapt::config::AdaptConfig::new(a.variant, scene);
+    cfg.stage = a.stage;
+    cfg.seed = a.seed;
+    cfg.budget_min = a.budget_min;
+    cfg.eval_trials = a.eval_trials;
+    cfg.curve_eval_trials = a.curve_eval_trials;
+    cfg.shift = a.shift;
+    cfg.router = a.router;
+    if let Some(path) = &a.config {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        cfg = cfg
+            .with_overrides(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    let cfg = cfg
+        .resolve()
+        .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
+    SceneConfig::load(&cfg.scene, Some(&cfg.shift))
+        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+    let start = if a.resume {
+        adapt::Start::Resume
+    } else {
+        adapt::Start::Fresh
+    };
+    if let Some(out) = &a.out {
+        adapt::check_dir(out, start)?;
+    }
+    let stem = format!("adapt-latch-{}", cfg.variant.name());
+    let dir = RunDir::create(a.out.as_deref(), &stem)?;
+    let r = adapt::adapt(&cfg, &dir, start)?;
+    println!(
+        "{} / seed {}: final success {}/{} ({:.0}%, 95% CI {:.0}–{:.0}%) after {:.1} online min, {} updates ({:.1}/s), {:.0} s wall",
+        r.variant,
+        r.seed,
+        r.evaluation.successes,
+        r.trials,
+        100.0 * r.final_success,
+        100.0 * r.final_success_interval[0],
+        100.0 * r.final_success_interval[1],
+        r.online_min,
+        r.learner_steps,
+        r.updates_per_s,
+        r.wall_s
+    );
+    let d = &r.diagnostics;
+    println!(
+        "diagnostics: {} boundary / {} clean chunks; AUC(-Q_ic) {}, AUC(-Q_task) {}; interventions/episode (last 50) {:.2}",
+        d.boundary_chunks,
+        d.clean_chunks,
+        d.auc_q_ic.map(|v| format!("{v:.3}")).unwrap_or("-".into()),
+        d.auc_q_task
+            .map(|v| format!("{v:.3}"))
+            .unwrap_or("-".into()),
+        d.last_50.interventions_per_episode
+    );
+    println!("run directory: {}", dir.path().display());
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => cmd_run(*a),
+        Command::Adapt(a) => cmd_adapt(*a),
         Command::Bench {
             what:
                 BenchWhat::Sim {

@@ -19,3 +19,6 @@ pub mod refiner;
 pub mod replay;
 pub mod routing;
 pub mod targets;
+
+/// The tensor device the refiners run on (`Device::flex()` for the CPU backend).
+pub use burn::tensor::Device;

@@ -461,6 +461,48 @@ pub struct Refiner {
     step: u64,
 }
 
+/// A frozen actor: what the robot executes between snapshots.
+#[derive(Debug, Clone)]
+pub struct ActorSnapshot {
+    actor: Mlp,
+    context_dim: usize,
+    device: Device,
+    learner_step: u64,
+}
+
+impl ActorSnapshot {
+    /// The learner step the snapshot was taken at.
+    pub fn learner_step(&self) -> u64 {
+        self.learner_step
+    }
+
+    /// Writes the actor weights to `path` atomically (temporary file, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), RefinerError> {
+        let tmp = path.with_extension("tmp");
+        self.actor
+            .clone()
+            .save_file(&tmp)
+            .map_err(|e| file_err(&tmp, e))?;
+        fs::rename(&tmp, path).map_err(|e| file_err(path, e))
+    }
+
+    /// The chunk for one context.
+    ///
+    /// # Shapes
+    /// - `context`: `[C]` → `[A]`, in [−1, 1]
+    pub fn act(&self, context: &[f32]) -> Result<Vec<f32>, RefinerError> {
+        if context.len() != self.context_dim {
+            return Err(RefinerError::Batch(format!(
+                "context: {} values, the actor takes {}",
+                context.len(),
+                self.context_dim
+            )));
+        }
+        let c = tensor2(context, 1, self.context_dim, &self.device);
+        to_vec(actor_forward(&self.actor, c))
+    }
+}
+
 /// Collects a module's float parameters (plain values, flattened) in visiting order.
 struct Collect(Vec<Tensor<1>>);
 
@@ -531,6 +573,41 @@ impl Refiner {
         let c = tensor2(context, b, self.config.context_dim, &self.device);
         let actor = self.actor.clone().valid();
         to_vec(actor_forward(&actor, c))
+    }
+
+    /// A frozen copy of the actor for closed-loop execution (the paper's actor snapshot, refreshed
+    /// every `snapshot_every` learner steps by the caller).
+    pub fn actor_snapshot(&self) -> ActorSnapshot {
+        ActorSnapshot {
+            actor: self.actor.clone().valid(),
+            context_dim: self.config.context_dim,
+            device: self.device.clone(),
+            learner_step: self.step,
+        }
+    }
+
+    /// An actor snapshot saved by [`ActorSnapshot::save`] for this refiner's configuration, taken
+    /// at `learner_step`.
+    pub fn load_snapshot(
+        &self,
+        path: &Path,
+        learner_step: u64,
+    ) -> Result<ActorSnapshot, RefinerError> {
+        if !path.is_file() {
+            return Err(file_err(path, "missing"));
+        }
+        let actor = self
+            .actor
+            .clone()
+            .valid()
+            .try_load_file(path)
+            .map_err(|e| file_err(path, e))?;
+        Ok(ActorSnapshot {
+            actor,
+            context_dim: self.config.context_dim,
+            device: self.device.clone(),
+            learner_step,
+        })
     }
 
     /// `min_i Q_task^(i)(c, a)` (diagnostics, no grad).

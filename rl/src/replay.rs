@@ -7,7 +7,9 @@
 //! episode. The last chunk of an episode has no successor and is never a boundary.
 
 use crate::config::TargetConfig;
-use crate::targets::{boundary_mask, chunk_return, human_fraction};
+use crate::context::ActionScale;
+use crate::refiner::Batch;
+use crate::targets::{bc_targets, boundary_mask, chunk_return, human_fraction};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -193,6 +195,54 @@ impl Replay {
         (0..batch)
             .map(|_| rng.random_range(0..self.chunks.len()))
             .collect()
+    }
+
+    /// Fills `batch` in place from the chunks at `indices` (pure): contexts, the executed, reference
+    /// and per-step BC chunks normalised by `scale`, the chunk return, terminal flag and boundary
+    /// mask. `batch` must have been sized by [`Batch::zeros`] for `indices.len()` rows.
+    pub fn fill_batch(
+        &self,
+        indices: &[usize],
+        scale: &ActionScale,
+        config: &TargetConfig,
+        batch: &mut Batch,
+    ) -> Result<(), ReplayError> {
+        let rows = indices.len();
+        let (c, a) = (
+            batch.context.len() / rows.max(1),
+            batch.a_data.len() / rows.max(1),
+        );
+        for (row, &i) in indices.iter().enumerate() {
+            let s = self.get(i, config).ok_or(ReplayError::Shape {
+                index: i,
+                detail: format!("no chunk {i} in a replay of {}", self.len()),
+            })?;
+            let t = s.transition;
+            let bc: Vec<[f64; ACTION_DIM]> = bc_targets(&t.sources, &t.reference, &t.executed)
+                .into_iter()
+                .copied()
+                .collect();
+            let groups: [(&mut Vec<f32>, Vec<f32>, usize); 5] = [
+                (&mut batch.context, t.context.clone(), c),
+                (&mut batch.next_context, t.next_context.clone(), c),
+                (&mut batch.a_data, scale.normalise_chunk(&t.executed), a),
+                (&mut batch.a_ref, scale.normalise_chunk(&t.reference), a),
+                (&mut batch.a_bc, scale.normalise_chunk(&bc), a),
+            ];
+            for (dst, src, width) in groups {
+                if src.len() != width {
+                    return Err(ReplayError::Shape {
+                        index: i,
+                        detail: format!("{} values where the batch holds {width}", src.len()),
+                    });
+                }
+                dst[row * width..(row + 1) * width].copy_from_slice(&src);
+            }
+            batch.ret[row] = s.chunk_return as f32;
+            batch.terminated[row] = if t.terminated { 1.0 } else { 0.0 };
+            batch.boundary[row] = if s.boundary { 1.0 } else { 0.0 };
+        }
+        Ok(())
     }
 
     /// Writes the buffer to `path` atomically (a temporary file renamed into place).

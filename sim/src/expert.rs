@@ -160,6 +160,12 @@ pub fn down_orientation(yaw_rad: f64) -> UnitQuaternion<f64> {
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI)
 }
 
+/// The yaw of a (roughly) downward tool orientation: for a downward tool, x = (−cos yaw, −sin yaw).
+fn tool_yaw(rotation: &UnitQuaternion<f64>) -> f64 {
+    let x = rotation * Vector3::x();
+    (-x.y).atan2(-x.x)
+}
+
 fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
@@ -190,9 +196,7 @@ impl Expert {
         gripper_m: f64,
     ) -> Self {
         let iso = start.to_isometry();
-        let x = iso.rotation * Vector3::x();
-        // For a downward tool, x = (−cos yaw, −sin yaw).
-        let yaw = (-x.y).atan2(-x.x);
+        let yaw = tool_yaw(&iso.rotation);
         Expert {
             config,
             scene: scene.clone(),
@@ -223,9 +227,12 @@ impl Expert {
         (0..self.config.chunk_len).map(|_| self.step(s)).collect()
     }
 
-    /// Re-anchors the expert's commanded pose to what the robot actually applied (after limits).
+    /// Re-anchors the expert's commanded pose (position and yaw) to what the robot actually
+    /// applied: after limits, a human's steps or a refiner's chunk.
     pub fn sync(&mut self, applied_target: &Pose) {
-        self.position_m = applied_target.position();
+        let iso = applied_target.to_isometry();
+        self.position_m = iso.translation.vector;
+        self.yaw_rad = tool_yaw(&iso.rotation);
     }
 
     fn step(&mut self, s: &WorldState) -> Action {
@@ -592,6 +599,16 @@ impl PlanCursor {
             self.pending.extend(self.expert.chunk(&state()));
         }
         self.pending.pop_front()
+    }
+
+    /// The TCP position the plan has commanded so far (world frame), m.
+    pub fn commanded_position_m(&self) -> Vector3<f64> {
+        self.expert.position_m
+    }
+
+    /// The control period the plan is stepped at, s.
+    pub fn control_period_s(&self) -> f64 {
+        self.expert.config().control_period_s
     }
 
     /// Drops the rest of the current chunk (someone else acted; it was planned from a stale pose).

@@ -23,6 +23,7 @@ pub mod belief;
 pub mod episode;
 pub mod expert;
 pub mod operator;
+pub mod reference;
 pub mod rig_episode;
 pub mod robot;
 pub mod scene;

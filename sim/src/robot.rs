@@ -43,10 +43,16 @@ impl StartPoses {
                 cy + hy * r.random_range(-1.0..=1.0),
             ]
         };
+        let cup_xy_m = draw(&scene.cup.start);
+        let egg_nest_xy_m = draw(&scene.egg.start);
         StartPoses {
-            cup_xy_m: draw(&scene.cup.start),
-            egg_nest_xy_m: draw(&scene.egg.start),
+            cup_xy_m,
+            egg_nest_xy_m,
             sensor_seed: derive(seed, Stream::Sensor, index),
+            latch_lock_offset_rad: match scene.latch.lock_jitter_rad {
+                [lo, hi] if lo < hi => r.random_range(lo..=hi),
+                [lo, _] => lo,
+            },
         }
     }
 
@@ -56,6 +62,7 @@ impl StartPoses {
             cup_xy_m: scene.cup.start.center_xy_m,
             egg_nest_xy_m: scene.egg.start.center_xy_m,
             sensor_seed: 0,
+            latch_lock_offset_rad: 0.0,
         }
     }
 }

@@ -179,6 +179,10 @@ pub struct LatchConfig {
     pub travel_rad: f64,
     /// Angle past which the keeper catches the latch (the detent edge), rad. Default scene: 1.2.
     pub lock_angle_rad: f64,
+    /// Per-episode offset `[lo, hi]` of the keeper's locking edge from `lock_angle_rad`, rad (a
+    /// worn or re-seated keeper): each episode draws its own offset uniformly from it, seeded; the
+    /// reference still plans with `lock_angle_rad`. Default scene: [0, 0].
+    pub lock_jitter_rad: [f64; 2],
     /// Return-spring stiffness toward open, N·m/rad. Default scene: 0.5.
     pub spring_nm_per_rad: f64,
     /// Return-spring damping, N·m·s/rad. Default scene: 0.01.
@@ -403,6 +407,19 @@ impl SceneConfig {
         v.positive("latch.mass_kg", l.mass_kg);
         v.positive("latch.travel_rad", l.travel_rad);
         v.range("latch.lock_angle_rad", l.lock_angle_rad, 1e-3, l.travel_rad);
+        let [lo, hi] = l.lock_jitter_rad;
+        v.range(
+            "latch.lock_jitter_rad[0]",
+            lo,
+            1e-3 - l.lock_angle_rad,
+            0.0_f64.min(hi),
+        );
+        v.range(
+            "latch.lock_jitter_rad[1]",
+            hi,
+            lo.max(0.0),
+            l.travel_rad - l.lock_angle_rad,
+        );
         v.nonneg("latch.spring_nm_per_rad", l.spring_nm_per_rad);
         v.nonneg("latch.detent_torque_nm", l.detent_torque_nm);
         let e = &self.egg;

@@ -21,6 +21,12 @@ pub enum Stream {
     Sensor,
     /// Operator behaviour of an episode.
     Operator,
+    /// Exploration noise of an online episode.
+    Exploration,
+    /// Replay sampling of a learner step.
+    Replay,
+    /// Start poses of evaluation trials (disjoint from the online episodes' starts).
+    Evaluation,
 }
 
 /// The sub-seed of `stream` for item `index` (e.g. the episode number) of the run seeded `seed`.

@@ -34,6 +34,18 @@ pub struct StartPoses {
     pub egg_nest_xy_m: [f64; 2],
     /// Seed of this episode's tactile sensor noise and drift.
     pub sensor_seed: u64,
+    /// This episode's offset of the keeper edge from the scene's `latch.lock_angle_rad`, rad.
+    #[serde(default)]
+    pub latch_lock_offset_rad: f64,
+}
+
+impl StartPoses {
+    /// `scene` with this episode's physical variation applied (the keeper edge).
+    pub fn episode_scene(&self, scene: &SceneConfig) -> SceneConfig {
+        let mut s = scene.clone();
+        s.latch.lock_angle_rad += self.latch_lock_offset_rad;
+        s
+    }
 }
 
 /// Errors building the world.
@@ -236,6 +248,7 @@ impl World {
         q0: &[f64; ARM_DOF],
         starts: StartPoses,
     ) -> Result<Self, WorldError> {
+        let scene = &starts.episode_scene(scene);
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::new(0.0, 0.0, -scene.physics.gravity_m_s2 as f32);
         let p = &mut physics.integration_parameters;

@@ -1,0 +1,217 @@
+//! Checkpoints of an adaptation run: `checkpoint/` beside `config.json` holds the refiner (weights,
+//! targets, Adam state, learner step, its own config), the executing actor snapshot, the replay and
+//! the run state (counters, curve, episode log). The random streams need no state of their own:
+//! each is derived from `(seed, stream, index)`.
+//!
+//! A checkpoint is written whole into `checkpoint.tmp/` and then swapped in by renames
+//! (`checkpoint/` → `checkpoint.old/`, `checkpoint.tmp/` → `checkpoint/`), so a crash at any moment
+//! leaves a complete checkpoint under `checkpoint/` or `checkpoint.old/`; loading takes the former,
+//! else the latter.
+
+use super::AdaptState;
+use super::config::AdaptConfig;
+use anyhow::{Context, Result, bail};
+use std::fs;
+use std::path::{Path, PathBuf};
+use torl_rl::Device;
+use torl_rl::refiner::{ActorSnapshot, Refiner};
+use torl_rl::replay::Replay;
+
+const DIR: &str = "checkpoint";
+const TMP: &str = "checkpoint.tmp";
+const OLD: &str = "checkpoint.old";
+const STATE: &str = "state.json";
+const REPLAY: &str = "replay.json";
+const REFINER: &str = "refiner";
+const SNAPSHOT: &str = "snapshot.bpk";
+const CURVE_ACTORS: &str = "curve_actors";
+
+/// Writes a checkpoint of `state`, `replay` and the learner into `run`.
+pub fn save(
+    run: &Path,
+    state: &AdaptState,
+    replay: &Replay,
+    learner: Option<(&Refiner, &ActorSnapshot)>,
+) -> Result<()> {
+    let tmp = run.join(TMP);
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).with_context(|| format!("cannot clear {}", tmp.display()))?;
+    }
+    fs::create_dir_all(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    if let Some((refiner, snapshot)) = learner {
+        refiner
+            .save(&tmp.join(REFINER))
+            .context("cannot save the refiner")?;
+        snapshot
+            .save(&tmp.join(SNAPSHOT))
+            .context("cannot save the actor snapshot")?;
+    }
+    replay
+        .save(&tmp.join(REPLAY))
+        .context("cannot save the replay")?;
+    crate::rundir::write_atomic(&tmp.join(STATE), serde_json::to_string(state)?.as_bytes())?;
+    let (dir, old) = (run.join(DIR), run.join(OLD));
+    if old.exists() {
+        fs::remove_dir_all(&old).with_context(|| format!("cannot clear {}", old.display()))?;
+    }
+    if dir.exists() {
+        fs::rename(&dir, &old).with_context(|| format!("cannot move {}", dir.display()))?;
+    }
+    fs::rename(&tmp, &dir).with_context(|| format!("cannot move {}", tmp.display()))?;
+    if old.exists() {
+        fs::remove_dir_all(&old).with_context(|| format!("cannot clear {}", old.display()))?;
+    }
+    Ok(())
+}
+
+/// A loaded checkpoint.
+pub struct Loaded {
+    /// The run state.
+    pub state: AdaptState,
+    /// The replay.
+    pub replay: Replay,
+    /// The refiner and its executing snapshot (None for `ref-only`).
+    pub refiner: Option<(Refiner, ActorSnapshot)>,
+}
+
+fn complete(run: &Path) -> Option<PathBuf> {
+    [DIR, OLD]
+        .iter()
+        .map(|d| run.join(d))
+        .find(|d| d.join(STATE).is_file())
+}
+
+/// Loads the latest complete checkpoint of `run` for `cfg`. A run killed before its first
+/// checkpoint starts over (same seed, same run).
+pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
+    let Some(dir) = complete(run) else {
+        return Ok(Loaded {
+            state: AdaptState {
+                next_curve_min: cfg.curve_every_min,
+                next_checkpoint_step: cfg.checkpoint_every,
+                ..AdaptState::default()
+            },
+            replay: Replay::new(),
+            refiner: None,
+        });
+    };
+    let state_path = dir.join(STATE);
+    let state: AdaptState = fs::read_to_string(&state_path)
+        .with_context(|| format!("cannot read {}", state_path.display()))
+        .and_then(|t| {
+            serde_json::from_str(&t)
+                .with_context(|| format!("checkpoint state {} is corrupt", state_path.display()))
+        })?;
+    let replay = Replay::load(&dir.join(REPLAY)).context("cannot load the checkpoint's replay")?;
+    let refiner = if cfg.variant.learns() && dir.join(REFINER).is_dir() {
+        let r = Refiner::load(&dir.join(REFINER), &cfg.refiner, device).with_context(|| {
+            format!(
+                "checkpoint {} does not match this run's refiner",
+                dir.display()
+            )
+        })?;
+        if r.learner_step() != state.learner_steps {
+            bail!(
+                "checkpoint {}: the refiner is at learner step {} but the run state says {}",
+                dir.display(),
+                r.learner_step(),
+                state.learner_steps
+            );
+        }
+        let s = r
+            .load_snapshot(&dir.join(SNAPSHOT), state.snapshot_step)
+            .context("cannot load the actor snapshot")?;
+        Some((r, s))
+    } else {
+        None
+    };
+    Ok(Loaded {
+        state,
+        replay,
+        refiner,
+    })
+}
+
+fn curve_actor_path(run: &Path, online_min: f64) -> PathBuf {
+    run.join(CURVE_ACTORS)
+        .join(format!("actor-{online_min:07.2}min.bpk"))
+}
+
+/// Keeps the actor of a curve point for the hinge diagnostic.
+pub fn save_curve_actor(run: &Path, online_min: f64, actor: &ActorSnapshot) -> Result<()> {
+    let dir = run.join(CURVE_ACTORS);
+    fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    actor
+        .save(&curve_actor_path(run, online_min))
+        .context("cannot save a curve actor")
+}
+
+/// The curve actors of the points already in `state` (after a resume).
+pub fn load_curve_actors(
+    run: &Path,
+    refiner: Option<&Refiner>,
+    state: &AdaptState,
+) -> Result<Vec<(f64, ActorSnapshot)>> {
+    let Some(r) = refiner else {
+        return Ok(Vec::new());
+    };
+    state
+        .curve
+        .iter()
+        .map(|p| {
+            let s = r
+                .load_snapshot(&curve_actor_path(run, p.online_min), p.learner_steps)
+                .with_context(|| format!("curve actor at {} min", p.online_min))?;
+            Ok((p.online_min, s))
+        })
+        .collect()
+}
+
+/// Refuses to resume `run` with a configuration other than the one it was started with, naming
+/// the first differing field.
+pub fn check_config(run: &Path, cfg: &AdaptConfig) -> Result<()> {
+    let path = run.join("config.json");
+    let text =
+        fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let saved: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    let given = serde_json::to_value(cfg)?;
+    if let Some(field) = first_difference("", &saved, &given) {
+        bail!(
+            "cannot resume {}: this command's configuration differs from its config.json at `{field}` (saved {}, given {}); repeat the original command with --resume",
+            run.display(),
+            lookup(&saved, &field),
+            lookup(&given, &field)
+        );
+    }
+    Ok(())
+}
+
+fn first_difference(prefix: &str, a: &serde_json::Value, b: &serde_json::Value) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| {
+                let path = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                match (x.get(k), y.get(k)) {
+                    (Some(p), Some(q)) => first_difference(&path, p, q),
+                    _ => Some(path),
+                }
+            })
+        }
+        _ if a == b => None,
+        _ => Some(prefix.to_owned()),
+    }
+}
+
+fn lookup(v: &serde_json::Value, path: &str) -> String {
+    path.split('.')
+        .try_fold(v, |v, k| v.get(k))
+        .map(|v| v.to_string())
+        .unwrap_or_else(|| "nothing".into())
+}

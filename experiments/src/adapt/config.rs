@@ -1,0 +1,304 @@
+//! Every setting of an online-adaptation run in one struct (cleanrl style), saved as `config.json`
+//! before anything runs and compared on `--resume`. Defaults are the paper's (Appendix A.3, Table
+//! "Key hyperparameters") where it gives one, and documented choices of this testbed otherwise.
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use torl_rl::context::{ActionScale, ContextLayout, WrenchContext};
+use torl_rl::refiner::{IcMode, RefinerConfig};
+use torl_sim::expert::ExpertConfig;
+use torl_sim::operator::OperatorConfig;
+use torl_sim::reference::ReferenceConfig;
+
+/// The online-adaptation variants of the paper's right Table 2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// The method: wrench context and the intervention-censored critic.
+    Full,
+    /// No Q_ic and no IC hinge (the task critic alone).
+    NoIc,
+    /// No measured or predicted wrench in the refiner's context.
+    NoWrench,
+    /// RLT: neither wrench context nor the IC critic.
+    Rlt,
+    /// The reference alone: no refinement (the "w/o RL" row).
+    RefOnly,
+}
+
+impl Variant {
+    /// The name used on the command line and in run directories.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Full => "full",
+            Variant::NoIc => "no-ic",
+            Variant::NoWrench => "no-wrench",
+            Variant::Rlt => "rlt",
+            Variant::RefOnly => "ref-only",
+        }
+    }
+
+    /// Every variant, in the paper's order.
+    pub const ALL: [Variant; 5] = [
+        Variant::Full,
+        Variant::NoIc,
+        Variant::NoWrench,
+        Variant::Rlt,
+        Variant::RefOnly,
+    ];
+
+    /// Whether the refiner learns at all.
+    pub fn learns(self) -> bool {
+        self != Variant::RefOnly
+    }
+
+    /// Whether the refiner sees the wrench groups.
+    pub fn wrench(self) -> WrenchContext {
+        match self {
+            Variant::Full | Variant::NoIc | Variant::RefOnly => WrenchContext::On,
+            Variant::NoWrench | Variant::Rlt => WrenchContext::Off,
+        }
+    }
+
+    /// Whether the IC critics are trained and used.
+    pub fn ic(self) -> IcMode {
+        match self {
+            Variant::Full | Variant::NoWrench | Variant::RefOnly => IcMode::On,
+            Variant::NoIc | Variant::Rlt => IcMode::Off,
+        }
+    }
+}
+
+/// The contact window being adapted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageArg {
+    /// Latch engagement and locking (flip + lock), 4/4-layer refiner.
+    Latch,
+}
+
+/// Where routes come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Router {
+    /// The ground-truth stage of the simulated physical state (until the learned estimator lands).
+    Oracle,
+}
+
+/// The whole configuration of one `torl adapt` run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptConfig {
+    /// The contact window. Default latch.
+    pub stage: StageArg,
+    /// The variant.
+    pub variant: Variant,
+    /// Run seed; every random stream derives from it. Default 1.
+    pub seed: u64,
+    /// Online budget in simulated robot minutes (collection episodes only, resets excluded as in
+    /// the paper's Table "data budget"). Default 40.3 (the paper's Latch budget).
+    pub budget_min: f64,
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Shift preset met online and in evaluation. Default `worn_keeper`.
+    pub shift: String,
+    /// Route source. Default oracle.
+    pub router: Router,
+    /// Final evaluation trials (autonomous, no updates). Default 30.
+    pub eval_trials: u64,
+    /// Refiner networks, optimiser and targets (context/action widths and IC mode are derived
+    /// from the variant and layout when the run starts).
+    pub refiner: RefinerConfig,
+    /// Context layout (the wrench groups follow the variant).
+    pub layout: ContextLayout,
+    /// Action normalisation.
+    pub action_scale: ActionScale,
+    /// Wrench history window, s. Default 2.0 (J = 10 samples, one every 0.2 s).
+    pub wrench_history_window_s: f64,
+    /// Learner updates per stored chunk (UTD). Default 5.
+    pub utd: usize,
+    /// Batch size. Default 256.
+    pub batch_size: usize,
+    /// Chunks in replay before any update. Default 300.
+    pub warmup_chunks: usize,
+    /// Updates done at once when warm-up data is in, before the actor drives. Default 5000.
+    pub warmup_updates: u64,
+    /// Learner steps between actor snapshots used for execution. Default 100.
+    pub snapshot_every: u64,
+    /// Learner steps between checkpoints (taken at the next episode end). Default 1000.
+    pub checkpoint_every: u64,
+    /// Exploration noise on the normalised window chunk during collection (std, in units of the
+    /// action scale: 0.05 ≈ 1 mm and 10 mrad per step). Default 0.05. Never in evaluation.
+    pub exploration_std: f64,
+    /// Simulated minutes between adaptation-curve points (each also a checkpoint). Default 5.
+    pub curve_every_min: f64,
+    /// Window of online episodes behind each curve point, simulated minutes. Default 10.
+    pub curve_window_min: f64,
+    /// Autonomous evaluation trials at each curve point (0 = none). Default 10.
+    pub curve_eval_trials: u64,
+    /// Reset time assumed per trial for throughput, s (the operator re-opens the latch and steps
+    /// back). Default 20.
+    pub reset_overhead_s: f64,
+    /// The simulated operator.
+    pub operator: OperatorConfig,
+    /// The expert (the reference plans with it on nominal conditions).
+    pub expert: ExpertConfig,
+    /// The scripted reference.
+    pub reference: ReferenceConfig,
+}
+
+impl AdaptConfig {
+    /// The defaults for `variant` on `scene`.
+    pub fn new(variant: Variant, scene: PathBuf) -> Self {
+        AdaptConfig {
+            stage: StageArg::Latch,
+            variant,
+            seed: 1,
+            budget_min: 40.3,
+            scene,
+            shift: "worn_keeper".into(),
+            router: Router::Oracle,
+            eval_trials: 30,
+            refiner: RefinerConfig::default(),
+            layout: ContextLayout::default(),
+            action_scale: ActionScale::default(),
+            wrench_history_window_s: 2.0,
+            utd: 5,
+            batch_size: 256,
+            warmup_chunks: 300,
+            warmup_updates: 5000,
+            snapshot_every: 100,
+            checkpoint_every: 1000,
+            exploration_std: 0.05,
+            curve_every_min: 5.0,
+            curve_window_min: 10.0,
+            curve_eval_trials: 10,
+            reset_overhead_s: 20.0,
+            operator: OperatorConfig::default(),
+            expert: ExpertConfig::default(),
+            reference: ReferenceConfig::default(),
+        }
+    }
+
+    /// Overrides fields from a TOML file holding any subset of this struct (nested tables for the
+    /// nested settings); an unknown field or a value of the wrong type is an error naming it.
+    pub fn with_overrides(self, text: &str) -> Result<Self, String> {
+        let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
+        merge(&mut base, &over, "")?;
+        toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    /// Applies what the variant decides (wrench groups, IC critics, widths) and checks the rest;
+    /// the error names the field.
+    pub fn resolve(mut self) -> Result<Self, String> {
+        self.layout.wrench = self.variant.wrench();
+        self.layout.chunk_len = self.refiner.targets.chunk_len;
+        self.refiner.ic = self.variant.ic();
+        self.refiner.context_dim = self.layout.dim();
+        self.refiner.action_dim = self.layout.action_dim();
+        self.refiner.seed = self.seed;
+        let positive = [
+            ("budget_min", self.budget_min),
+            ("curve_every_min", self.curve_every_min),
+            ("curve_window_min", self.curve_window_min),
+            ("wrench_history_window_s", self.wrench_history_window_s),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("`{field}` must be > 0, got {v}"));
+            }
+        }
+        let counts = [
+            ("eval_trials", self.eval_trials as usize),
+            ("utd", self.utd),
+            ("batch_size", self.batch_size),
+            ("snapshot_every", self.snapshot_every as usize),
+            ("checkpoint_every", self.checkpoint_every as usize),
+            ("refiner.targets.chunk_len", self.refiner.targets.chunk_len),
+        ];
+        for (field, v) in counts {
+            if v == 0 {
+                return Err(format!("`{field}` must be at least 1"));
+            }
+        }
+        if self.reference.horizon < self.refiner.targets.chunk_len {
+            return Err(format!(
+                "`reference.horizon` {} is shorter than the executed chunk {}",
+                self.reference.horizon, self.refiner.targets.chunk_len
+            ));
+        }
+        if !(self.exploration_std.is_finite() && self.exploration_std >= 0.0) {
+            return Err(format!(
+                "`exploration_std` must be >= 0, got {}",
+                self.exploration_std
+            ));
+        }
+        Ok(self)
+    }
+}
+
+fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), String> {
+    for (key, value) in over {
+        let field = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match (base.get_mut(key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o, &field)?,
+            (Some(slot), v) => *slot = v.clone(),
+            (None, _) => return Err(format!("unknown field `{field}`")),
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_change_only_the_named_fields_and_refuse_unknown_ones() {
+        let base = AdaptConfig::new(Variant::Full, "scene.toml".into());
+        let c = base
+            .clone()
+            .with_overrides("warmup_chunks = 12\n[refiner]\nhidden = 32\n")
+            .unwrap();
+        assert_eq!(c.warmup_chunks, 12);
+        assert_eq!(c.refiner.hidden, 32);
+        assert_eq!(c.batch_size, base.batch_size);
+        let e = base
+            .clone()
+            .with_overrides("[refiner]\nhiden = 3\n")
+            .unwrap_err();
+        assert!(e.contains("refiner.hiden"), "{e}");
+        let e = base.with_overrides("utd = \"five\"\n").unwrap_err();
+        assert!(e.contains("utd"), "{e}");
+    }
+
+    #[test]
+    fn variants_decide_wrench_and_ic_and_bad_budgets_are_refused() {
+        let scene = std::path::PathBuf::from("scene.toml");
+        let rlt = AdaptConfig::new(Variant::Rlt, scene.clone())
+            .resolve()
+            .unwrap();
+        assert_eq!(rlt.layout.wrench, WrenchContext::Off);
+        assert_eq!(rlt.refiner.ic, IcMode::Off);
+        assert_eq!(rlt.refiner.context_dim, 77);
+        let full = AdaptConfig::new(Variant::Full, scene.clone())
+            .resolve()
+            .unwrap();
+        assert_eq!(full.refiner.context_dim, 329);
+        assert_eq!(full.refiner.ic, IcMode::On);
+        for budget in [0.0, -1.0, f64::NAN] {
+            let mut c = AdaptConfig::new(Variant::Full, scene.clone());
+            c.budget_min = budget;
+            let e = c.resolve().unwrap_err();
+            assert!(e.contains("budget_min"), "{e}");
+        }
+    }
+}

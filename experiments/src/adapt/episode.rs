@@ -1,0 +1,435 @@
+//! One online-adaptation episode at the chunk level (paper §3.2): at each chunk boundary the
+//! reference is queried for `A_ref` and `Ŵ_ref`, the route is decided from the ground-truth stage
+//! (`--router oracle`), and inside the contact window the refiner's chunk executes instead of the
+//! reference's. The simulated operator may take over any step during collection; evaluation runs
+//! without it. Every executed step is labelled policy or human.
+//!
+//! # The replay's view of an episode
+//! Only chunks that start inside the contact window are stored. Steps outside the window run the
+//! reference unchanged and are collapsed: a stored chunk's successor is the next stored chunk of the
+//! same episode, and the last stored chunk carries the episode's sparse reward (1 on success, at its
+//! last step) and its terminal flag. An episode cut by the time limit is truncated, not terminal.
+//!
+//! # Human hand-back inside a chunk
+//! A chunk is always K steps. Once the operator has acted inside a chunk, the chunk's remaining
+//! steps after its hand-back hold the arm (labelled policy): the planned steps were planned from a
+//! pose the human has since left.
+
+use super::config::AdaptConfig;
+use anyhow::{Context, Result};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr_free::standard_normal;
+use std::collections::VecDeque;
+use torl_hw::robot::{Lifecycle, Robot};
+use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
+use torl_policy::{Executed, ReferencePolicy};
+use torl_rl::context::{ActionScale, ContextLayout, ContextParts};
+use torl_rl::refiner::ActorSnapshot;
+use torl_rl::replay::ChunkTransition;
+use torl_sim::SimRobot;
+use torl_sim::operator::SimOperator;
+use torl_sim::robot::CONTROL_PERIOD_S;
+use torl_sim::task::{ContactWindow, Outcome, Phase, Progress, Stage, Task, TaskMonitor};
+use torl_sim::world::StartPoses;
+
+/// Who drives inside the contact window.
+pub enum WindowPolicy<'a> {
+    /// The reference's chunk (warm-up, `ref-only`).
+    Reference,
+    /// The refiner's actor snapshot.
+    Refiner(&'a ActorSnapshot),
+}
+
+/// Collection (operator, exploration noise) or evaluation (neither).
+pub enum Mode<'a> {
+    /// Online collection.
+    Collect {
+        /// The simulated operator.
+        operator: &'a mut SimOperator,
+        /// Exploration noise stream of this episode.
+        noise: &'a mut ChaCha8Rng,
+        /// Standard deviation of the exploration noise on the normalised window chunk (0 = none).
+        noise_std: f64,
+    },
+    /// Autonomous evaluation: no intervention, no noise, no updates.
+    Evaluate,
+}
+
+/// What one episode did.
+#[derive(Debug, Clone)]
+pub struct EpisodeLog {
+    /// Episode index.
+    pub episode: u64,
+    /// Outcome label from the physical state.
+    pub outcome: Outcome,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Control steps.
+    pub steps: u64,
+    /// Steps the human controlled.
+    pub human_steps: u64,
+    /// Take-overs.
+    pub interventions: usize,
+    /// Chunks routed to the refiner's window.
+    pub window_chunks: u64,
+    /// The stored chunks (collection only; empty in evaluation).
+    pub chunks: Vec<ChunkTransition>,
+}
+
+impl EpisodeLog {
+    /// Success with no human step: what counts in evaluation and in the adaptation curves.
+    pub fn autonomous_success(&self) -> bool {
+        self.outcome == Outcome::Success && self.human_steps == 0
+    }
+}
+
+/// The measured wrench over the recent past: one sample per control step, the history token's
+/// samples `J` evenly spaced over its window, oldest first.
+struct WrenchTrace {
+    samples: VecDeque<[f64; WRENCH_DIM]>,
+    len: usize,
+    stride: usize,
+}
+
+impl WrenchTrace {
+    fn new(history_len: usize, window_s: f64) -> Self {
+        let stride = ((window_s / history_len as f64) / CONTROL_PERIOD_S)
+            .round()
+            .max(1.0) as usize;
+        WrenchTrace {
+            samples: VecDeque::new(),
+            len: history_len,
+            stride,
+        }
+    }
+
+    fn push(&mut self, w: [f64; WRENCH_DIM]) {
+        self.samples.push_back(w);
+        while self.samples.len() > self.len * self.stride {
+            self.samples.pop_front();
+        }
+    }
+
+    /// J samples, oldest first; before the trace is full the oldest sample repeats.
+    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
+        let n = self.samples.len();
+        (0..self.len)
+            .rev()
+            .map(|k| {
+                let back = (k + 1) * self.stride;
+                match n.checked_sub(back) {
+                    Some(i) => self.samples[i],
+                    None => self.samples.front().copied().unwrap_or([0.0; WRENCH_DIM]),
+                }
+            })
+            .collect()
+    }
+}
+
+fn wrench_of(obs: &Observation) -> [f64; WRENCH_DIM] {
+    obs.tactile
+        .as_ref()
+        .map(|t| t.wrench)
+        .unwrap_or([0.0; WRENCH_DIM])
+}
+
+fn proprio(obs: &Observation) -> Vec<f64> {
+    let mut p = obs.q_rad.to_vec();
+    p.push(obs.gripper_m);
+    p
+}
+
+/// A chunk stored until its successor's context is known.
+struct Open {
+    t: ChunkTransition,
+}
+
+/// One chunk boundary's query and context.
+struct Query {
+    context: Vec<f32>,
+    a_ref: Vec<[f64; ACTION_DIM]>,
+    w_ref: Vec<[f64; WRENCH_DIM]>,
+    history: Vec<[f64; WRENCH_DIM]>,
+    wrench: [f64; WRENCH_DIM],
+    proprio: Vec<f64>,
+}
+
+fn query_context(
+    reference: &mut dyn ReferencePolicy,
+    obs: &Observation,
+    trace: &WrenchTrace,
+    layout: &ContextLayout,
+    scale: &ActionScale,
+    k: usize,
+) -> Result<Query> {
+    let history = trace.history();
+    let r = reference
+        .query(obs, &history)
+        .context("querying the reference")?;
+    let a_ref: Vec<[f64; ACTION_DIM]> = r.actions.iter().take(k).copied().collect();
+    let w_ref: Vec<[f64; WRENCH_DIM]> = r.wrench.iter().take(k).copied().collect();
+    let wrench = wrench_of(obs);
+    let proprio = proprio(obs);
+    let context = layout
+        .build(
+            &ContextParts {
+                z: &r.z,
+                proprio: &proprio,
+                wrench: &wrench,
+                history: &history,
+                predicted: &w_ref,
+                reference: &a_ref,
+            },
+            scale,
+        )
+        .context("building the refinement context")?;
+    Ok(Query {
+        context,
+        a_ref,
+        w_ref,
+        history,
+        wrench,
+        proprio,
+    })
+}
+
+/// Everything an episode needs besides the robot and the reference.
+pub struct EpisodeSpec<'a> {
+    /// The run's configuration.
+    pub config: &'a AdaptConfig,
+    /// The context layout of this variant.
+    pub layout: &'a ContextLayout,
+    /// Episode index.
+    pub episode: u64,
+    /// The episode's starts (and keeper offset).
+    pub starts: StartPoses,
+}
+
+/// Runs one episode; see the module docs.
+pub fn run_episode(
+    robot: &mut SimRobot,
+    reference: &mut dyn ReferencePolicy,
+    spec: &EpisodeSpec<'_>,
+    window_policy: &WindowPolicy<'_>,
+    mut mode: Mode<'_>,
+) -> Result<EpisodeLog> {
+    let cfg = spec.config;
+    let task = Task::Latch;
+    let window = ContactWindow::Latch;
+    let k = cfg.refiner.targets.chunk_len;
+    let scale = &cfg.action_scale;
+    let layout = spec.layout;
+    let scene = robot.world().scene().clone();
+    let base = robot.world().handles().arm.base_pose;
+    let limit_s = task.time_limit_s(&scene);
+    let mut monitor = TaskMonitor::new(task);
+    let mut trace = WrenchTrace::new(layout.history_len, cfg.wrench_history_window_s);
+    let mut obs = robot.read().context("reading the first observation")?;
+    trace.push(wrench_of(&obs));
+    let mut stage = Stage {
+        subtask: monitor.subtask(),
+        phase: Phase::Approach,
+    };
+    let mut log = EpisodeLog {
+        episode: spec.episode,
+        outcome: Outcome::Timeout,
+        duration_s: 0.0,
+        steps: 0,
+        human_steps: 0,
+        interventions: 0,
+        window_chunks: 0,
+        chunks: Vec::new(),
+    };
+    let mut open: Option<Open> = None;
+    let mut last_gripper = obs.gripper_m;
+    let mut chunk_index = 0u64;
+    let outcome = 'episode: loop {
+        // Chunk boundary: query, route, plan K steps.
+        let q = query_context(reference, &obs, &trace, layout, scale, k)?;
+        let routed = stage.contact_window() == Some(window);
+        // The previous stored chunk's successor is this one (collapsed across non-window steps).
+        if routed && let Some(o) = open.take() {
+            let mut t = o.t;
+            t.next_context = q.context.clone();
+            log.chunks.push(t);
+        }
+        let mut planned: Vec<[f64; ACTION_DIM]> = q.a_ref.clone();
+        let mut by = Executed::Reference;
+        if routed {
+            log.window_chunks += 1;
+            let mut flat = match window_policy {
+                WindowPolicy::Refiner(actor) => {
+                    by = Executed::Other;
+                    actor.act(&q.context).context("running the actor")?
+                }
+                WindowPolicy::Reference => scale.normalise_chunk(&q.a_ref),
+            };
+            if let Mode::Collect {
+                noise, noise_std, ..
+            } = &mut mode
+                && *noise_std > 0.0
+            {
+                by = Executed::Other;
+                for v in &mut flat {
+                    *v = (*v + *noise_std as f32 * standard_normal(noise)).clamp(-1.0, 1.0);
+                }
+            }
+            if by == Executed::Other {
+                planned = scale.denormalise_chunk(&flat);
+            }
+        }
+        // Execute the chunk.
+        let mut executed = Vec::with_capacity(k);
+        let mut sources = Vec::with_capacity(k);
+        let rewards = vec![0.0; k];
+        let mut human_in_chunk = false;
+        let mut reference_steps = 0usize;
+        let mut deviated = by == Executed::Other;
+        let mut commanded = Pose::from_isometry(&(base * obs.ee_pose.to_isometry()));
+        let mut done: Option<Outcome> = None;
+        for a_plan in planned.iter().take(k) {
+            let human = match &mut mode {
+                Mode::Collect { operator, .. } => {
+                    let tcp = Pose::from_isometry(&robot.world().tcp_pose());
+                    operator.step(&robot.world().state(), monitor.subtask(), &tcp, &scene)
+                }
+                Mode::Evaluate => None,
+            };
+            let (action, source) = match human {
+                Some(a) => {
+                    human_in_chunk = true;
+                    (a, ControlSource::Human)
+                }
+                None if human_in_chunk => (Action::hold(last_gripper), ControlSource::Policy),
+                None => {
+                    reference_steps += 1;
+                    (Action::from_array(*a_plan), ControlSource::Policy)
+                }
+            };
+            let applied = robot.write(&action).context("writing an action")?;
+            deviated |= !applied.unmodified() || source == ControlSource::Human;
+            commanded = Pose::from_isometry(&(base * applied.ee_target.to_isometry()));
+            last_gripper = action.gripper_m;
+            robot
+                .advance(CONTROL_PERIOD_S)
+                .context("stepping the world")?;
+            log.steps += 1;
+            if source == ControlSource::Human {
+                log.human_steps += 1;
+            }
+            executed.push(action.to_array());
+            sources.push(source);
+            obs = robot.read().context("reading an observation")?;
+            trace.push(wrench_of(&obs));
+            reference.observe(&obs);
+            let s = robot.world().state();
+            let engaged = match &mode {
+                Mode::Collect { operator, .. } => operator.engaged(),
+                Mode::Evaluate => false,
+            };
+            let progress = match monitor.update(&s, &scene) {
+                Progress::Running(_) if s.t_s >= limit_s => {
+                    Progress::Done(monitor.final_outcome(&s, &scene))
+                }
+                Progress::Done(o)
+                    if engaged
+                        && o != Outcome::Success
+                        && !o.is_irreversible()
+                        && s.t_s < limit_s =>
+                {
+                    Progress::Running(stage)
+                }
+                p => p,
+            };
+            match progress {
+                Progress::Running(st) => stage = st,
+                Progress::Done(o) => {
+                    done = Some(o);
+                    break;
+                }
+            }
+        }
+        let by = if deviated { Executed::Other } else { by };
+        reference.executed(reference_steps, by, &commanded);
+        if routed {
+            // A chunk cut short by the episode's end is padded with holds to K steps.
+            while executed.len() < k {
+                executed.push(Action::hold(last_gripper).to_array());
+                sources.push(ControlSource::Policy);
+            }
+            if let Some(o) = open.take() {
+                log.chunks.push(o.t);
+            }
+            open = Some(Open {
+                t: ChunkTransition {
+                    episode: spec.episode,
+                    chunk: chunk_index,
+                    context: q.context,
+                    reference: q.a_ref,
+                    executed,
+                    proprio: q.proprio,
+                    wrench: q.wrench,
+                    wrench_history: q.history,
+                    predicted_wrench: q.w_ref,
+                    rewards,
+                    terminated: false,
+                    truncated: false,
+                    next_context: Vec::new(),
+                    sources,
+                },
+            });
+            chunk_index += 1;
+        }
+        if let Some(o) = done {
+            break 'episode o;
+        }
+    };
+    if let Mode::Collect { operator, .. } = &mode {
+        log.interventions = operator.interventions().len();
+    }
+    let s = robot.world().state();
+    let truncated = outcome != Outcome::Success && s.t_s >= limit_s;
+    if let Some(o) = open.take() {
+        let mut t = o.t;
+        if let Some(r) = t.rewards.last_mut()
+            && outcome == Outcome::Success
+        {
+            *r = 1.0;
+        }
+        t.terminated = !truncated;
+        t.truncated = truncated;
+        // The context where the episode stopped: a truncated chunk bootstraps from it.
+        t.next_context = query_context(reference, &obs, &trace, layout, scale, k)?.context;
+        log.chunks.push(t);
+    }
+    // Evaluation stores nothing.
+    if matches!(mode, Mode::Evaluate) {
+        log.chunks.clear();
+    }
+    log.outcome = outcome;
+    log.duration_s = s.t_s;
+    Ok(log)
+}
+
+/// Resets `robot` to `starts` and activates it.
+pub fn reset(robot: &mut SimRobot, starts: StartPoses) -> Result<()> {
+    robot.reset(starts).context("resetting the world")?;
+    if robot.lifecycle() == Lifecycle::Unconfigured {
+        robot.configure().context("configuring the simulator")?;
+    }
+    robot.activate().context("activating the simulator")?;
+    Ok(())
+}
+
+/// A standard-normal draw (Box–Muller), to avoid a distributions dependency for one function.
+mod rand_distr_free {
+    use super::*;
+
+    /// One N(0, 1) sample from `rng`.
+    pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
+        let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+        let u2: f64 = rng.random_range(0.0..1.0);
+        ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+    }
+}

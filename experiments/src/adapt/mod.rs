@@ -1,0 +1,595 @@
+//! `torl adapt`: stage-specific online reference adaptation with the intervention-censored critic
+//! (paper §3.2) on one contact window, then the final autonomous evaluation.
+//!
+//! # Schedule (deterministic in sim: same seed, same run)
+//! 1. Online episodes under the shift, the simulated operator watching. Until warm-up is done the
+//!    reference drives the window (with exploration noise); after it, the actor snapshot does.
+//! 2. Every stored window chunk is followed by `utd` learner steps. When the replay first holds
+//!    `warmup_chunks`, `warmup_updates` steps run at once and the actor takes over.
+//! 3. The executing actor is a snapshot refreshed every `snapshot_every` learner steps.
+//! 4. Every `curve_every_min` simulated minutes: a curve point (online success and throughput over
+//!    the last `curve_window_min`, plus `curve_eval_trials` autonomous trials) and a checkpoint;
+//!    another checkpoint at the first episode end after every `checkpoint_every` learner steps.
+//! 5. When the budget of simulated robot time is spent: `eval_trials` autonomous trials (no
+//!    operator, no noise, no updates) with the final actor, then the diagnostics.
+//!
+//! In sim the learner runs between episodes (the replay order and every update are then fixed by
+//! the seed); every random stream is derived from `(seed, stream, index)`, so resuming from a
+//! checkpoint continues the same run. A simulated episode in flight cannot be checkpointed (the
+//! rapier state is not saved): a resumed run re-runs it from its start, bit for bit.
+
+pub mod checkpoint;
+pub mod config;
+pub mod diagnostics;
+pub mod episode;
+pub mod scripted;
+
+use crate::rundir::RunDir;
+use anyhow::{Context, Result, bail};
+use config::AdaptConfig;
+use diagnostics::Diagnostics;
+use episode::{EpisodeLog, EpisodeSpec, Mode, WindowPolicy};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+use torl_hw::robot::Robot;
+use torl_rl::Device;
+use torl_rl::refiner::{ActorSnapshot, Batch, Refiner};
+use torl_rl::replay::Replay;
+use torl_sim::SimRobot;
+use torl_sim::operator::SimOperator;
+use torl_sim::scene::SceneConfig;
+use torl_sim::seed::{Stream, derive, rng};
+use torl_sim::world::StartPoses;
+
+/// One online episode, as the run's log keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    /// Episode index.
+    pub episode: u64,
+    /// Outcome label.
+    pub outcome: String,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Control steps.
+    pub steps: u64,
+    /// Human-controlled steps.
+    pub human_steps: u64,
+    /// Take-overs.
+    pub interventions: usize,
+    /// Chunks routed to the window.
+    pub window_chunks: u64,
+    /// Success with no human step.
+    pub autonomous_success: bool,
+    /// Learner steps when the episode ended.
+    pub learner_step: u64,
+    /// Online minutes when the episode ended.
+    pub online_min: f64,
+}
+
+impl EpisodeSummary {
+    fn new(log: &EpisodeLog, learner_step: u64, online_min: f64) -> Self {
+        EpisodeSummary {
+            episode: log.episode,
+            outcome: log.outcome.label(),
+            duration_s: log.duration_s,
+            steps: log.steps,
+            human_steps: log.human_steps,
+            interventions: log.interventions,
+            window_chunks: log.window_chunks,
+            autonomous_success: log.autonomous_success(),
+            learner_step,
+            online_min,
+        }
+    }
+}
+
+/// One point of the adaptation curve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Online simulated minutes.
+    pub online_min: f64,
+    /// Learner steps so far.
+    pub learner_steps: u64,
+    /// Chunks in replay.
+    pub replay_chunks: usize,
+    /// Online episodes in the last `curve_window_min`.
+    pub window_episodes: usize,
+    /// Autonomous successes / episodes over that window.
+    pub online_success_rate: f64,
+    /// Autonomous successes per 10 minutes of robot time plus the assumed reset time per trial.
+    pub throughput_per_10_min: f64,
+    /// Autonomous successes in the curve's evaluation trials (None without trials).
+    pub eval_successes: Option<u64>,
+    /// Evaluation trials run.
+    pub eval_trials: u64,
+}
+
+/// What a run has done so far (checkpointed).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AdaptState {
+    /// Online episodes finished.
+    pub episodes_done: u64,
+    /// Online simulated robot time, s.
+    pub online_s: f64,
+    /// Learner steps.
+    pub learner_steps: u64,
+    /// Warm-up updates done and the actor drives.
+    pub warmed_up: bool,
+    /// The learner step of the executing snapshot.
+    pub snapshot_step: u64,
+    /// Next curve point, online minutes.
+    pub next_curve_min: f64,
+    /// Next checkpoint, learner steps.
+    pub next_checkpoint_step: u64,
+    /// The curve so far.
+    pub curve: Vec<CurvePoint>,
+    /// Every online episode.
+    pub episodes: Vec<EpisodeSummary>,
+    /// Wall time spent in learner updates, s.
+    pub update_wall_s: f64,
+    /// Wall time of the whole run (before this process), s.
+    pub wall_s: f64,
+}
+
+/// The final evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Trials.
+    pub trials: u64,
+    /// Autonomous successes.
+    pub successes: u64,
+    /// Outcome counts.
+    pub outcomes: std::collections::BTreeMap<String, u64>,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdaptResults {
+    /// The variant.
+    pub variant: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Final success rate over the evaluation trials.
+    pub final_success: f64,
+    /// 95% Wilson interval of the final success rate.
+    pub final_success_interval: [f64; 2],
+    /// Final evaluation trials.
+    pub trials: u64,
+    /// The final evaluation.
+    pub evaluation: Evaluation,
+    /// The adaptation curve.
+    pub curve: Vec<CurvePoint>,
+    /// Appendix A.4 diagnostics.
+    pub diagnostics: Diagnostics,
+    /// Online episodes.
+    pub online_episodes: u64,
+    /// Online simulated minutes.
+    pub online_min: f64,
+    /// Learner steps.
+    pub learner_steps: u64,
+    /// Chunks in the final replay.
+    pub replay_chunks: usize,
+    /// Mean learner updates per wall second.
+    pub updates_per_s: f64,
+    /// Wall time of the whole run, s.
+    pub wall_s: f64,
+}
+
+/// 95% Wilson score interval of `k` successes in `n` trials.
+pub fn wilson_interval(k: u64, n: u64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_964;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / d;
+    [(c - h).max(0.0), (c + h).min(1.0)]
+}
+
+/// The learner: the refiner, its reusable batch and the executing snapshot.
+struct Learner {
+    refiner: Refiner,
+    batch: Batch,
+    snapshot: ActorSnapshot,
+}
+
+impl Learner {
+    fn steps(
+        &mut self,
+        n: u64,
+        replay: &Replay,
+        cfg: &AdaptConfig,
+        state: &mut AdaptState,
+    ) -> Result<()> {
+        let t0 = Instant::now();
+        for _ in 0..n {
+            let mut r = rng(cfg.seed, Stream::Replay, state.learner_steps);
+            let idx = replay.sample_indices(cfg.batch_size, &mut r);
+            replay
+                .fill_batch(
+                    &idx,
+                    &cfg.action_scale,
+                    &cfg.refiner.targets,
+                    &mut self.batch,
+                )
+                .context("building a batch")?;
+            self.refiner.update(&self.batch).context("learner update")?;
+            state.learner_steps += 1;
+            if state.learner_steps.is_multiple_of(cfg.snapshot_every) {
+                self.snapshot = self.refiner.actor_snapshot();
+                state.snapshot_step = state.learner_steps;
+            }
+        }
+        state.update_wall_s += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+}
+
+/// The world and the scenes of a run.
+struct Worlds {
+    robot: SimRobot,
+    nominal: SceneConfig,
+    shifted: SceneConfig,
+}
+
+fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
+    let nominal = SceneConfig::load(&cfg.scene, None)
+        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+    let shifted = SceneConfig::load(&cfg.scene, Some(&cfg.shift))
+        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+    let robot = SimRobot::new(&shifted, StartPoses::nominal(&shifted))
+        .context("cannot build the simulator")?;
+    Ok(Worlds {
+        robot,
+        nominal,
+        shifted,
+    })
+}
+
+/// Runs one episode of index `episode` from `starts`.
+fn episode(
+    w: &mut Worlds,
+    cfg: &AdaptConfig,
+    episode: u64,
+    starts: StartPoses,
+    policy: &WindowPolicy<'_>,
+    collect: bool,
+) -> Result<EpisodeLog> {
+    episode::reset(&mut w.robot, starts)?;
+    let obs = w.robot.read().context("reading the first observation")?;
+    let mut reference = scripted::scripted(cfg, &w.nominal, starts, &obs)?;
+    let spec = EpisodeSpec {
+        config: cfg,
+        layout: &cfg.layout,
+        episode,
+        starts,
+    };
+    let log = if collect {
+        let mut operator = SimOperator::new(
+            cfg.operator.clone(),
+            cfg.expert.clone(),
+            rng(cfg.seed, Stream::Operator, episode),
+        );
+        let mut noise = rng(cfg.seed, Stream::Exploration, episode);
+        let noise_std = if cfg.variant.learns() {
+            cfg.exploration_std
+        } else {
+            0.0
+        };
+        episode::run_episode(
+            &mut w.robot,
+            &mut reference,
+            &spec,
+            policy,
+            Mode::Collect {
+                operator: &mut operator,
+                noise: &mut noise,
+                noise_std,
+            },
+        )?
+    } else {
+        episode::run_episode(&mut w.robot, &mut reference, &spec, policy, Mode::Evaluate)?
+    };
+    w.robot.deactivate().context("deactivating the simulator")?;
+    Ok(log)
+}
+
+/// `trials` autonomous trials; `set` picks a disjoint family of start poses.
+fn evaluate(
+    w: &mut Worlds,
+    cfg: &AdaptConfig,
+    policy: &WindowPolicy<'_>,
+    trials: u64,
+    set: u64,
+) -> Result<Evaluation> {
+    let seed = derive(cfg.seed, Stream::Evaluation, set);
+    let mut e = Evaluation {
+        trials,
+        successes: 0,
+        outcomes: Default::default(),
+    };
+    for i in 0..trials {
+        let starts = StartPoses::sample(&w.shifted, seed, i);
+        let log = episode(w, cfg, i, starts, policy, false)?;
+        e.successes += u64::from(log.autonomous_success());
+        *e.outcomes.entry(log.outcome.label()).or_insert(0) += 1;
+    }
+    Ok(e)
+}
+
+/// How a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// A fresh run.
+    Fresh,
+    /// Continue from the run directory's checkpoint.
+    Resume,
+}
+
+fn bar(budget_min: f64) -> ProgressBar {
+    let bar = ProgressBar::new((budget_min * 10.0).round() as u64);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {msg}  {elapsed} (eta {eta})") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Runs (or resumes) `cfg` in `dir`.
+pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResults> {
+    let started = Instant::now();
+    let mut w = worlds(cfg)?;
+    let device = Device::flex();
+    let fresh_learner = || -> Learner {
+        let refiner = cfg.refiner.init(&device);
+        let snapshot = refiner.actor_snapshot();
+        Learner {
+            batch: Batch::zeros(
+                cfg.batch_size,
+                cfg.refiner.context_dim,
+                cfg.refiner.action_dim,
+            ),
+            refiner,
+            snapshot,
+        }
+    };
+    let (mut state, mut replay, mut learner) = match start {
+        Start::Fresh => {
+            dir.write_json("config.json", cfg)?;
+            let state = AdaptState {
+                next_curve_min: cfg.curve_every_min,
+                next_checkpoint_step: cfg.checkpoint_every,
+                ..AdaptState::default()
+            };
+            let learner = cfg.variant.learns().then(fresh_learner);
+            (state, Replay::new(), learner)
+        }
+        Start::Resume => {
+            checkpoint::check_config(dir.path(), cfg)?;
+            let c = checkpoint::load(dir.path(), cfg, &device)?;
+            let learner = match c.refiner {
+                Some((refiner, snapshot)) => Some(Learner {
+                    batch: Batch::zeros(
+                        cfg.batch_size,
+                        cfg.refiner.context_dim,
+                        cfg.refiner.action_dim,
+                    ),
+                    refiner,
+                    snapshot,
+                }),
+                None => cfg.variant.learns().then(fresh_learner),
+            };
+            (c.state, c.replay, learner)
+        }
+    };
+    let mut snapshots: Vec<(f64, ActorSnapshot)> =
+        checkpoint::load_curve_actors(dir.path(), learner.as_ref().map(|l| &l.refiner), &state)?;
+    let budget_s = cfg.budget_min * 60.0;
+    let bar = bar(cfg.budget_min);
+    let run_wall0 = state.wall_s;
+    let progress_msg = |s: &AdaptState| {
+        let recent = &s.episodes[s.episodes.len().saturating_sub(20)..];
+        let rate = recent.iter().filter(|e| e.autonomous_success).count() as f64
+            / recent.len().max(1) as f64;
+        let ups = if s.update_wall_s > 0.0 {
+            s.learner_steps as f64 / s.update_wall_s
+        } else {
+            0.0
+        };
+        format!(
+            "online {:.1}/{:.1} min · success(last 20) {:.0}% · {} updates, {:.1}/s",
+            s.online_s / 60.0,
+            cfg.budget_min,
+            100.0 * rate,
+            s.learner_steps,
+            ups
+        )
+    };
+    bar.set_position((state.online_s / 6.0) as u64);
+    bar.set_message(progress_msg(&state));
+    while state.online_s < budget_s {
+        let ep = state.episodes_done;
+        let starts = StartPoses::sample(&w.shifted, cfg.seed, ep);
+        let log = {
+            let policy = match &learner {
+                Some(l) if state.warmed_up => WindowPolicy::Refiner(&l.snapshot),
+                _ => WindowPolicy::Reference,
+            };
+            episode(&mut w, cfg, ep, starts, &policy, true)
+                .with_context(|| format!("online episode {ep}"))?
+        };
+        state.online_s += log.duration_s;
+        state.episodes_done += 1;
+        for chunk in log.chunks.iter().cloned() {
+            replay.push(chunk).context("storing a chunk")?;
+            let Some(l) = learner.as_mut() else { continue };
+            if state.warmed_up {
+                l.steps(cfg.utd as u64, &replay, cfg, &mut state)?;
+            } else if replay.len() >= cfg.warmup_chunks {
+                bar.set_message(format!("warm-up: {} updates", cfg.warmup_updates));
+                l.steps(cfg.warmup_updates, &replay, cfg, &mut state)?;
+                l.snapshot = l.refiner.actor_snapshot();
+                state.snapshot_step = state.learner_steps;
+                state.warmed_up = true;
+            }
+        }
+        state.episodes.push(EpisodeSummary::new(
+            &log,
+            state.learner_steps,
+            state.online_s / 60.0,
+        ));
+        let mut save = false;
+        while state.online_s / 60.0 >= state.next_curve_min {
+            let point = curve_point(&mut w, cfg, &state, &replay, learner.as_ref())?;
+            state.curve.push(point);
+            if let Some(l) = &learner {
+                let s = l.refiner.actor_snapshot();
+                checkpoint::save_curve_actor(dir.path(), state.next_curve_min, &s)?;
+                snapshots.push((state.next_curve_min, s));
+            }
+            state.next_curve_min += cfg.curve_every_min;
+            save = true;
+        }
+        if state.learner_steps >= state.next_checkpoint_step {
+            state.next_checkpoint_step =
+                (state.learner_steps / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+            save = true;
+        }
+        if save {
+            state.wall_s = run_wall0 + started.elapsed().as_secs_f64();
+            checkpoint::save(
+                dir.path(),
+                &state,
+                &replay,
+                learner.as_ref().map(|l| (&l.refiner, &l.snapshot)),
+            )?;
+        }
+        bar.set_position((state.online_s / 6.0).min(budget_s / 6.0) as u64);
+        bar.set_message(progress_msg(&state));
+    }
+    bar.finish_and_clear();
+    // The final evaluation uses the final actor, not the last snapshot.
+    let final_actor = learner.as_ref().map(|l| l.refiner.actor_snapshot());
+    let policy = match (&final_actor, state.warmed_up) {
+        (Some(a), true) => WindowPolicy::Refiner(a),
+        _ => WindowPolicy::Reference,
+    };
+    let evaluation = evaluate(&mut w, cfg, &policy, cfg.eval_trials, u64::MAX)?;
+    let diagnostics = diagnostics::diagnose(
+        learner.as_ref().map(|l| &l.refiner),
+        &replay,
+        &snapshots,
+        &state.episodes,
+        &cfg.refiner.targets,
+        &cfg.action_scale,
+    )?;
+    let wall_s = run_wall0 + started.elapsed().as_secs_f64();
+    let results = AdaptResults {
+        variant: cfg.variant.name().into(),
+        seed: cfg.seed,
+        final_success: evaluation.successes as f64 / evaluation.trials.max(1) as f64,
+        final_success_interval: wilson_interval(evaluation.successes, evaluation.trials),
+        trials: evaluation.trials,
+        evaluation,
+        curve: state.curve.clone(),
+        diagnostics,
+        online_episodes: state.episodes_done,
+        online_min: state.online_s / 60.0,
+        learner_steps: state.learner_steps,
+        replay_chunks: replay.len(),
+        updates_per_s: if state.update_wall_s > 0.0 {
+            state.learner_steps as f64 / state.update_wall_s
+        } else {
+            0.0
+        },
+        wall_s,
+    };
+    write_outputs(dir, &state, &results)?;
+    Ok(results)
+}
+
+fn curve_point(
+    w: &mut Worlds,
+    cfg: &AdaptConfig,
+    state: &AdaptState,
+    replay: &Replay,
+    learner: Option<&Learner>,
+) -> Result<CurvePoint> {
+    let from_min = state.next_curve_min - cfg.curve_window_min;
+    let recent: Vec<&EpisodeSummary> = state
+        .episodes
+        .iter()
+        .filter(|e| e.online_min > from_min && e.online_min <= state.online_s / 60.0)
+        .collect();
+    let successes = recent.iter().filter(|e| e.autonomous_success).count();
+    let robot_s: f64 = recent.iter().map(|e| e.duration_s).sum::<f64>()
+        + cfg.reset_overhead_s * recent.len() as f64;
+    let eval = if cfg.curve_eval_trials > 0 {
+        let policy = match learner {
+            Some(l) if state.warmed_up => WindowPolicy::Refiner(&l.snapshot),
+            _ => WindowPolicy::Reference,
+        };
+        let set = (state.next_curve_min / cfg.curve_every_min).round() as u64;
+        Some(evaluate(w, cfg, &policy, cfg.curve_eval_trials, set)?.successes)
+    } else {
+        None
+    };
+    Ok(CurvePoint {
+        online_min: state.next_curve_min,
+        learner_steps: state.learner_steps,
+        replay_chunks: replay.len(),
+        window_episodes: recent.len(),
+        online_success_rate: successes as f64 / recent.len().max(1) as f64,
+        throughput_per_10_min: if robot_s > 0.0 {
+            successes as f64 * 600.0 / robot_s
+        } else {
+            0.0
+        },
+        eval_successes: eval,
+        eval_trials: cfg.curve_eval_trials,
+    })
+}
+
+fn write_outputs(dir: &RunDir, state: &AdaptState, results: &AdaptResults) -> Result<()> {
+    let mut jsonl = String::new();
+    for e in &state.episodes {
+        jsonl.push_str(&serde_json::to_string(e)?);
+        jsonl.push('\n');
+    }
+    dir.write("episodes.jsonl", jsonl.as_bytes())?;
+    let mut csv = String::from(
+        "online_min,learner_steps,replay_chunks,window_episodes,online_success_rate,throughput_per_10_min,eval_successes,eval_trials\n",
+    );
+    for p in &results.curve {
+        csv.push_str(&format!(
+            "{},{},{},{},{:.4},{:.4},{},{}\n",
+            p.online_min,
+            p.learner_steps,
+            p.replay_chunks,
+            p.window_episodes,
+            p.online_success_rate,
+            p.throughput_per_10_min,
+            p.eval_successes.map(|v| v.to_string()).unwrap_or_default(),
+            p.eval_trials
+        ));
+    }
+    dir.write("curve.csv", csv.as_bytes())?;
+    dir.write_json("results.json", results)?;
+    Ok(())
+}
+
+/// Refuses a finished run directory for a fresh start and a missing checkpoint for a resume.
+pub fn check_dir(dir: &std::path::Path, start: Start) -> Result<()> {
+    match start {
+        Start::Fresh if dir.join("config.json").exists() => bail!(
+            "{} already holds a run (config.json); pass --resume to continue it or choose another --out",
+            dir.display()
+        ),
+        Start::Resume if !dir.join("config.json").exists() => {
+            bail!("{} holds no run to resume (no config.json)", dir.display())
+        }
+        _ => Ok(()),
+    }
+}

@@ -1,0 +1,73 @@
+//! The scripted reference of `torl-sim` behind the `torl-policy` trait (DESIGN §6: the simulator's
+//! planner is adapted here, so `torl-policy` never depends on `torl-sim`).
+
+use super::config::AdaptConfig;
+use anyhow::{Context, Result};
+use torl_hw::types::{Observation, Pose, WRENCH_DIM};
+use torl_policy::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};
+use torl_sim::belief::{BeliefConfig, NominalBelief};
+use torl_sim::reference::{self, ScriptedReference};
+use torl_sim::scene::SceneConfig;
+use torl_sim::task::Task;
+use torl_sim::world::StartPoses;
+
+/// [`ScriptedReference`] as a [`ReferencePolicy`].
+pub struct Scripted(ScriptedReference);
+
+/// The scripted Latch reference of one episode: it perceives the objects at `starts` but knows
+/// nothing of the shift (the nominal scene) nor of this episode's keeper offset.
+pub fn scripted(
+    cfg: &AdaptConfig,
+    nominal: &SceneConfig,
+    starts: StartPoses,
+    obs: &Observation,
+) -> Result<Scripted> {
+    let perceived = StartPoses {
+        latch_lock_offset_rad: 0.0,
+        ..starts
+    };
+    let belief = NominalBelief::new(nominal, perceived, BeliefConfig::default())
+        .context("cannot build the reference's belief")?;
+    Ok(Scripted(ScriptedReference::new(
+        cfg.reference.clone(),
+        &cfg.expert,
+        Task::Latch,
+        belief,
+        obs,
+    )))
+}
+
+impl ReferencePolicy for Scripted {
+    fn horizon(&self) -> usize {
+        self.0.config().horizon
+    }
+
+    fn z_dim(&self) -> usize {
+        0
+    }
+
+    fn observe(&mut self, obs: &Observation) {
+        self.0.observe(obs);
+    }
+
+    fn query(
+        &mut self,
+        _obs: &Observation,
+        _wrench_history: &[[f64; WRENCH_DIM]],
+    ) -> Result<ReferenceChunk, ReferenceError> {
+        let c = self.0.query();
+        Ok(ReferenceChunk {
+            actions: c.actions.iter().map(|a| a.to_array()).collect(),
+            wrench: c.wrench,
+            z: Vec::new(),
+        })
+    }
+
+    fn executed(&mut self, steps: usize, by: Executed, commanded: &Pose) {
+        let by = match by {
+            Executed::Reference => reference::Executed::Reference,
+            Executed::Other => reference::Executed::Other,
+        };
+        self.0.executed(steps, by, commanded);
+    }
+}
