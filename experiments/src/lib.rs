@@ -1,9 +1,11 @@
 //! `torl-experiments`: the `torl` command's library: run directories, the `run` command, benchmarks and
 //! the rerun adapter ([`viz`], the only place rerun is used).
 
+pub mod ablate;
 pub mod adapt;
 pub mod bench;
 pub mod piper_bench;
+pub mod plot;
 pub mod rig;
 pub mod run;
 pub mod rundir;

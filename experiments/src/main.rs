@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{adapt, bench, piper_bench, rig, run, viz};
+use torl_experiments::{ablate, adapt, bench, piper_bench, rig, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -33,6 +33,10 @@ enum Command {
     /// simulated operator, learn with the intervention-censored critic, evaluate autonomously.
     /// Writes config.json, checkpoint/, episodes.jsonl, curve.csv and results.json.
     Adapt(Box<AdaptArgs>),
+    /// Run online-adaptation variants × seeds as parallel `torl adapt` processes, then write the
+    /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
+    /// command skips finished runs and resumes unfinished ones.
+    Ablate(Box<AblateArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -42,6 +46,7 @@ enum Command {
 
 /// `torl adapt` options.
 #[derive(Debug, clap::Args)]
+#[command(args_override_self = true)]
 struct AdaptArgs {
     /// The contact window to refine.
     #[arg(long, value_enum, default_value = "latch")]
@@ -80,6 +85,49 @@ struct AdaptArgs {
     /// `[refiner] hidden = 128`); config.json of a run shows every field.
     #[arg(long)]
     config: Option<PathBuf>,
+}
+
+/// `torl ablate` options.
+#[derive(Debug, clap::Args)]
+struct AblateArgs {
+    /// The contact window to refine.
+    #[arg(long, value_enum, default_value = "latch")]
+    stage: adapt::config::StageArg,
+    /// Comma-separated variants.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "full,no-ic,no-wrench,rlt,ref-only"
+    )]
+    variants: Vec<adapt::config::Variant>,
+    /// Seeds per variant (1..=N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Runs at once (default: the number of cores); each run's learner uses one thread.
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Online budget per run, simulated robot minutes.
+    #[arg(long, default_value_t = 40.3)]
+    budget_min: f64,
+    /// Final evaluation trials per run.
+    #[arg(long, default_value_t = 30)]
+    eval_trials: u64,
+    /// Evaluation trials at each adaptation-curve point.
+    #[arg(long, default_value_t = 10)]
+    curve_eval_trials: u64,
+    /// Shift preset.
+    #[arg(long, default_value = "worn_keeper")]
+    shift: String,
+    /// Scene file (default: the built-in scenes/latch_box.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// TOML overrides passed to every run (see `torl adapt --config`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory (default: a fresh runs/ablate-latch-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -608,11 +656,68 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_ablate(a: AblateArgs) -> Result<()> {
+    if a.variants.is_empty() {
+        anyhow::bail!("--variants is empty");
+    }
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds must be at least 1");
+    }
+    let abs =
+        |p: &PathBuf| std::path::absolute(p).with_context(|| format!("bad path {}", p.display()));
+    let mut args = vec![
+        "--stage".to_owned(),
+        "latch".to_owned(),
+        format!("--budget-min={}", a.budget_min),
+        format!("--eval-trials={}", a.eval_trials),
+        format!("--curve-eval-trials={}", a.curve_eval_trials),
+        format!("--shift={}", a.shift),
+    ];
+    let _ = a.stage;
+    if let Some(s) = &a.scene {
+        args.push(format!("--scene={}", abs(s)?.display()));
+    }
+    if let Some(c) = &a.config {
+        args.push(format!("--config={}", abs(c)?.display()));
+    }
+    // Check the settings once here rather than in every child.
+    let mut probe = adapt::config::AdaptConfig::new(
+        a.variants[0],
+        a.scene.clone().unwrap_or_else(default_scene_path),
+    );
+    probe.budget_min = a.budget_min;
+    probe.eval_trials = a.eval_trials;
+    if let Some(path) = &a.config {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        probe = probe
+            .with_overrides(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    probe
+        .resolve()
+        .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
+    let cfg = ablate::AblateConfig {
+        variants: a.variants,
+        seeds: a.seeds,
+        jobs: a.jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+        }),
+        adapt_args: args,
+    };
+    let dir = RunDir::create(a.out.as_deref(), "ablate-latch")?;
+    let agg = ablate::ablate(&cfg, &dir)?;
+    print!("{}", ablate::markdown(&agg));
+    println!("run directory: {}", dir.path().display());
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => cmd_run(*a),
         Command::Adapt(a) => cmd_adapt(*a),
+        Command::Ablate(a) => cmd_ablate(*a),
         Command::Bench {
             what:
                 BenchWhat::Sim {

@@ -192,16 +192,24 @@ fn first_difference(prefix: &str, a: &serde_json::Value, b: &serde_json::Value) 
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
             let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
-            keys.into_iter().find_map(|k| {
-                let path = if prefix.is_empty() {
-                    k.clone()
+            let path = |k: &str| {
+                if prefix.is_empty() {
+                    k.to_owned()
                 } else {
                     format!("{prefix}.{k}")
-                };
-                match (x.get(k), y.get(k)) {
-                    (Some(p), Some(q)) => first_difference(&path, p, q),
-                    _ => Some(path),
                 }
+            };
+            // This level's own values first (`variant` before `refiner.ic`), then the nested ones.
+            let own = keys.iter().find(|k| match (x.get(**k), y.get(**k)) {
+                (Some(Value::Object(_)), Some(Value::Object(_))) => false,
+                (p, q) => p != q,
+            });
+            if let Some(k) = own {
+                return Some(path(k));
+            }
+            keys.into_iter().find_map(|k| match (x.get(k), y.get(k)) {
+                (Some(p), Some(q)) => first_difference(&path(k), p, q),
+                _ => Some(path(k)),
             })
         }
         _ if a == b => None,

@@ -443,6 +443,18 @@ pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResul
         let mut save = false;
         while state.online_s / 60.0 >= state.next_curve_min {
             let point = curve_point(&mut w, cfg, &state, &replay, learner.as_ref())?;
+            // One line per curve point, also when stdout is a log file (the bar is then hidden).
+            let line = format!(
+                "{:6.1} online min  {:>6} updates  {:>5} chunks  online success {:5.1}%  eval {}/{}  throughput {:.1}/10 min",
+                point.online_min,
+                point.learner_steps,
+                point.replay_chunks,
+                100.0 * point.online_success_rate,
+                point.eval_successes.map_or("-".into(), |k| k.to_string()),
+                point.eval_trials,
+                point.throughput_per_10_min
+            );
+            bar.suspend(|| println!("{line}"));
             state.curve.push(point);
             if let Some(l) = &learner {
                 let s = l.refiner.actor_snapshot();
@@ -576,8 +588,49 @@ fn write_outputs(dir: &RunDir, state: &AdaptState, results: &AdaptResults) -> Re
         ));
     }
     dir.write("curve.csv", csv.as_bytes())?;
+    curve_png(&dir.path().join("curve.png"), results)?;
     dir.write_json("results.json", results)?;
     Ok(())
+}
+
+/// This run's adaptation curve: success (evaluation trials and online) and throughput.
+fn curve_png(path: &std::path::Path, r: &AdaptResults) -> Result<()> {
+    use crate::plot::{Chart, PALETTE, Series, save_charts};
+    let pts = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(f64, f64)> {
+        r.curve
+            .iter()
+            .filter_map(|p| f(p).map(|y| (p.online_min, y)))
+            .collect()
+    };
+    let eval = pts(&|p| {
+        p.eval_successes
+            .filter(|_| p.eval_trials > 0)
+            .map(|k| k as f64 / p.eval_trials as f64)
+    });
+    let online = pts(&|p| Some(p.online_success_rate));
+    let line = |label: &str, points, i: usize| Series {
+        label: label.into(),
+        points,
+        color: PALETTE[i],
+        thickness: 3,
+    };
+    let charts = [
+        Chart {
+            title: format!("Latch {} seed {}", r.variant, r.seed),
+            x_label: "online min".into(),
+            y_label: "success".into(),
+            series: vec![line("eval trials", eval, 0), line("online", online, 1)],
+            y_range: Some((0.0, 1.0)),
+        },
+        Chart {
+            title: "Throughput".into(),
+            x_label: "online min".into(),
+            y_label: "successes per 10 min".into(),
+            series: vec![line("online", pts(&|p| Some(p.throughput_per_10_min)), 1)],
+            y_range: None,
+        },
+    ];
+    save_charts(path, &charts, 640, 420)
 }
 
 /// Refuses a finished run directory for a fresh start and a missing checkpoint for a resume.

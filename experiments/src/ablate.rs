@@ -1,0 +1,354 @@
+//! `torl ablate`: the online-adaptation variants × seeds as parallel `torl adapt` processes (one
+//! learner thread each, up to `--jobs` at once), then the aggregate: mean final success with a 95%
+//! t-interval over seeds, the diagnostics, a markdown table and PNG adaptation curves.
+//!
+//! Each run lives in `<out>/<variant>-s<seed>/` with its own log. Re-running the same command
+//! skips finished runs and resumes unfinished ones from their checkpoints.
+
+use crate::adapt::config::Variant;
+use crate::adapt::{AdaptResults, CurvePoint};
+use crate::plot::{Chart, PALETTE, Series, save_charts};
+use crate::rundir::{RunDir, write_atomic};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// What to run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AblateConfig {
+    /// The variants.
+    pub variants: Vec<Variant>,
+    /// Seeds 1..=seeds.
+    pub seeds: u64,
+    /// Parallel processes.
+    pub jobs: usize,
+    /// Arguments passed to every `torl adapt` (budget, trials, scene, shift, config file).
+    pub adapt_args: Vec<String>,
+}
+
+/// One run of the grid.
+#[derive(Debug, Clone)]
+struct Job {
+    variant: Variant,
+    seed: u64,
+    dir: PathBuf,
+}
+
+fn jobs(cfg: &AblateConfig, out: &Path) -> Vec<Job> {
+    let mut v = Vec::new();
+    for seed in 1..=cfg.seeds {
+        for &variant in &cfg.variants {
+            v.push(Job {
+                variant,
+                seed,
+                dir: out.join(format!("{}-s{seed}", variant.name())),
+            });
+        }
+    }
+    v
+}
+
+fn spawn(exe: &Path, job: &Job, cfg: &AblateConfig) -> Result<Child> {
+    let log = std::fs::File::create(job.dir.with_extension("log"))
+        .with_context(|| format!("cannot create the log of {}", job.dir.display()))?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("adapt")
+        .args(["--variant", job.variant.name()])
+        .args(["--seed", &job.seed.to_string()])
+        .arg("--out")
+        .arg(&job.dir)
+        .args(&cfg.adapt_args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log);
+    if job.dir.join("config.json").exists() {
+        cmd.arg("--resume");
+    }
+    cmd.spawn()
+        .with_context(|| format!("cannot start {}", exe.display()))
+}
+
+/// Runs the grid (skipping finished runs) and aggregates it into `dir`.
+pub fn ablate(cfg: &AblateConfig, dir: &RunDir) -> Result<Aggregate> {
+    dir.write_json("ablate_config.json", cfg)?;
+    let exe = std::env::current_exe().context("cannot find the torl executable")?;
+    let all = jobs(cfg, dir.path());
+    let mut todo: Vec<Job> = all
+        .iter()
+        .filter(|j| !j.dir.join("results.json").exists())
+        .cloned()
+        .collect();
+    todo.reverse();
+    let bar = ProgressBar::new(all.len() as u64);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} runs  {msg}  {elapsed}") {
+        bar.set_style(style);
+    }
+    bar.set_position((all.len() - todo.len()) as u64);
+    let mut running: Vec<(Job, Child)> = Vec::new();
+    let mut failed = Vec::new();
+    while !todo.is_empty() || !running.is_empty() {
+        while running.len() < cfg.jobs.max(1) {
+            let Some(job) = todo.pop() else { break };
+            let child = spawn(&exe, &job, cfg)?;
+            running.push((job, child));
+        }
+        bar.set_message(
+            running
+                .iter()
+                .map(|(j, _)| format!("{}-s{}", j.variant.name(), j.seed))
+                .collect::<Vec<_>>()
+                .join(", "),
+        );
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let mut still = Vec::new();
+        for (job, mut child) in running {
+            match child.try_wait()? {
+                Some(status) => {
+                    if !status.success() {
+                        failed.push(format!(
+                            "{}-s{} ({status}; see {})",
+                            job.variant.name(),
+                            job.seed,
+                            job.dir.with_extension("log").display()
+                        ));
+                    }
+                    bar.inc(1);
+                }
+                None => still.push((job, child)),
+            }
+        }
+        running = still;
+    }
+    bar.finish_and_clear();
+    if !failed.is_empty() {
+        bail!("runs failed: {}", failed.join(", "));
+    }
+    let agg = aggregate(cfg, &all)?;
+    dir.write_json("ablation.json", &agg)?;
+    write_atomic(&dir.path().join("ablation.md"), markdown(&agg).as_bytes())?;
+    curves_png(&dir.path().join("curves.png"), &agg)?;
+    Ok(agg)
+}
+
+/// Two-sided 95% Student-t quantile for `df` degrees of freedom.
+pub fn t95(df: usize) -> f64 {
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=10 => T[df - 1],
+        11..=30 => 2.1,
+        _ => 1.96,
+    }
+}
+
+/// Mean and 95% t-interval half-width of `v` (half-width NaN for one value).
+pub fn mean_ci(v: &[f64]) -> (f64, f64) {
+    let n = v.len();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = v.iter().sum::<f64>() / n as f64;
+    if n == 1 {
+        return (m, f64::NAN);
+    }
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (m, t95(n - 1) * (var / n as f64).sqrt())
+}
+
+/// One variant over its seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VariantRow {
+    /// Variant name.
+    pub variant: String,
+    /// Per-seed final success.
+    pub final_success: Vec<f64>,
+    /// Mean final success.
+    pub mean: f64,
+    /// 95% t-interval half-width over seeds.
+    pub ci95: f64,
+    /// Mean AUC(−Q_ic) on logged boundary vs clean chunks.
+    pub auc_q_ic: Option<f64>,
+    /// Mean AUC(−Q_task).
+    pub auc_q_task: Option<f64>,
+    /// Mean boundary chunks in the final replay.
+    pub boundary_chunks: f64,
+    /// Mean clean chunks.
+    pub clean_chunks: f64,
+    /// Mean interventions per episode over the last 50 episodes.
+    pub interventions_per_episode_last_50: f64,
+    /// Mean intervention-free fraction over the last 50 episodes.
+    pub intervention_free_last_50: f64,
+    /// Mean wall time per run, s.
+    pub wall_s: f64,
+    /// Per-seed curves.
+    pub curves: Vec<Vec<CurvePoint>>,
+}
+
+/// `ablation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Aggregate {
+    /// Seeds per variant.
+    pub seeds: u64,
+    /// One row per variant.
+    pub rows: Vec<VariantRow>,
+}
+
+fn opt_mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let v: Vec<f64> = v.flatten().collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn aggregate(cfg: &AblateConfig, all: &[Job]) -> Result<Aggregate> {
+    let mut rows = Vec::new();
+    for &variant in &cfg.variants {
+        let mut results = Vec::new();
+        for job in all.iter().filter(|j| j.variant == variant) {
+            let path = job.dir.join("results.json");
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let r: AdaptResults = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not an adapt results file", path.display()))?;
+            results.push(r);
+        }
+        let fs: Vec<f64> = results.iter().map(|r| r.final_success).collect();
+        let (mean, ci95) = mean_ci(&fs);
+        let avg = |f: &dyn Fn(&AdaptResults) -> f64| {
+            results.iter().map(f).sum::<f64>() / results.len().max(1) as f64
+        };
+        rows.push(VariantRow {
+            variant: variant.name().into(),
+            mean,
+            ci95,
+            auc_q_ic: opt_mean(results.iter().map(|r| r.diagnostics.auc_q_ic)),
+            auc_q_task: opt_mean(results.iter().map(|r| r.diagnostics.auc_q_task)),
+            boundary_chunks: avg(&|r| r.diagnostics.boundary_chunks as f64),
+            clean_chunks: avg(&|r| r.diagnostics.clean_chunks as f64),
+            interventions_per_episode_last_50: avg(&|r| {
+                r.diagnostics.last_50.interventions_per_episode
+            }),
+            intervention_free_last_50: avg(&|r| r.diagnostics.last_50.intervention_free_fraction),
+            wall_s: avg(&|r| r.wall_s),
+            curves: results.iter().map(|r| r.curve.clone()).collect(),
+            final_success: fs,
+        });
+    }
+    Ok(Aggregate {
+        seeds: cfg.seeds,
+        rows,
+    })
+}
+
+fn pct(v: f64) -> String {
+    if v.is_finite() {
+        format!("{:.1}", 100.0 * v)
+    } else {
+        "–".into()
+    }
+}
+
+fn opt3(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into())
+}
+
+/// The markdown table.
+pub fn markdown(a: &Aggregate) -> String {
+    let mut s = format!(
+        "# Latch online adaptation: {} seed(s) per variant\n\n\
+         | variant | final success % (mean ± 95% CI) | per seed % | AUC(−Q_ic) | AUC(−Q_task) | boundary / clean chunks | interventions/ep (last 50) | intervention-free (last 50) | wall s/run |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+        a.seeds
+    );
+    for r in &a.rows {
+        s.push_str(&format!(
+            "| {} | {} ± {} | {} | {} | {} | {:.0} / {:.0} | {:.2} | {}% | {:.0} |\n",
+            r.variant,
+            pct(r.mean),
+            pct(r.ci95),
+            r.final_success
+                .iter()
+                .map(|v| pct(*v))
+                .collect::<Vec<_>>()
+                .join(", "),
+            opt3(r.auc_q_ic),
+            opt3(r.auc_q_task),
+            r.boundary_chunks,
+            r.clean_chunks,
+            r.interventions_per_episode_last_50,
+            pct(r.intervention_free_last_50),
+            r.wall_s
+        ));
+    }
+    s.push_str(
+        "\nFinal success: autonomous trials (no operator, no noise, no updates) after the online budget. \
+         Curves: `curves.png` (mean over seeds).\n",
+    );
+    s
+}
+
+/// Success-rate and throughput curves, mean over seeds per variant.
+fn curves_png(path: &Path, a: &Aggregate) -> Result<()> {
+    let mean_curve = |r: &VariantRow, f: &dyn Fn(&CurvePoint) -> f64| -> Vec<(f64, f64)> {
+        let n = r.curves.iter().map(Vec::len).min().unwrap_or(0);
+        (0..n)
+            .map(|i| {
+                let ys: Vec<f64> = r.curves.iter().map(|c| f(&c[i])).collect();
+                (
+                    r.curves[0][i].online_min,
+                    ys.iter().sum::<f64>() / ys.len() as f64,
+                )
+            })
+            .collect()
+    };
+    let series = |f: &dyn Fn(&CurvePoint) -> f64| -> Vec<Series> {
+        a.rows
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Series {
+                label: r.variant.clone(),
+                points: mean_curve(r, f),
+                color: PALETTE[i % PALETTE.len()],
+                thickness: 3,
+            })
+            .collect()
+    };
+    let success = |p: &CurvePoint| match p.eval_successes {
+        Some(k) if p.eval_trials > 0 => k as f64 / p.eval_trials as f64,
+        _ => p.online_success_rate,
+    };
+    let charts = [
+        Chart {
+            title: "Latch success rate".into(),
+            x_label: "online min".into(),
+            y_label: "success".into(),
+            series: series(&success),
+            y_range: Some((0.0, 1.0)),
+        },
+        Chart {
+            title: "Throughput".into(),
+            x_label: "online min".into(),
+            y_label: "successes per 10 min".into(),
+            series: series(&|p: &CurvePoint| p.throughput_per_10_min),
+            y_range: None,
+        },
+    ];
+    save_charts(path, &charts, 640, 420)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn intervals_use_student_t_over_seeds() {
+        let (m, h) = mean_ci(&[0.8, 0.9, 1.0]);
+        assert!((m - 0.9).abs() < 1e-12);
+        // s = 0.1, n = 3: 4.303 · 0.1 / √3.
+        assert!((h - 4.303 * 0.1 / 3f64.sqrt()).abs() < 1e-9, "{h}");
+        assert!(mean_ci(&[0.5]).1.is_nan(), "one seed has no interval");
+    }
+}
