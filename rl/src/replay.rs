@@ -326,6 +326,46 @@ mod tests {
     }
 
     #[test]
+    fn a_batch_carries_the_bc_target_by_source_and_the_derived_scalars() {
+        let mut r = Replay::new();
+        let mut policy = chunk(0, 0, [P; 10], 0.0);
+        policy.reference = vec![[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.035]; 10];
+        let mut human = chunk(0, 1, [P, P, P, H, H, H, H, H, H, H], 1.0);
+        human.reference = vec![[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.035]; 10];
+        human.executed = vec![[-0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.07]; 10];
+        r.push(policy).unwrap();
+        r.push(human).unwrap();
+        let cfg = TargetConfig::default();
+        let scale = ActionScale::default();
+        let mut b = Batch::zeros(2, 4, 70);
+        r.fill_batch(&[0, 1], &scale, &cfg, &mut b).unwrap();
+        // Row 0 is a boundary (the next chunk is mostly human); row 1 is terminal with reward.
+        assert_eq!(b.boundary, vec![1.0, 0.0]);
+        assert_eq!(b.terminated, vec![0.0, 1.0]);
+        assert!((f64::from(b.ret[1]) - 0.99f64.powi(9)).abs() < 1e-6);
+        assert_eq!(&b.context[4..8], &[1.0; 4]);
+        assert_eq!(&b.next_context[0..4], &[1.0; 4]);
+        // Row 1's BC target: the reference on its 3 policy steps, the human's action after.
+        let bc = &b.a_bc[70..];
+        assert!(
+            (bc[0] - 0.5).abs() < 1e-6,
+            "policy step imitates the reference"
+        );
+        assert!(
+            (bc[3 * 7] + 1.0).abs() < 1e-6,
+            "human step imitates the human"
+        );
+        assert!((bc[3 * 7 + 6] - 1.0).abs() < 1e-6);
+        assert!(
+            (b.a_data[70] + 1.0).abs() < 1e-6,
+            "the critic sees what ran"
+        );
+        assert!((b.a_ref[70] - 0.5).abs() < 1e-6);
+        let mut wrong = Batch::zeros(2, 5, 70);
+        assert!(r.fill_batch(&[0, 1], &scale, &cfg, &mut wrong).is_err());
+    }
+
+    #[test]
     fn sampling_is_seeded() {
         let r = rescued_episode();
         let a = r.sample_indices(64, &mut ChaCha8Rng::seed_from_u64(7));
