@@ -81,6 +81,11 @@ struct AdaptArgs {
     /// Route source (only the ground-truth stage until the learned estimator lands).
     #[arg(long, value_enum, default_value = "oracle")]
     router: adapt::config::Router,
+    /// Save a rerun recording to this .rrd file: the first online episode, the first after every
+    /// curve point, and every final evaluation trial (scene, pads, wrenches, stage, source, route,
+    /// critic values).
+    #[arg(long)]
+    rrd: Option<PathBuf>,
     /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
     /// `[refiner] hidden = 128`); config.json of a run shows every field.
     #[arg(long)]
@@ -626,7 +631,8 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
     }
     let stem = format!("adapt-latch-{}", cfg.variant.name());
     let dir = RunDir::create(a.out.as_deref(), &stem)?;
-    let r = adapt::adapt(&cfg, &dir, start)?;
+    let sink = a.rrd.map(viz::Sink::File);
+    let r = adapt::adapt(&cfg, &dir, start, sink.as_ref())?;
     println!(
         "{} / seed {}: final success {}/{} ({:.0}%, 95% CI {:.0}–{:.0}%) after {:.1} online min, {} updates ({:.1}/s), {:.0} s wall",
         r.variant,

@@ -4,7 +4,8 @@
 //! Entity paths (the contract for later streams too): `world/<part>` (3-D scene, per-step transforms),
 //! `tactile/{left,right}/taxels` (6 × 8 normal-force image), `tactile/{left,right}/forces` (contact forces
 //! as arrows, world frame), `tactile/{left,right}/wrench/{fx,fy,fz,tx,ty,tz}` (scalars), `stage/true`,
-//! `control/source`, `episode/outcome`. Timelines: `sim_time`, `step`, `chunk`, `episode`.
+//! `control/source`, `episode/outcome`, and for online adaptation `critic/{route,q_task,q_ic}`.
+//! Timelines: `sim_time`, `step`, `chunk`, `episode`.
 
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Point3};
@@ -261,9 +262,53 @@ fn layout() -> Blueprint {
             TimeSeriesView::new("right wrench")
                 .with_origin("tactile/right/wrench")
                 .into(),
+            TimeSeriesView::new("critic values and route")
+                .with_origin("critic")
+                .into(),
         ])
         .into(),
     ]))
+}
+
+/// One chunk boundary of an online-adaptation episode, as the recording shows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChunkView {
+    /// Episode index.
+    pub episode: u64,
+    /// Control steps before the chunk.
+    pub step: u64,
+    /// Simulated time at the boundary, s.
+    pub t_s: f64,
+    /// Routed to the refiner (else the reference chunk runs).
+    pub routed: bool,
+    /// `min Q_task` of the chunk about to run (routed chunks with a critic).
+    pub q_task: Option<f32>,
+    /// `min Q_ic` of the chunk about to run.
+    pub q_ic: Option<f32>,
+}
+
+impl Recorder {
+    /// Logs a chunk boundary: `critic/route` (1 = refiner, 0 = base) and the critic values.
+    pub fn log_chunk(&mut self, c: &ChunkView) -> Result<()> {
+        self.rec.set_duration_secs("sim_time", c.t_s);
+        self.rec
+            .set_time_sequence("step", (self.episode_step_offset + c.step) as i64);
+        self.rec
+            .set_time_sequence("chunk", (c.step / CHUNK_LEN) as i64);
+        self.rec.set_time_sequence("episode", c.episode as i64);
+        let route = if c.routed { 1.0 } else { 0.0 };
+        self.rec
+            .log("critic/route", &rerun::Scalars::single(route))?;
+        if let Some(q) = c.q_task {
+            self.rec
+                .log("critic/q_task", &rerun::Scalars::single(f64::from(q)))?;
+        }
+        if let Some(q) = c.q_ic {
+            self.rec
+                .log("critic/q_ic", &rerun::Scalars::single(f64::from(q)))?;
+        }
+        Ok(())
+    }
 }
 
 impl Recorder {
@@ -336,6 +381,14 @@ impl RecordingObserver {
         if let (Err(e), None) = (r, &self.error) {
             self.error = Some(e);
         }
+    }
+}
+
+impl RecordingObserver {
+    /// Records a chunk boundary (see [`Recorder::log_chunk`]).
+    pub fn chunk(&mut self, c: &ChunkView) {
+        let r = self.recorder.log_chunk(c);
+        self.keep(r);
     }
 }
 

@@ -2,6 +2,8 @@
 //! run killed with SIGKILL and resumed ends exactly where an uninterrupted run of the same command
 //! ends, and bad input (variant, budget, checkpoint, a changed command on resume) fails cleanly.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};

@@ -140,3 +140,42 @@ fn unwritable_recording_path_fails_before_the_episode() {
     );
     assert!(!out.exists(), "a run directory was created");
 }
+
+#[test]
+fn adapt_recording_shows_routes_and_critic_values() {
+    let rrd = temp("adapt").with_extension("rrd");
+    let out = temp("adapt-run");
+    let config = temp("adapt").with_extension("toml");
+    let _ = std::fs::remove_dir_all(&out);
+    // A tiny learner that is warmed up after the first few episodes.
+    std::fs::write(
+        &config,
+        "warmup_chunks = 10\nwarmup_updates = 5\nbatch_size = 8\ncurve_every_min = 0.2\n\
+         [refiner]\nhidden = 16\nactor_layers = 1\ncritic_layers = 1\n",
+    )
+    .unwrap();
+    let r = torl()
+        .args(["adapt", "--budget-min", "0.3", "--eval-trials", "1"])
+        .args(["--curve-eval-trials", "0", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .arg("--rrd")
+        .arg(&rrd)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rows = rows_per_entity(&rrd);
+    let route = rows.get("/critic/route").copied().unwrap_or(0);
+    let q_task = rows.get("/critic/q_task").copied().unwrap_or(0);
+    let q_ic = rows.get("/critic/q_ic").copied().unwrap_or(0);
+    assert!(route > 0, "no route rows: {rows:?}");
+    assert!(
+        q_task > 0 && q_task < route,
+        "critic values only on routed chunks: {q_task} of {route}"
+    );
+    assert_eq!(q_ic, q_task, "the full variant shows both critics");
+    assert!(rows.get("/control/source").copied().unwrap_or(0) > route);
+    let _ = std::fs::remove_dir_all(&out);
+}

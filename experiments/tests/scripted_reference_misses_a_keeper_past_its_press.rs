@@ -2,6 +2,8 @@
 //! plus its overpress, so a keeper sitting past that press is missed, and one short of it locks.
 //! Through the same chunk-level loop `torl adapt` runs, in evaluation mode (no operator).
 
+#![allow(clippy::unwrap_used)]
+
 use torl_experiments::adapt::config::{AdaptConfig, Variant};
 use torl_experiments::adapt::episode::{EpisodeSpec, Mode, WindowPolicy, reset, run_episode};
 use torl_experiments::adapt::scripted::scripted;
@@ -37,6 +39,7 @@ fn outcome_with_keeper_offset(offset_rad: f64) -> (Outcome, u64) {
         &spec,
         &WindowPolicy::Reference,
         Mode::Evaluate,
+        None,
     )
     .unwrap();
     assert!(log.chunks.is_empty(), "evaluation stores nothing");

@@ -7,10 +7,10 @@ use crate::expert::{Expert, ExpertConfig, PlanCursor};
 use crate::operator::SimOperator;
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
 use crate::task::{Outcome, Phase, Progress, Stage, Task, TaskMonitor};
-use crate::world::{ObjectState, StartPoses, World};
+use crate::world::{ObjectState, StartPoses, World, WorldState};
 use serde::{Deserialize, Serialize};
 use torl_hw::robot::{Lifecycle, Robot, RobotError};
-use torl_hw::types::{Action, ControlSource, LimitEvent, Pose};
+use torl_hw::types::{Action, ControlSource, LimitEvent, Observation, Pose};
 
 /// Errors running an episode.
 #[derive(Debug, thiserror::Error)]
@@ -65,6 +65,44 @@ pub struct StepRecord {
     /// Latest sensed taxel forces, left pad then right pad (2 × 48 × 3, N); left empty unless asked for.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub taxels_n: Vec<[f64; 3]>,
+}
+
+impl StepRecord {
+    /// The record of control step `step` of `episode`: the observation after it, the action sent and
+    /// who chose it, the limits that changed it, and the true physical state `s`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        episode: u64,
+        step: u64,
+        stage: String,
+        obs: Observation,
+        action: &Action,
+        source: ControlSource,
+        limits: Vec<LimitEvent>,
+        s: &WorldState,
+    ) -> Self {
+        StepRecord {
+            episode,
+            step,
+            t_s: s.t_s,
+            stage,
+            q_rad: obs.q_rad,
+            gripper_m: obs.gripper_m,
+            ee_pose: obs.ee_pose,
+            action: action.to_array(),
+            source,
+            limits,
+            cup: s.cup,
+            egg: s.egg,
+            egg_broken: s.egg_broken,
+            latch_angle_rad: s.latch_angle_rad,
+            latch_locked: s.latch_locked,
+            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+            wrench: obs.tactile.as_ref().map(|t| t.wrench),
+            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+            taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
+        }
+    }
 }
 
 /// How an episode ended.
@@ -250,27 +288,16 @@ pub fn run_planned_episode(
             Progress::Running(stage) => stage.to_string(),
             Progress::Done(o) => o.label(),
         };
-        let record = StepRecord {
+        let record = StepRecord::new(
             episode,
             step,
-            t_s: s.t_s,
             stage,
-            q_rad: obs.q_rad,
-            gripper_m: obs.gripper_m,
-            ee_pose: obs.ee_pose,
-            action: action.to_array(),
+            obs,
+            &action,
             source,
-            limits: applied.limits.clone(),
-            cup: s.cup,
-            egg: s.egg,
-            egg_broken: s.egg_broken,
-            latch_angle_rad: s.latch_angle_rad,
-            latch_locked: s.latch_locked,
-            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
-            wrench: obs.tactile.as_ref().map(|t| t.wrench),
-            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
-            taxels_n: obs.tactile.map(|t| t.taxels_n).unwrap_or_default(),
-        };
+            applied.limits.clone(),
+            &s,
+        );
         observer.step(&record, robot.world());
         if let Progress::Done(o) = progress {
             break o;

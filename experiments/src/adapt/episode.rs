@@ -16,6 +16,7 @@
 //! pose the human has since left.
 
 use super::config::AdaptConfig;
+use crate::viz::{ChunkView, RecordingObserver};
 use anyhow::{Context, Result};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -25,13 +26,22 @@ use torl_hw::robot::{Lifecycle, Robot};
 use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
 use torl_policy::{Executed, ReferencePolicy};
 use torl_rl::context::{ActionScale, ContextLayout, ContextParts};
-use torl_rl::refiner::ActorSnapshot;
+use torl_rl::refiner::{ActorSnapshot, IcMode, Refiner};
 use torl_rl::replay::ChunkTransition;
 use torl_sim::SimRobot;
+use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::operator::SimOperator;
 use torl_sim::robot::CONTROL_PERIOD_S;
 use torl_sim::task::{ContactWindow, Outcome, Phase, Progress, Stage, Task, TaskMonitor};
 use torl_sim::world::StartPoses;
+
+/// What watches an episode besides its log: a recording, and the critics whose values it shows.
+pub struct Watch<'a> {
+    /// The recording.
+    pub recording: &'a mut RecordingObserver,
+    /// The refiner whose critics value each routed chunk (None: no values).
+    pub critics: Option<&'a Refiner>,
+}
 
 /// Who drives inside the contact window.
 pub enum WindowPolicy<'a> {
@@ -213,6 +223,7 @@ pub fn run_episode(
     spec: &EpisodeSpec<'_>,
     window_policy: &WindowPolicy<'_>,
     mut mode: Mode<'_>,
+    mut watch: Option<Watch<'_>>,
 ) -> Result<EpisodeLog> {
     let cfg = spec.config;
     let task = Task::Latch;
@@ -227,6 +238,9 @@ pub fn run_episode(
     let mut trace = WrenchTrace::new(layout.history_len, cfg.wrench_history_window_s);
     let mut obs = robot.read().context("reading the first observation")?;
     trace.push(wrench_of(&obs));
+    if let Some(w) = watch.as_mut() {
+        w.recording.begin(spec.episode, robot.world());
+    }
     let mut stage = Stage {
         subtask: monitor.subtask(),
         phase: Phase::Approach,
@@ -279,6 +293,19 @@ pub fn run_episode(
                 planned = scale.denormalise_chunk(&flat);
             }
         }
+        if let Some(w) = watch.as_mut() {
+            let view = chunk_view(
+                w.critics,
+                &q,
+                &planned,
+                routed,
+                scale,
+                spec.episode,
+                &log,
+                &obs,
+            )?;
+            w.recording.chunk(&view);
+        }
         // Execute the chunk.
         let mut executed = Vec::with_capacity(k);
         let mut sources = Vec::with_capacity(k);
@@ -324,6 +351,7 @@ pub fn run_episode(
             trace.push(wrench_of(&obs));
             reference.observe(&obs);
             let s = robot.world().state();
+            let limits = applied.limits.clone();
             let engaged = match &mode {
                 Mode::Collect { operator, .. } => operator.engaged(),
                 Mode::Evaluate => false,
@@ -342,6 +370,23 @@ pub fn run_episode(
                 }
                 p => p,
             };
+            if let Some(w) = watch.as_mut() {
+                let label = match progress {
+                    Progress::Running(st) => st.to_string(),
+                    Progress::Done(o) => o.label(),
+                };
+                let record = StepRecord::new(
+                    spec.episode,
+                    log.steps,
+                    label,
+                    obs.clone(),
+                    &action,
+                    source,
+                    limits,
+                    &s,
+                );
+                w.recording.step(&record, robot.world());
+            }
             match progress {
                 Progress::Running(st) => stage = st,
                 Progress::Done(o) => {
@@ -409,7 +454,50 @@ pub fn run_episode(
     }
     log.outcome = outcome;
     log.duration_s = s.t_s;
+    if let Some(w) = watch.as_mut() {
+        w.recording.end(&EpisodeResult {
+            episode: spec.episode,
+            outcome,
+            duration_s: s.t_s,
+            steps: log.steps,
+            starts: spec.starts,
+            egg_peak_force_n: s.egg_peak_force_n,
+        });
+        if let Some(e) = w.recording.error.take() {
+            return Err(e.context("recording the episode"));
+        }
+    }
     Ok(log)
+}
+
+/// The chunk boundary as the recording shows it, with the critics' values of the planned chunk.
+#[allow(clippy::too_many_arguments)]
+fn chunk_view(
+    critics: Option<&Refiner>,
+    q: &Query,
+    planned: &[[f64; ACTION_DIM]],
+    routed: bool,
+    scale: &ActionScale,
+    episode: u64,
+    log: &EpisodeLog,
+    obs: &Observation,
+) -> Result<ChunkView> {
+    let (mut q_task, mut q_ic) = (None, None);
+    if let (Some(r), true) = (critics, routed) {
+        let a = scale.normalise_chunk(planned);
+        q_task = r.q_task(&q.context, &a)?.first().copied();
+        if r.config().ic == IcMode::On {
+            q_ic = r.q_ic(&q.context, &a)?.first().copied();
+        }
+    }
+    Ok(ChunkView {
+        episode,
+        step: log.steps,
+        t_s: obs.t_s,
+        routed,
+        q_task,
+        q_ic,
+    })
 }
 
 /// Resets `robot` to `starts` and activates it.

@@ -25,10 +25,11 @@ pub mod episode;
 pub mod scripted;
 
 use crate::rundir::RunDir;
+use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
 use diagnostics::Diagnostics;
-use episode::{EpisodeLog, EpisodeSpec, Mode, WindowPolicy};
+use episode::{EpisodeLog, EpisodeSpec, Mode, Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -257,6 +258,7 @@ fn episode(
     starts: StartPoses,
     policy: &WindowPolicy<'_>,
     collect: bool,
+    watch: Option<Watch<'_>>,
 ) -> Result<EpisodeLog> {
     episode::reset(&mut w.robot, starts)?;
     let obs = w.robot.read().context("reading the first observation")?;
@@ -289,9 +291,17 @@ fn episode(
                 noise: &mut noise,
                 noise_std,
             },
+            watch,
         )?
     } else {
-        episode::run_episode(&mut w.robot, &mut reference, &spec, policy, Mode::Evaluate)?
+        episode::run_episode(
+            &mut w.robot,
+            &mut reference,
+            &spec,
+            policy,
+            Mode::Evaluate,
+            watch,
+        )?
     };
     w.robot.deactivate().context("deactivating the simulator")?;
     Ok(log)
@@ -304,6 +314,7 @@ fn evaluate(
     policy: &WindowPolicy<'_>,
     trials: u64,
     set: u64,
+    mut record: Option<(&mut RecordingObserver, Option<&Refiner>)>,
 ) -> Result<Evaluation> {
     let seed = derive(cfg.seed, Stream::Evaluation, set);
     let mut e = Evaluation {
@@ -313,7 +324,11 @@ fn evaluate(
     };
     for i in 0..trials {
         let starts = StartPoses::sample(&w.shifted, seed, i);
-        let log = episode(w, cfg, i, starts, policy, false)?;
+        let watch = record.as_mut().map(|(r, critics)| Watch {
+            recording: r,
+            critics: *critics,
+        });
+        let log = episode(w, cfg, i, starts, policy, false, watch)?;
         e.successes += u64::from(log.autonomous_success());
         *e.outcomes.entry(log.outcome.label()).or_insert(0) += 1;
     }
@@ -337,9 +352,24 @@ fn bar(budget_min: f64) -> ProgressBar {
     bar
 }
 
-/// Runs (or resumes) `cfg` in `dir`.
-pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResults> {
+/// Runs (or resumes) `cfg` in `dir`. With `recording`, the first online episode and the first one
+/// after every curve point, and every final evaluation trial, are recorded for rerun (scene, pads,
+/// wrenches, stage, source, route and critic values).
+pub fn adapt(
+    cfg: &AdaptConfig,
+    dir: &RunDir,
+    start: Start,
+    recording: Option<&Sink>,
+) -> Result<AdaptResults> {
     let started = Instant::now();
+    let mut recorder = match recording {
+        Some(sink) => Some(RecordingObserver {
+            recorder: Recorder::open(sink)?,
+            error: None,
+        }),
+        None => None,
+    };
+    let mut record_next = true;
     let mut w = worlds(cfg)?;
     let device = Device::flex();
     let fresh_learner = || -> Learner {
@@ -417,7 +447,12 @@ pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResul
                 Some(l) if state.warmed_up => WindowPolicy::Refiner(&l.snapshot),
                 _ => WindowPolicy::Reference,
             };
-            episode(&mut w, cfg, ep, starts, &policy, true)
+            let watch = recorder.as_mut().filter(|_| record_next).map(|r| Watch {
+                recording: r,
+                critics: learner.as_ref().map(|l| &l.refiner),
+            });
+            record_next = false;
+            episode(&mut w, cfg, ep, starts, &policy, true, watch)
                 .with_context(|| format!("online episode {ep}"))?
         };
         state.online_s += log.duration_s;
@@ -462,6 +497,7 @@ pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResul
                 snapshots.push((state.next_curve_min, s));
             }
             state.next_curve_min += cfg.curve_every_min;
+            record_next = true;
             save = true;
         }
         if state.learner_steps >= state.next_checkpoint_step {
@@ -488,7 +524,13 @@ pub fn adapt(cfg: &AdaptConfig, dir: &RunDir, start: Start) -> Result<AdaptResul
         (Some(a), true) => WindowPolicy::Refiner(a),
         _ => WindowPolicy::Reference,
     };
-    let evaluation = evaluate(&mut w, cfg, &policy, cfg.eval_trials, u64::MAX)?;
+    let record = recorder
+        .as_mut()
+        .map(|r| (r, learner.as_ref().map(|l| &l.refiner)));
+    let evaluation = evaluate(&mut w, cfg, &policy, cfg.eval_trials, u64::MAX, record)?;
+    if let Some(r) = recorder {
+        r.recorder.finish()?;
+    }
     let diagnostics = diagnostics::diagnose(
         learner.as_ref().map(|l| &l.refiner),
         &replay,
@@ -544,7 +586,7 @@ fn curve_point(
             _ => WindowPolicy::Reference,
         };
         let set = (state.next_curve_min / cfg.curve_every_min).round() as u64;
-        Some(evaluate(w, cfg, &policy, cfg.curve_eval_trials, set)?.successes)
+        Some(evaluate(w, cfg, &policy, cfg.curve_eval_trials, set, None)?.successes)
     } else {
         None
     };
