@@ -5,7 +5,8 @@ comparisons with `torl_rl::learner_bench::bench_learner`.
 Same update: actor c -> hidden x actor_layers (ReLU) -> A, tanh; twin task critics and (unless
 --no-ic) twin IC critics [c; a] -> hidden x critic_layers (ReLU) -> 1, each with an EMA target,
 and a target actor. Per learner step: the critic step (sum of the MSE losses to y_task and y_ic,
-targets from the target networks at c' with the target actor's chunk, no grad), Adam; every
+targets from the target networks at c' with the target actor's chunk, clipped to the reachable
+value range [0, 1] / [-c_int, 1], no grad), Adam; every
 --actor-every steps the actor step (eq. 4: lambda_bc mean sum ||a_phi - a_bc||^2
 - lambda_task mean min Q_task(c, a_phi) + lambda_ic mean [min Q_ic(c, a_ref) - min Q_ic(c, a_phi)]_+,
 critic weights frozen), Adam, and the target-actor EMA; the target-critic EMA every step.
@@ -99,9 +100,9 @@ def main():
     def update():
         with torch.no_grad():
             x2 = torch.cat([c2, torch.tanh(actor_t(c2))], 1)
-            y_task = r + (1 - d) * gk * twin(critics_t[0:2], x2)
+            y_task = r + (1 - d) * gk * twin(critics_t[0:2], x2).clamp(0.0, 1.0)
             if not a.no_ic:
-                y_ic = r - a.intervention_cost * m + (1 - d) * (1 - m) * gk * twin(critics_t[2:4], x2)
+                y_ic = r - a.intervention_cost * m + (1 - d) * (1 - m) * gk * twin(critics_t[2:4], x2).clamp(-a.intervention_cost, 1.0)
         x = torch.cat([c, a_data], 1)
         qs = [q(x) for q in critics]
         loss = ((qs[0] - y_task) ** 2).mean() + ((qs[1] - y_task) ** 2).mean()

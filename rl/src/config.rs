@@ -21,6 +21,12 @@ pub struct TargetConfig {
     pub lambda_task: f64,
     /// Weight λ_ic of the IC hinge. Default 1.0.
     pub lambda_ic: f64,
+    /// Range `[lo, hi]` of the return an episode can earn: the sparse success reward gives
+    /// `[0, 1]`. Bootstrapped target values are clipped to it (the IC critic's to
+    /// `[lo − c_int, hi]`), which stops the runaway overestimation of a critic trained many times
+    /// over on a small warm-up replay and changes no target whose value is reachable.
+    /// Default [0, 1].
+    pub return_range: [f64; 2],
 }
 
 impl Default for TargetConfig {
@@ -33,11 +39,23 @@ impl Default for TargetConfig {
             lambda_bc: 1.0,
             lambda_task: 1.0,
             lambda_ic: 1.0,
+            return_range: [0.0, 1.0],
         }
     }
 }
 
 impl TargetConfig {
+    /// The values a task critic can take, `return_range`.
+    pub fn task_value_range(&self) -> [f64; 2] {
+        self.return_range
+    }
+
+    /// The values an IC critic can take: a boundary charges `c_int` once and stops there.
+    pub fn ic_value_range(&self) -> [f64; 2] {
+        let [lo, hi] = self.return_range;
+        [lo - self.intervention_cost, hi]
+    }
+
     /// γ^K, the discount across one executed chunk.
     pub fn chunk_discount(&self) -> f64 {
         self.gamma.powi(self.chunk_len as i32)

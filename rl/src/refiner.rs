@@ -666,7 +666,8 @@ impl Refiner {
     ///
     /// Critic loss: `Σ_{i=1,2} mean (Q_task^(i)(c, A_data) − y_task)² + Σ_{i=1,2} mean (Q_ic^(i)(c,
     /// A_data) − y_ic)²` with `y` from the target critics at `c'` and the *target actor's* chunk
-    /// (no grad). Actor loss: eq. (4) at the updated critics, whose weights the actor step leaves
+    /// (no grad), each target critic's value clipped to the range its critic can take
+    /// ([`TargetConfig::task_value_range`], [`TargetConfig::ic_value_range`]). Actor loss: eq. (4) at the updated critics, whose weights the actor step leaves
     /// unchanged (they are frozen: no weight gradients are taken).
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats, RefinerError> {
         let cfg = &self.config;
@@ -687,18 +688,20 @@ impl Refiner {
         // Targets (plain tensors: no graph).
         let next_a = actor_forward(&self.actor_target, next_context.clone());
         let next_x = Tensor::cat(vec![next_context, next_a], 1);
+        let [tlo, thi] = cfg.targets.task_value_range();
         let y_task = task_targets(
             ret.clone(),
             term.clone(),
-            twin_min(&self.critics_target[0..2], &next_x),
+            twin_min(&self.critics_target[0..2], &next_x).clamp(tlo, thi),
             gk,
         );
+        let [ilo, ihi] = cfg.targets.ic_value_range();
         let y_ic = ic.then(|| {
             ic_targets(
                 ret,
                 bound,
                 term,
-                twin_min(&self.critics_target[2..4], &next_x),
+                twin_min(&self.critics_target[2..4], &next_x).clamp(ilo, ihi),
                 cfg.targets.intervention_cost,
                 gk,
             )

@@ -60,6 +60,12 @@ pub fn task_target(
     chunk_return + bootstrap
 }
 
+/// A target critic's value clipped to the range its critic can take (`TargetConfig::
+/// task_value_range` / `ic_value_range`) before it is bootstrapped from.
+pub fn clip_bootstrap(next_q_min: f64, range: [f64; 2]) -> f64 {
+    next_q_min.clamp(range[0], range[1])
+}
+
 /// The intervention-censored target of eq. (3):
 /// `y_ic = R − c_int m + (1 − d)(1 − m) γ^K min_i Q_ic^(i)(c', Ā')`.
 pub fn ic_target(
@@ -145,6 +151,29 @@ mod tests {
 
     fn cfg() -> TargetConfig {
         TargetConfig::default()
+    }
+
+    #[test]
+    fn bootstrapped_values_stay_in_the_reachable_range() {
+        let c = cfg();
+        assert_eq!(c.task_value_range(), [0.0, 1.0]);
+        assert_eq!(c.ic_value_range(), [-1.0, 1.0]);
+        assert_eq!(clip_bootstrap(3e11, c.task_value_range()), 1.0);
+        assert_eq!(clip_bootstrap(-0.5, c.task_value_range()), 0.0);
+        assert_eq!(clip_bootstrap(-0.5, c.ic_value_range()), -0.5);
+        assert_eq!(
+            clip_bootstrap(0.7, c.task_value_range()),
+            0.7,
+            "inside: unchanged"
+        );
+        // A diverged target critic cannot lift the target past one success.
+        let y = task_target(
+            0.0,
+            false,
+            c.chunk_discount(),
+            clip_bootstrap(1e9, c.task_value_range()),
+        );
+        assert!(y <= 1.0 + EPS);
     }
 
     #[test]
