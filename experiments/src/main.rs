@@ -44,28 +44,15 @@ enum Command {
     },
 }
 
-/// `torl adapt` options.
+/// The settings `torl adapt` and `torl ablate` share (ablate passes them to every run).
 #[derive(Debug, clap::Args)]
-#[command(args_override_self = true)]
-struct AdaptArgs {
+struct RunSettings {
     /// The contact window to refine.
     #[arg(long, value_enum, default_value = "latch")]
     stage: adapt::config::StageArg,
-    /// The variant: full (the method), no-ic, no-wrench, rlt (neither), ref-only (no refinement).
-    #[arg(long, value_enum, default_value = "full")]
-    variant: adapt::config::Variant,
     /// Online budget in simulated robot minutes (resets excluded).
     #[arg(long, default_value_t = 40.3)]
     budget_min: f64,
-    /// Run seed; every random stream derives from it.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Run directory (default: a fresh runs/adapt-<stage>-<variant>-N).
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Continue the run in --out from its checkpoint (repeat the original command and add --resume).
-    #[arg(long, requires = "out")]
-    resume: bool,
     /// Final evaluation trials (autonomous, no updates).
     #[arg(long, default_value_t = 30)]
     eval_trials: u64,
@@ -78,6 +65,83 @@ struct AdaptArgs {
     /// Scene file (default: the built-in scenes/latch_box.toml).
     #[arg(long)]
     scene: Option<PathBuf>,
+    /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
+    /// `[refiner] hidden = 128`); config.json of a run shows every field.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl RunSettings {
+    /// The resolved configuration of one run; an invalid setting or scene is an error naming it.
+    fn adapt_config(
+        &self,
+        variant: adapt::config::Variant,
+        seed: u64,
+        router: adapt::config::Router,
+    ) -> Result<adapt::config::AdaptConfig> {
+        let scene = self.scene.clone().unwrap_or_else(default_scene_path);
+        let mut cfg = adapt::config::AdaptConfig::new(variant, scene);
+        cfg.stage = self.stage;
+        cfg.seed = seed;
+        cfg.budget_min = self.budget_min;
+        cfg.eval_trials = self.eval_trials;
+        cfg.curve_eval_trials = self.curve_eval_trials;
+        cfg.shift = self.shift.clone();
+        cfg.router = router;
+        if let Some(path) = &self.config {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            cfg = cfg
+                .with_overrides(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+        let cfg = cfg
+            .resolve()
+            .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
+        SceneConfig::load(&cfg.scene, Some(&cfg.shift))
+            .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+        Ok(cfg)
+    }
+
+    /// The same settings as `torl adapt` arguments (paths made absolute).
+    fn adapt_args(&self) -> Result<Vec<String>> {
+        let abs = |p: &PathBuf| {
+            std::path::absolute(p).with_context(|| format!("bad path {}", p.display()))
+        };
+        let mut args = vec![
+            "--stage".to_owned(),
+            "latch".to_owned(),
+            format!("--budget-min={}", self.budget_min),
+            format!("--eval-trials={}", self.eval_trials),
+            format!("--curve-eval-trials={}", self.curve_eval_trials),
+            format!("--shift={}", self.shift),
+        ];
+        if let Some(s) = &self.scene {
+            args.push(format!("--scene={}", abs(s)?.display()));
+        }
+        if let Some(c) = &self.config {
+            args.push(format!("--config={}", abs(c)?.display()));
+        }
+        Ok(args)
+    }
+}
+
+/// `torl adapt` options.
+#[derive(Debug, clap::Args)]
+#[command(args_override_self = true)]
+struct AdaptArgs {
+    /// The variant: full (the method), no-ic, no-wrench, rlt (neither), ref-only (no refinement).
+    #[arg(long, value_enum, default_value = "full")]
+    variant: adapt::config::Variant,
+    /// Run seed; every random stream derives from it.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run directory (default: a fresh runs/adapt-<stage>-<variant>-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint (repeat the original command and add --resume).
+    #[arg(long, requires = "out")]
+    resume: bool,
     /// Route source (only the ground-truth stage until the learned estimator lands).
     #[arg(long, value_enum, default_value = "oracle")]
     router: adapt::config::Router,
@@ -86,18 +150,13 @@ struct AdaptArgs {
     /// critic values).
     #[arg(long)]
     rrd: Option<PathBuf>,
-    /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
-    /// `[refiner] hidden = 128`); config.json of a run shows every field.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    settings: RunSettings,
 }
 
 /// `torl ablate` options.
 #[derive(Debug, clap::Args)]
 struct AblateArgs {
-    /// The contact window to refine.
-    #[arg(long, value_enum, default_value = "latch")]
-    stage: adapt::config::StageArg,
     /// Comma-separated variants.
     #[arg(
         long,
@@ -112,27 +171,11 @@ struct AblateArgs {
     /// Runs at once (default: the number of cores); each run's learner uses one thread.
     #[arg(long)]
     jobs: Option<usize>,
-    /// Online budget per run, simulated robot minutes.
-    #[arg(long, default_value_t = 40.3)]
-    budget_min: f64,
-    /// Final evaluation trials per run.
-    #[arg(long, default_value_t = 30)]
-    eval_trials: u64,
-    /// Evaluation trials at each adaptation-curve point.
-    #[arg(long, default_value_t = 10)]
-    curve_eval_trials: u64,
-    /// Shift preset.
-    #[arg(long, default_value = "worn_keeper")]
-    shift: String,
-    /// Scene file (default: the built-in scenes/latch_box.toml).
-    #[arg(long)]
-    scene: Option<PathBuf>,
-    /// TOML overrides passed to every run (see `torl adapt --config`).
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Output directory (default: a fresh runs/ablate-latch-N).
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    settings: RunSettings,
 }
 
 #[derive(Debug, Subcommand)]
@@ -600,27 +643,7 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
 }
 
 fn cmd_adapt(a: AdaptArgs) -> Result<()> {
-    let scene = a.scene.unwrap_or_else(default_scene_path);
-    let mut cfg = adapt::config::AdaptConfig::new(a.variant, scene);
-    cfg.stage = a.stage;
-    cfg.seed = a.seed;
-    cfg.budget_min = a.budget_min;
-    cfg.eval_trials = a.eval_trials;
-    cfg.curve_eval_trials = a.curve_eval_trials;
-    cfg.shift = a.shift;
-    cfg.router = a.router;
-    if let Some(path) = &a.config {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        cfg = cfg
-            .with_overrides(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    }
-    let cfg = cfg
-        .resolve()
-        .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
-    SceneConfig::load(&cfg.scene, Some(&cfg.shift))
-        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+    let cfg = a.settings.adapt_config(a.variant, a.seed, a.router)?;
     let start = if a.resume {
         adapt::Start::Resume
     } else {
@@ -669,40 +692,10 @@ fn cmd_ablate(a: AblateArgs) -> Result<()> {
     if a.seeds == 0 {
         anyhow::bail!("--seeds must be at least 1");
     }
-    let abs =
-        |p: &PathBuf| std::path::absolute(p).with_context(|| format!("bad path {}", p.display()));
-    let mut args = vec![
-        "--stage".to_owned(),
-        "latch".to_owned(),
-        format!("--budget-min={}", a.budget_min),
-        format!("--eval-trials={}", a.eval_trials),
-        format!("--curve-eval-trials={}", a.curve_eval_trials),
-        format!("--shift={}", a.shift),
-    ];
-    let _ = a.stage;
-    if let Some(s) = &a.scene {
-        args.push(format!("--scene={}", abs(s)?.display()));
-    }
-    if let Some(c) = &a.config {
-        args.push(format!("--config={}", abs(c)?.display()));
-    }
     // Check the settings once here rather than in every child.
-    let mut probe = adapt::config::AdaptConfig::new(
-        a.variants[0],
-        a.scene.clone().unwrap_or_else(default_scene_path),
-    );
-    probe.budget_min = a.budget_min;
-    probe.eval_trials = a.eval_trials;
-    if let Some(path) = &a.config {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        probe = probe
-            .with_overrides(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    }
-    probe
-        .resolve()
-        .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
+    a.settings
+        .adapt_config(a.variants[0], 1, adapt::config::Router::Oracle)?;
+    let args = a.settings.adapt_args()?;
     let cfg = ablate::AblateConfig {
         variants: a.variants,
         seeds: a.seeds,

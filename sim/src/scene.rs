@@ -528,15 +528,17 @@ fn apply_shift(table: &mut toml::Table, name: &str, path: &Path) -> Result<(), S
             available,
         });
     };
-    merge(table, preset, path, "")
+    merge_toml(table, preset, "").map_err(|field| SceneError::Invalid {
+        path: path.into(),
+        field: format!("shifts.*.{field}"),
+        detail: "overrides a field the scene does not have".into(),
+    })
 }
 
-fn merge(
-    base: &mut toml::Table,
-    over: &toml::Table,
-    path: &Path,
-    prefix: &str,
-) -> Result<(), SceneError> {
+/// Deep-merges `over` into `base`: tables merge key by key, any other value replaces the old one.
+/// A key `base` does not have is refused: the error is its dotted path (after `prefix`). Shared
+/// by shift presets and every TOML settings override.
+pub fn merge_toml(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), String> {
     for (key, value) in over {
         let field = if prefix.is_empty() {
             key.clone()
@@ -544,15 +546,9 @@ fn merge(
             format!("{prefix}.{key}")
         };
         match (base.get_mut(key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o, path, &field)?,
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o, &field)?,
             (Some(slot), v) => *slot = v.clone(),
-            (None, _) => {
-                return Err(SceneError::Invalid {
-                    path: path.into(),
-                    field: format!("shifts.*.{field}"),
-                    detail: "overrides a field the scene does not have".into(),
-                });
-            }
+            (None, _) => return Err(field),
         }
     }
     Ok(())

@@ -86,11 +86,7 @@ fn complete(run: &Path) -> Option<PathBuf> {
 pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
     let Some(dir) = complete(run) else {
         return Ok(Loaded {
-            state: AdaptState {
-                next_curve_min: cfg.curve_every_min,
-                next_checkpoint_step: cfg.checkpoint_every,
-                ..AdaptState::default()
-            },
+            state: AdaptState::start(cfg),
             replay: Replay::new(),
             refiner: None,
         });

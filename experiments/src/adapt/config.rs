@@ -9,6 +9,7 @@ use torl_rl::refiner::{IcMode, RefinerConfig};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::operator::OperatorConfig;
 use torl_sim::reference::ReferenceConfig;
+use torl_sim::scene::merge_toml;
 
 /// The online-adaptation variants of the paper's right Table 2.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -185,7 +186,7 @@ impl AdaptConfig {
     pub fn with_overrides(self, text: &str) -> Result<Self, String> {
         let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
-        merge(&mut base, &over, "")?;
+        merge_toml(&mut base, &over, "").map_err(|field| format!("unknown field `{field}`"))?;
         toml::Value::Table(base)
             .try_into()
             .map_err(|e: toml::de::Error| e.to_string())
@@ -238,22 +239,6 @@ impl AdaptConfig {
         }
         Ok(self)
     }
-}
-
-fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), String> {
-    for (key, value) in over {
-        let field = if prefix.is_empty() {
-            key.clone()
-        } else {
-            format!("{prefix}.{key}")
-        };
-        match (base.get_mut(key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o, &field)?,
-            (Some(slot), v) => *slot = v.clone(),
-            (None, _) => return Err(format!("unknown field `{field}`")),
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

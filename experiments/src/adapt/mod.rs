@@ -133,6 +133,17 @@ pub struct AdaptState {
     pub wall_s: f64,
 }
 
+impl AdaptState {
+    /// The state of a run that has not started: first curve point and checkpoint ahead.
+    pub fn start(cfg: &AdaptConfig) -> Self {
+        AdaptState {
+            next_curve_min: cfg.curve_every_min,
+            next_checkpoint_step: cfg.checkpoint_every,
+            ..AdaptState::default()
+        }
+    }
+}
+
 /// The final evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
@@ -198,6 +209,15 @@ struct Learner {
 }
 
 impl Learner {
+    fn new(refiner: Refiner, snapshot: ActorSnapshot, cfg: &AdaptConfig) -> Self {
+        let c = &cfg.refiner;
+        Learner {
+            batch: Batch::zeros(cfg.batch_size, c.context_dim, c.action_dim),
+            refiner,
+            snapshot,
+        }
+    }
+
     fn steps(
         &mut self,
         n: u64,
@@ -372,43 +392,22 @@ pub fn adapt(
     let mut record_next = true;
     let mut w = worlds(cfg)?;
     let device = Device::flex();
-    let fresh_learner = || -> Learner {
+    let fresh_learner = || {
         let refiner = cfg.refiner.init(&device);
         let snapshot = refiner.actor_snapshot();
-        Learner {
-            batch: Batch::zeros(
-                cfg.batch_size,
-                cfg.refiner.context_dim,
-                cfg.refiner.action_dim,
-            ),
-            refiner,
-            snapshot,
-        }
+        Learner::new(refiner, snapshot, cfg)
     };
     let (mut state, mut replay, mut learner) = match start {
         Start::Fresh => {
             dir.write_json("config.json", cfg)?;
-            let state = AdaptState {
-                next_curve_min: cfg.curve_every_min,
-                next_checkpoint_step: cfg.checkpoint_every,
-                ..AdaptState::default()
-            };
             let learner = cfg.variant.learns().then(fresh_learner);
-            (state, Replay::new(), learner)
+            (AdaptState::start(cfg), Replay::new(), learner)
         }
         Start::Resume => {
             checkpoint::check_config(dir.path(), cfg)?;
             let c = checkpoint::load(dir.path(), cfg, &device)?;
             let learner = match c.refiner {
-                Some((refiner, snapshot)) => Some(Learner {
-                    batch: Batch::zeros(
-                        cfg.batch_size,
-                        cfg.refiner.context_dim,
-                        cfg.refiner.action_dim,
-                    ),
-                    refiner,
-                    snapshot,
-                }),
+                Some((refiner, snapshot)) => Some(Learner::new(refiner, snapshot, cfg)),
                 None => cfg.variant.learns().then(fresh_learner),
             };
             (c.state, c.replay, learner)
