@@ -598,7 +598,7 @@ fn cmd_bench_learner(
             b.critic_layers,
             b.critics,
             b.backend,
-            if b.x86_v4 { " (x86-v4)" } else { "" },
+            if b.avx512f { " (AVX-512 gemm)" } else { " (AVX2 gemm)" },
             b.rayon_threads.as_deref().unwrap_or("unset")
         );
     }

@@ -1,21 +1,17 @@
 //! Speed of the exact learner update ([`Refiner::update`]) on fixed random inputs.
 //!
 //! For figures comparable with `/work/shared/notes/learner-speed.md` and with the PyTorch twin
-//! `scripts/learner_update.py`, run on one thread with glibc's malloc thresholds raised:
+//! `scripts/learner_update.py`, run it on one thread: `RAYON_NUM_THREADS=1 torl bench learner`.
 //!
-//! ```text
-//! RAYON_NUM_THREADS=1 \
-//! GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824 \
-//!   cargo test --release -p torl-rl ...
-//! ```
+//! The build profile matters: the dev profile of this workspace builds every dependency at
+//! opt-level 3 without debug assertions, which is what the figures need (with burn/gemm's debug
+//! assertions on, the update ran ~2.6× slower).
 //!
-//! Use a release build (`--release`): the dev profile keeps debug assertions on in the
-//! dependencies, and burn/gemm ran ~2.6× slower there (7.1 vs 18–20 updates/s at the default
-//! sizes, batch 256, one thread). Measured on the 2-core build box, release, 1 thread, malloc
-//! tuning: 16.7–19.9 updates/s in the default build, 21–27 with `fast-x86-v4`.
-//!
-//! Without the tuning, glibc mmaps and unmaps the ~1 MB activation buffers on every step, which
-//! cost 17–39% of updates/s in the notes' measurements.
+//! gemm's AVX-512 kernels are compiled in (burn's `x86-v4`) and picked at run time; the JSON's
+//! `avx512f` says whether they ran. On the 2-core AVX-512 build box, one thread: 18.3–18.9
+//! updates/s with the AVX2 kernels only, 27.6–27.9 with AVX-512. Raising glibc's malloc
+//! thresholds (`GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824`)
+//! made no difference there (27.2–28.4).
 
 use std::time::Instant;
 
@@ -54,12 +50,24 @@ pub struct LearnerBench {
     pub critics: usize,
     /// The burn backend.
     pub backend: String,
-    /// Whether the `fast-x86-v4` feature (AVX-512 gemm kernels) was compiled in.
-    pub x86_v4: bool,
+    /// Whether this CPU has AVX-512F, so gemm runs its AVX-512 kernels (detected at run time).
+    pub avx512f: bool,
     /// `RAYON_NUM_THREADS` as set (`None`: rayon's default, one thread per core).
     pub rayon_threads: Option<String>,
     /// The last update's task-critic loss (a sanity value: finite).
     pub last_critic_loss_task: f32,
+}
+
+/// Whether gemm's AVX-512 kernels (compiled in through burn's `x86-v4`) run on this CPU.
+fn has_avx512f() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// A batch of uniform random values in [−1, 1] (returns in [0, 1], ~10% terminal, ~10% boundary).
@@ -128,7 +136,7 @@ pub fn bench_learner(
         batch: batch_size,
         critics: config.critics(),
         backend: "burn-flex".into(),
-        x86_v4: cfg!(feature = "fast-x86-v4"),
+        avx512f: has_avx512f(),
         rayon_threads: std::env::var("RAYON_NUM_THREADS").ok(),
         last_critic_loss_task: last,
     })
