@@ -598,7 +598,11 @@ fn cmd_bench_learner(
             b.critic_layers,
             b.critics,
             b.backend,
-            if b.avx512f { " (AVX-512 gemm)" } else { " (AVX2 gemm)" },
+            if b.avx512f {
+                " (AVX-512 gemm)"
+            } else {
+                " (AVX2 gemm)"
+            },
             b.rayon_threads.as_deref().unwrap_or("unset")
         );
     }

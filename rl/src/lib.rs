@@ -10,8 +10,11 @@
 //! - [`config`]: every hyperparameter of online refinement, with the paper's values as defaults.
 //! - [`refiner`]: the neural refiner (actor, twin task and IC critics, targets, Adam, EMA) on burn
 //!   0.22's `flex` CPU backend; save/load.
+//! - [`background`]: the learner on its own thread beside a real-time control loop (the rig), on
+//!   the same schedule as the lockstep learner of `torl adapt`.
 //! - [`learner_bench`]: updates/s of the exact learner update on fixed random inputs.
 
+pub mod background;
 pub mod config;
 pub mod context;
 pub mod learner_bench;

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use torl_rl::background::Schedule;
 use torl_rl::context::{ActionScale, ContextLayout, WrenchContext};
 use torl_rl::refiner::{IcMode, RefinerConfig};
 use torl_sim::expert::ExpertConfig;
@@ -192,6 +193,16 @@ impl AdaptConfig {
             .map_err(|e: toml::de::Error| e.to_string())
     }
 
+    /// The learner's schedule (the same one the rig's background learner follows).
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            utd: self.utd as u64,
+            warmup_chunks: self.warmup_chunks,
+            warmup_updates: self.warmup_updates,
+            snapshot_every: self.snapshot_every,
+        }
+    }
+
     /// Applies what the variant decides (wrench groups, IC critics, widths) and checks the rest;
     /// the error names the field.
     pub fn resolve(mut self) -> Result<Self, String> {
@@ -215,6 +226,7 @@ impl AdaptConfig {
         let counts = [
             ("eval_trials", self.eval_trials as usize),
             ("utd", self.utd),
+            ("warmup_updates", self.warmup_updates as usize),
             ("batch_size", self.batch_size),
             ("snapshot_every", self.snapshot_every as usize),
             ("checkpoint_every", self.checkpoint_every as usize),

@@ -4,16 +4,18 @@
 //! # Schedule (deterministic in sim: same seed, same run)
 //! 1. Online episodes under the shift, the simulated operator watching. Until warm-up is done the
 //!    reference drives the window (with exploration noise); after it, the actor snapshot does.
-//! 2. Every stored window chunk is followed by `utd` learner steps. When the replay first holds
-//!    `warmup_chunks`, `warmup_updates` steps run at once and the actor takes over.
-//! 3. The executing actor is a snapshot refreshed every `snapshot_every` learner steps.
+//! 2. Every stored window chunk is followed by the learner steps the [`Schedule`] owes: when the
+//!    replay first holds `warmup_chunks`, `warmup_updates` steps at once (then the actor takes
+//!    over), `utd` per chunk after that.
+//! 3. The executing actor is a snapshot taken at the end of warm-up, then every `snapshot_every`
+//!    learner steps.
 //! 4. Every `curve_every_min` simulated minutes: a curve point (online success and throughput over
 //!    the last `curve_window_min`, plus `curve_eval_trials` autonomous trials) and a checkpoint;
 //!    another checkpoint at the first episode end after every `checkpoint_every` learner steps.
 //! 5. When the budget of simulated robot time is spent: `eval_trials` autonomous trials (no
 //!    operator, no noise, no updates) with the final actor, then the diagnostics.
 //!
-//! In sim the learner runs between episodes (the replay order and every update are then fixed by
+//! In sim the learner runs in lockstep between episodes (the replay order and every update are then fixed by
 //! the seed); every random stream is derived from `(seed, stream, index)`, so resuming from a
 //! checkpoint continues the same run. A simulated episode in flight cannot be checkpointed (the
 //! rapier state is not saved): a resumed run re-runs it from its start, bit for bit.
@@ -239,7 +241,7 @@ impl Learner {
                 .context("building a batch")?;
             self.refiner.update(&self.batch).context("learner update")?;
             state.learner_steps += 1;
-            if state.learner_steps.is_multiple_of(cfg.snapshot_every) {
+            if cfg.schedule().snapshot_due(state.learner_steps) {
                 self.snapshot = self.refiner.actor_snapshot();
                 state.snapshot_step = state.learner_steps;
             }
@@ -416,6 +418,7 @@ pub fn adapt(
     let mut snapshots: Vec<(f64, ActorSnapshot)> =
         checkpoint::load_curve_actors(dir.path(), learner.as_ref().map(|l| &l.refiner), &state)?;
     let budget_s = cfg.budget_min * 60.0;
+    let schedule = cfg.schedule();
     let bar = bar(cfg.budget_min);
     let run_wall0 = state.wall_s;
     let progress_msg = |s: &AdaptState| {
@@ -459,15 +462,14 @@ pub fn adapt(
         for chunk in log.chunks.iter().cloned() {
             replay.push(chunk).context("storing a chunk")?;
             let Some(l) = learner.as_mut() else { continue };
-            if state.warmed_up {
-                l.steps(cfg.utd as u64, &replay, cfg, &mut state)?;
-            } else if replay.len() >= cfg.warmup_chunks {
-                bar.set_message(format!("warm-up: {} updates", cfg.warmup_updates));
-                l.steps(cfg.warmup_updates, &replay, cfg, &mut state)?;
-                l.snapshot = l.refiner.actor_snapshot();
-                state.snapshot_step = state.learner_steps;
-                state.warmed_up = true;
+            let owed = schedule
+                .owed(replay.len())
+                .saturating_sub(state.learner_steps);
+            if !state.warmed_up && owed > 0 {
+                bar.set_message(format!("warm-up: {owed} updates"));
             }
+            l.steps(owed, &replay, cfg, &mut state)?;
+            state.warmed_up |= replay.len() >= cfg.warmup_chunks;
         }
         state.episodes.push(EpisodeSummary::new(
             &log,
