@@ -12,11 +12,13 @@
 //!   0.22's `flex` CPU backend; save/load.
 //! - [`background`]: the learner on its own thread beside a real-time control loop (the rig), on
 //!   the same schedule as the lockstep learner of `torl adapt`.
+//! - [`fused`]: one-pass Adam and target EMA, bit-identical to burn's multi-pass forms.
 //! - [`learner_bench`]: updates/s of the exact learner update on fixed random inputs.
 
 pub mod background;
 pub mod config;
 pub mod context;
+pub mod fused;
 pub mod learner_bench;
 pub mod refiner;
 pub mod replay;

@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::nn::Linear;
+use burn::optim::GradientsParams;
 use burn::optim::ModuleOptimizer;
-use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
@@ -24,6 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TargetConfig;
+use crate::fused::{FusedAdam, polyak_tensor};
 
 /// Whether the intervention-censored critics are trained and used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -164,12 +165,8 @@ impl std::fmt::Debug for Refiner {
 }
 
 fn adam() -> ModuleOptimizer {
-    // PyTorch's defaults (burn's ε default is 1e-5).
-    AdamConfig::new()
-        .with_beta_1(0.9)
-        .with_beta_2(0.999)
-        .with_epsilon(1e-8)
-        .init()
+    // PyTorch's defaults (burn's ε default is 1e-5); burn's Adam, fused into one pass.
+    ModuleOptimizer::from(FusedAdam::new(0.9, 0.999, 1e-8))
 }
 
 /// An MLP as a list of linear layers; ReLU between them, none after the last.
@@ -527,7 +524,7 @@ impl ModuleMapper for Polyak {
                 let tau = self.tau;
                 param.map(|t| {
                     let s: Tensor<D> = src.reshape(t.dims());
-                    t.mul_scalar(1.0 - tau) + s.mul_scalar(tau)
+                    polyak_tensor(t, s, tau)
                 })
             }
             None => param,
