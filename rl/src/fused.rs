@@ -185,7 +185,7 @@ mod tests {
 
     fn bits(t: &Tensor<2>) -> Vec<u32> {
         t.to_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .unwrap()
             .iter()
             .map(|x| x.to_bits())
