@@ -4,6 +4,7 @@
 pub mod ablate;
 pub mod adapt;
 pub mod bench;
+pub mod collect;
 pub mod piper_bench;
 pub mod plot;
 pub mod rig;

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{ablate, adapt, bench, piper_bench, rig, run, viz};
+use torl_experiments::{ablate, adapt, bench, collect, piper_bench, rig, run, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -37,6 +37,11 @@ enum Command {
     /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
     Ablate(Box<AblateArgs>),
+    /// Record expert demonstrations for the learned reference and the stage estimator: full-task
+    /// episodes from randomised starts with coverage perturbations the expert corrects. Writes
+    /// config.json, dataset.json and episodes/ (one binary file per episode); --resume continues
+    /// a killed collection.
+    Collect(Box<CollectArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -152,6 +157,33 @@ struct AdaptArgs {
     rrd: Option<PathBuf>,
     #[command(flatten)]
     settings: RunSettings,
+}
+
+/// `torl collect` options.
+#[derive(Debug, clap::Args)]
+struct CollectArgs {
+    /// Episodes to record (the paper used 539 demonstrations).
+    #[arg(long, default_value_t = 539)]
+    episodes: usize,
+    /// Which task the expert demonstrates.
+    #[arg(long, value_enum, default_value = "full")]
+    task: TaskArg,
+    /// Run seed; starts and perturbations derive from it.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Scene file (default: the built-in scenes/latch_box.toml).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// TOML overriding the coverage perturbations (`burst_probability`, `burst_steps`,
+    /// `translation_std_m`, `rotation_std_rad`, `gripper_std_m`).
+    #[arg(long)]
+    coverage: Option<PathBuf>,
+    /// Dataset directory (default: a fresh runs/collect-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the collection in --out (repeat the original command and add --resume).
+    #[arg(long, requires = "out")]
+    resume: bool,
 }
 
 /// `torl ablate` options.
@@ -689,6 +721,45 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_collect(a: CollectArgs) -> Result<()> {
+    if a.episodes == 0 {
+        anyhow::bail!("--episodes must be at least 1");
+    }
+    let coverage = match &a.coverage {
+        None => torl_sim::coverage::CoverageConfig::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("{}: bad coverage settings", p.display()))?
+        }
+    };
+    let cfg = collect::CollectConfig {
+        seed: a.seed,
+        episodes: a.episodes,
+        scene: a.scene.unwrap_or_else(default_scene_path),
+        task: task(a.task),
+        expert: ExpertConfig::default(),
+        coverage,
+    };
+    let start = if a.resume {
+        collect::Start::Resume
+    } else {
+        collect::Start::Fresh
+    };
+    let dir = RunDir::create(a.out.as_deref(), "collect")?;
+    let s = collect::collect(&cfg, &dir, start)?;
+    println!(
+        "{} episodes ({} successes), {} steps, {} stages; dataset: {}",
+        s.episodes,
+        s.successes,
+        s.steps,
+        s.stages.len(),
+        dir.path().display()
+    );
+    Ok(())
+}
+
 fn cmd_ablate(a: AblateArgs) -> Result<()> {
     if a.variants.is_empty() {
         anyhow::bail!("--variants is empty");
@@ -720,6 +791,7 @@ fn main() {
     let result = match cli.command {
         Command::Run(a) => cmd_run(*a),
         Command::Adapt(a) => cmd_adapt(*a),
+        Command::Collect(a) => cmd_collect(*a),
         Command::Ablate(a) => cmd_ablate(*a),
         Command::Bench {
             what:

@@ -11,7 +11,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::{
-    EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
+    Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
 };
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::robot::SimRobot;
@@ -291,7 +291,7 @@ pub fn run(
             i,
             starts,
             plan_from,
-            None,
+            Assist::Nobody,
             &mut observer,
         )
         .with_context(|| format!("episode {i} failed"))?;

@@ -4,7 +4,10 @@
 //! - [`reference`]: the [`ReferencePolicy`] trait. The scripted reference (the sim's expert planning
 //!   on nominal conditions) lives in `torl-sim` and is adapted to this trait in `torl-experiments`,
 //!   so this crate never depends on the simulator.
+//! - [`dataset`]: demonstration datasets (`torl collect`): a manifest and one binary file per
+//!   episode, written atomically and resumable, refused when incomplete or truncated.
 
+pub mod dataset;
 pub mod reference;
 
 pub use reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};

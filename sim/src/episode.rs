@@ -3,6 +3,7 @@
 //! and end with exactly one outcome.
 
 use crate::belief::NominalBelief;
+use crate::coverage::CoverageNoise;
 use crate::expert::{Expert, ExpertConfig, PlanCursor};
 use crate::operator::SimOperator;
 use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
@@ -42,6 +43,10 @@ pub struct StepRecord {
     pub ee_pose: Pose,
     /// The action sent `[dx, dy, dz, rx, ry, rz, gripper]`.
     pub action: [f64; 7],
+    /// The action the planner (or the operator) chose, before any coverage perturbation: what a
+    /// demonstration dataset learns. Equal to `action` unless [`Assist::Coverage`] perturbed it.
+    #[serde(default)]
+    pub label: [f64; 7],
     /// Who chose the action (the scripted expert drives as the policy).
     pub source: ControlSource,
     /// Limits that changed the action.
@@ -90,6 +95,7 @@ impl StepRecord {
             gripper_m: obs.gripper_m,
             ee_pose: obs.ee_pose,
             action: action.to_array(),
+            label: action.to_array(),
             source,
             limits,
             cup: s.cup,
@@ -171,7 +177,7 @@ pub fn run_observed_episode(
         episode,
         starts,
         PlanFrom::TrueState,
-        None,
+        Assist::Nobody,
         observer,
     )
 }
@@ -188,9 +194,20 @@ pub enum PlanFrom<'a> {
     Belief(&'a mut NominalBelief),
 }
 
-/// Runs one expert episode of `task` from `starts`, planned from `plan_from`, with an optional
-/// simulated operator who may take over (online collection only); stage labels and the outcome
-/// always come from the true physical state, and every step is labelled policy or human.
+/// Who acts in an episode besides the planner.
+#[derive(Debug)]
+pub enum Assist<'a> {
+    /// Nobody: the planner alone.
+    Nobody,
+    /// The simulated operator may take over (online collection only).
+    Operator(&'a mut SimOperator),
+    /// Coverage perturbations of the planner's actions, which it then corrects (demonstrations).
+    Coverage(&'a mut CoverageNoise),
+}
+
+/// Runs one expert episode of `task` from `starts`, planned from `plan_from`, with `assist`
+/// acting alongside; stage labels and the outcome always come from the true physical state, and
+/// every step is labelled policy or human.
 #[allow(clippy::too_many_arguments)]
 pub fn run_planned_episode(
     robot: &mut SimRobot,
@@ -199,7 +216,7 @@ pub fn run_planned_episode(
     episode: u64,
     starts: StartPoses,
     mut plan_from: PlanFrom<'_>,
-    mut operator: Option<&mut SimOperator>,
+    mut assist: Assist<'_>,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, EpisodeError> {
     robot.reset(starts)?;
@@ -235,12 +252,12 @@ pub fn run_planned_episode(
         phase: Phase::Approach,
     };
     let outcome = loop {
-        let human = match operator.as_deref_mut() {
-            Some(op) => {
+        let human = match &mut assist {
+            Assist::Operator(op) => {
                 let tcp_now = Pose::from_isometry(&robot.world().tcp_pose());
                 op.step(&robot.world().state(), monitor.subtask(), &tcp_now, &scene)
             }
-            None => None,
+            Assist::Nobody | Assist::Coverage(_) => None,
         };
         let (action, source) = match human {
             // The rest of a chunk planned before the take-over is stale.
@@ -259,12 +276,19 @@ pub fn run_planned_episode(
                 (a, ControlSource::Policy)
             }
         };
+        let label = action;
+        let action = match (&mut assist, source) {
+            (Assist::Coverage(noise), ControlSource::Policy) => {
+                noise.perturb(&label, last_stage.phase)
+            }
+            _ => label,
+        };
         let applied = robot.write(&action)?;
         last_gripper = action.gripper_m;
         robot.advance(CONTROL_PERIOD_S)?;
         step += 1;
         let s = robot.world().state();
-        let engaged = operator.as_deref().is_some_and(SimOperator::engaged);
+        let engaged = matches!(&assist, Assist::Operator(op) if op.engaged());
         let progress = match monitor.update(&s, &scene) {
             Progress::Running(_) if s.t_s >= limit_s => {
                 Progress::Done(monitor.final_outcome(&s, &scene))
@@ -288,7 +312,7 @@ pub fn run_planned_episode(
             Progress::Running(stage) => stage.to_string(),
             Progress::Done(o) => o.label(),
         };
-        let record = StepRecord::new(
+        let mut record = StepRecord::new(
             episode,
             step,
             stage,
@@ -298,11 +322,16 @@ pub fn run_planned_episode(
             applied.limits.clone(),
             &s,
         );
+        record.label = label.to_array();
         observer.step(&record, robot.world());
         if let Progress::Done(o) = progress {
             break o;
         }
-        if source == ControlSource::Human || !applied.unmodified() {
+        if action != label {
+            // A perturbed step: the rest of the chunk was planned from where the arm no longer is.
+            planner.interrupt();
+        }
+        if source == ControlSource::Human || !applied.unmodified() || action != label {
             // Re-anchor the plan to where the arm was actually sent.
             planner.sync(&Pose::from_isometry(
                 &(base * applied.ee_target.to_isometry()),

@@ -20,6 +20,7 @@
 //!   60 Hz halves that but jammed 2 of 30 cup insertions; it is a scene setting.
 
 pub mod belief;
+pub mod coverage;
 pub mod episode;
 pub mod expert;
 pub mod operator;

@@ -128,6 +128,7 @@ pub fn run_belief_episode(
             gripper_m: obs.gripper_m,
             ee_pose: obs.ee_pose,
             action: action.to_array(),
+            label: action.to_array(),
             source,
             limits: applied.limits.clone(),
             cup: s.cup,

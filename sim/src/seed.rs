@@ -1,7 +1,7 @@
 //! Seeds are data: one seed per run, every random stream derived from it by name and index (no thread
 //! RNG anywhere), so the same seed gives the same run.
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// SplitMix64 finaliser: a well-mixed 64-bit hash.
@@ -27,6 +27,8 @@ pub enum Stream {
     Replay,
     /// Start poses of evaluation trials (disjoint from the online episodes' starts).
     Evaluation,
+    /// Coverage perturbations of a demonstration episode (`torl collect`).
+    Coverage,
 }
 
 /// The sub-seed of `stream` for item `index` (e.g. the episode number) of the run seeded `seed`.
@@ -37,6 +39,13 @@ pub fn derive(seed: u64, stream: Stream, index: u64) -> u64 {
 /// A deterministic RNG for `stream`, item `index`, of the run seeded `seed`.
 pub fn rng(seed: u64, stream: Stream, index: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(derive(seed, stream, index))
+}
+
+/// One N(0, 1) sample from `rng` (Box–Muller; no distributions dependency for one function).
+pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 #[cfg(test)]

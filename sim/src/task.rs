@@ -84,6 +84,13 @@ pub enum Phase {
     Release,
 }
 
+impl Phase {
+    /// Moving in free space (approach, transport): no contact the motion depends on.
+    pub fn is_free_space(self) -> bool {
+        matches!(self, Phase::Approach | Phase::Transport)
+    }
+}
+
 /// A ground-truth stage label, e.g. `cup/insert`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Stage {

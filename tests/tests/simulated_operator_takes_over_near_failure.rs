@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use torl_hw::types::ControlSource;
 use torl_sim::SimRobot;
 use torl_sim::episode::{
-    EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
+    Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
 };
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::operator::{OperatorConfig, SimOperator, Trigger};
@@ -44,7 +44,10 @@ fn shallow_latch(operator: Option<&mut SimOperator>) -> (EpisodeResult, Vec<Step
         0,
         starts,
         PlanFrom::TrueState,
-        operator,
+        match operator {
+            Some(op) => Assist::Operator(op),
+            None => Assist::Nobody,
+        },
         &mut steps,
     )
     .unwrap();

@@ -18,9 +18,7 @@
 use super::config::AdaptConfig;
 use crate::viz::{ChunkView, RecordingObserver};
 use anyhow::{Context, Result};
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr_free::standard_normal;
 use std::collections::VecDeque;
 use torl_hw::robot::{Lifecycle, Robot};
 use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
@@ -32,6 +30,7 @@ use torl_sim::SimRobot;
 use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::operator::SimOperator;
 use torl_sim::robot::CONTROL_PERIOD_S;
+use torl_sim::seed::standard_normal;
 use torl_sim::task::{ContactWindow, Outcome, Phase, Progress, Stage, Task, TaskMonitor};
 use torl_sim::world::StartPoses;
 
@@ -286,7 +285,7 @@ pub fn run_episode(
             {
                 by = Executed::Other;
                 for v in &mut flat {
-                    *v = (*v + *noise_std as f32 * standard_normal(noise)).clamp(-1.0, 1.0);
+                    *v = (*v + *noise_std as f32 * standard_normal(noise) as f32).clamp(-1.0, 1.0);
                 }
             }
             if by == Executed::Other {
@@ -508,16 +507,4 @@ pub fn reset(robot: &mut SimRobot, starts: StartPoses) -> Result<()> {
     }
     robot.activate().context("activating the simulator")?;
     Ok(())
-}
-
-/// A standard-normal draw (Box–Muller), to avoid a distributions dependency for one function.
-mod rand_distr_free {
-    use super::*;
-
-    /// One N(0, 1) sample from `rng`.
-    pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
-        let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-        let u2: f64 = rng.random_range(0.0..1.0);
-        ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
-    }
 }

@@ -1,0 +1,221 @@
+//! `torl collect`: demonstrations for the learned reference and the stage estimator (paper §3.1).
+//!
+//! Each episode is the privileged expert doing the full Cup → Latch → Egg task from randomised
+//! starts, with coverage perturbations ([`torl_sim::coverage`]) that it corrects. Every control
+//! step becomes a dataset row ([`torl_policy::dataset`]): the observation (joints, gripper, the
+//! 12-D wrench), the object state, the executed action and the expert's label, the ground-truth
+//! stage and the control source. Failed episodes are kept with their outcome; a trainer chooses.
+//!
+//! The run directory holds `config.json` (written first), `dataset.json` and `episodes/`. An
+//! episode is listed only once its file is in place, so a killed collection resumes with
+//! `--resume` at the first unlisted episode, and the dataset reads as incomplete until then.
+
+use crate::rundir::RunDir;
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use torl_hw::types::ControlSource;
+use torl_policy::dataset::{DatasetWriter, ROW_WIDTH, column};
+use torl_sim::SimRobot;
+use torl_sim::coverage::{CoverageConfig, CoverageNoise};
+use torl_sim::episode::{Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord};
+use torl_sim::expert::ExpertConfig;
+use torl_sim::scene::SceneConfig;
+use torl_sim::seed::{Stream, rng};
+use torl_sim::task::Task;
+use torl_sim::world::{StartPoses, World};
+
+/// Everything a collection depends on (`config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectConfig {
+    /// Run seed: starts and perturbations derive from it.
+    pub seed: u64,
+    /// Episodes planned. Default 539 (the paper's demonstrations).
+    pub episodes: usize,
+    /// The scene file.
+    pub scene: PathBuf,
+    /// The task demonstrated. Default the full Cup → Latch → Egg sequence.
+    pub task: Task,
+    /// The expert.
+    pub expert: ExpertConfig,
+    /// Coverage perturbations.
+    pub coverage: CoverageConfig,
+}
+
+/// How a collection starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// A new dataset.
+    Fresh,
+    /// Continue the dataset in the run directory.
+    Resume,
+}
+
+/// Rows of one episode, built step by step.
+struct Rows<'a> {
+    writer: &'a mut DatasetWriter,
+    rows: Vec<Vec<f32>>,
+}
+
+fn put(row: &mut [f32], name: &str, values: &[f64]) {
+    if let Some(r) = column(name) {
+        row[r]
+            .iter_mut()
+            .zip(values)
+            .for_each(|(d, v)| *d = *v as f32);
+    }
+}
+
+fn pose7(position: &[f64; 3], q: &[f64; 4]) -> [f64; 7] {
+    [
+        position[0],
+        position[1],
+        position[2],
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+    ]
+}
+
+/// The dataset row of one step record (the layout of [`torl_policy::dataset::COLUMNS`]).
+pub fn row(r: &StepRecord, stage_index: usize) -> Vec<f32> {
+    let mut row = vec![0.0; ROW_WIDTH];
+    put(&mut row, "step", &[r.step as f64]);
+    put(&mut row, "t_s", &[r.t_s]);
+    put(&mut row, "q_rad", &r.q_rad);
+    put(&mut row, "gripper_m", &[r.gripper_m]);
+    put(&mut row, "wrench", &r.wrench.unwrap_or([0.0; 12]));
+    put(
+        &mut row,
+        "wrench_valid",
+        &[f64::from(u8::from(r.wrench.is_some()))],
+    );
+    put(
+        &mut row,
+        "ee_pose",
+        &pose7(&r.ee_pose.position_m, &r.ee_pose.quaternion_xyzw),
+    );
+    put(
+        &mut row,
+        "cup_pose",
+        &pose7(&r.cup.position_m, &r.cup.quaternion_xyzw),
+    );
+    put(
+        &mut row,
+        "egg_pose",
+        &pose7(&r.egg.position_m, &r.egg.quaternion_xyzw),
+    );
+    put(&mut row, "latch_angle_rad", &[r.latch_angle_rad]);
+    put(
+        &mut row,
+        "latch_locked",
+        &[f64::from(u8::from(r.latch_locked))],
+    );
+    put(&mut row, "egg_broken", &[f64::from(u8::from(r.egg_broken))]);
+    put(&mut row, "action", &r.action);
+    put(&mut row, "label", &r.label);
+    put(&mut row, "stage", &[stage_index as f64]);
+    let human = r.source == ControlSource::Human;
+    put(&mut row, "source", &[f64::from(u8::from(human))]);
+    row
+}
+
+impl EpisodeObserver for Rows<'_> {
+    fn begin(&mut self, _episode: u64, _world: &World) {}
+    fn step(&mut self, record: &StepRecord, _world: &World) {
+        let stage = self.writer.stage_index(&record.stage);
+        self.rows.push(row(record, stage));
+    }
+    fn end(&mut self, _result: &EpisodeResult) {}
+}
+
+/// What a collection produced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CollectSummary {
+    /// Episodes in the dataset.
+    pub episodes: usize,
+    /// Of them, successes.
+    pub successes: usize,
+    /// Rows.
+    pub steps: u64,
+    /// Stages seen.
+    pub stages: Vec<String>,
+}
+
+/// Runs (or resumes) the collection `cfg` in `dir`.
+pub fn collect(cfg: &CollectConfig, dir: &RunDir, start: Start) -> Result<CollectSummary> {
+    cfg.coverage.validate().map_err(anyhow::Error::msg)?;
+    let mut writer = match start {
+        Start::Fresh => {
+            // Refuses a directory that already holds a dataset before anything is written.
+            let w = DatasetWriter::create(dir.path(), cfg.episodes)?;
+            dir.write_json("config.json", cfg)?;
+            w
+        }
+        Start::Resume => {
+            let file = dir.path().join("config.json");
+            let saved: CollectConfig = serde_json::from_str(
+                &std::fs::read_to_string(&file)
+                    .with_context(|| format!("cannot read {}", file.display()))?,
+            )
+            .with_context(|| format!("{} is not a collection config", file.display()))?;
+            if &saved != cfg {
+                bail!(
+                    "{}: the collection was started with other settings; repeat its command",
+                    file.display()
+                );
+            }
+            DatasetWriter::resume(dir.path())?
+        }
+    };
+    let scene = SceneConfig::load(&cfg.scene, None)
+        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+    let mut robot =
+        SimRobot::new(&scene, StartPoses::nominal(&scene)).context("cannot build the simulator")?;
+    let done = writer.manifest().episodes.len();
+    let bar = ProgressBar::new(cfg.episodes as u64);
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}  {elapsed} (eta {eta})")
+    {
+        bar.set_style(style);
+    }
+    bar.set_position(done as u64);
+    for i in done..cfg.episodes {
+        let episode = i as u64;
+        let starts = StartPoses::sample(&scene, cfg.seed, episode);
+        let mut noise = CoverageNoise::new(
+            cfg.coverage.clone(),
+            rng(cfg.seed, Stream::Coverage, episode),
+        );
+        let mut rows = Rows {
+            writer: &mut writer,
+            rows: Vec::new(),
+        };
+        let r = torl_sim::episode::run_planned_episode(
+            &mut robot,
+            cfg.task,
+            &cfg.expert,
+            episode,
+            starts,
+            PlanFrom::TrueState,
+            Assist::Coverage(&mut noise),
+            &mut rows,
+        )
+        .with_context(|| format!("episode {i}"))?;
+        let rows = rows.rows;
+        writer.push_episode(episode, &r.outcome.label(), &rows)?;
+        bar.inc(1);
+        bar.set_message(r.outcome.label());
+    }
+    bar.finish_and_clear();
+    let m = writer.manifest();
+    Ok(CollectSummary {
+        episodes: m.episodes.len(),
+        successes: m.episodes.iter().filter(|e| e.outcome == "success").count(),
+        steps: m.episodes.iter().map(|e| e.steps).sum(),
+        stages: m.stages.clone(),
+    })
+}
