@@ -10,4 +10,5 @@ pub mod plot;
 pub mod rig;
 pub mod run;
 pub mod rundir;
+pub mod train_stage;
 pub mod viz;

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
-use torl_experiments::{ablate, adapt, bench, collect, piper_bench, rig, run, viz};
+use torl_experiments::{ablate, adapt, bench, collect, piper_bench, rig, run, train_stage, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
@@ -42,6 +42,11 @@ enum Command {
     /// config.json, dataset.json and episodes/ (one binary file per episode); --resume continues
     /// a killed collection.
     Collect(Box<CollectArgs>),
+    /// Train the stage estimator on a `torl collect` dataset and measure it on held-out
+    /// episodes: per-step accuracy (per stage), mismatches next to stage changes, route switches
+    /// per episode with and without the route gate. Writes config.json, model/, curve.png and
+    /// results.json.
+    TrainStage(Box<TrainStageArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -184,6 +189,21 @@ struct CollectArgs {
     /// Continue the collection in --out (repeat the original command and add --resume).
     #[arg(long, requires = "out")]
     resume: bool,
+}
+
+/// `torl train-stage` options.
+#[derive(Debug, clap::Args)]
+struct TrainStageArgs {
+    /// The dataset directory (from `torl collect`).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Run directory (default: a fresh runs/stage-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// TOML overriding the estimator settings (`hidden`, `layers`, `lr`, `batch_size`, `epochs`,
+    /// `holdout_fraction`, `boundary_window_steps`, `seed`, `[features]`).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 /// `torl ablate` options.
@@ -760,6 +780,40 @@ fn cmd_collect(a: CollectArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_train_stage(a: TrainStageArgs) -> Result<()> {
+    let estimator = match &a.config {
+        None => torl_policy::stage::StageEstimatorConfig::default(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("{}: bad estimator settings", p.display()))?
+        }
+    };
+    let cfg = train_stage::TrainStageConfig {
+        dataset: a.dataset,
+        estimator,
+        gate: torl_rl::routing::GateConfig::default(),
+        chunk_len: 10,
+    };
+    let dir = RunDir::create(a.out.as_deref(), "stage")?;
+    let r = train_stage::train_stage(&cfg, &dir)?;
+    println!(
+        "held-out accuracy {:.1}% over {} steps of {} episodes ({:.0}% of the mismatches within {} steps of a stage change); route switches per episode: truth {:.1}, raw {:.1}, gated {:.1}; trained in {:.0} s",
+        100.0 * r.heldout_accuracy,
+        r.heldout_steps,
+        r.heldout_episodes,
+        100.0 * r.mismatches_near_boundary,
+        cfg.estimator.boundary_window_steps,
+        r.route_switches_per_episode.truth,
+        r.route_switches_per_episode.raw,
+        r.route_switches_per_episode.gated,
+        r.train_wall_s
+    );
+    println!("run directory: {}", dir.path().display());
+    Ok(())
+}
+
 fn cmd_ablate(a: AblateArgs) -> Result<()> {
     if a.variants.is_empty() {
         anyhow::bail!("--variants is empty");
@@ -792,6 +846,7 @@ fn main() {
         Command::Run(a) => cmd_run(*a),
         Command::Adapt(a) => cmd_adapt(*a),
         Command::Collect(a) => cmd_collect(*a),
+        Command::TrainStage(a) => cmd_train_stage(*a),
         Command::Ablate(a) => cmd_ablate(*a),
         Command::Bench {
             what:

@@ -6,8 +6,11 @@
 //!   so this crate never depends on the simulator.
 //! - [`dataset`]: demonstration datasets (`torl collect`): a manifest and one binary file per
 //!   episode, written atomically and resumable, refused when incomplete or truncated.
+//! - [`stage`]: the stage estimator (features, an MLP classifier with confidence, training and
+//!   its held-out figures).
 
 pub mod dataset;
 pub mod reference;
+pub mod stage;
 
 pub use reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};

@@ -85,6 +85,19 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// Every phase.
+    pub const ALL: [Phase; 9] = [
+        Phase::Approach,
+        Phase::Grasp,
+        Phase::Grip,
+        Phase::Transport,
+        Phase::Insert,
+        Phase::Flip,
+        Phase::Lock,
+        Phase::Place,
+        Phase::Release,
+    ];
+
     /// Moving in free space (approach, transport): no contact the motion depends on.
     pub fn is_free_space(self) -> bool {
         matches!(self, Phase::Approach | Phase::Transport)
@@ -154,6 +167,18 @@ impl Phase {
             Phase::Place => "place",
             Phase::Release => "release",
         }
+    }
+}
+
+impl Stage {
+    /// The stage a label such as `cup/insert` names (the inverse of `Display`).
+    pub fn parse(label: &str) -> Option<Stage> {
+        let (sub, phase) = label.split_once('/')?;
+        let subtask = [Subtask::Cup, Subtask::Latch, Subtask::Egg]
+            .into_iter()
+            .find(|s| s.name() == sub)?;
+        let phase = Phase::ALL.into_iter().find(|p| p.name() == phase)?;
+        Some(Stage { subtask, phase })
     }
 }
 
@@ -668,6 +693,18 @@ impl TaskMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stage_labels_parse_back() {
+        for subtask in [Subtask::Cup, Subtask::Latch, Subtask::Egg] {
+            for phase in Phase::ALL {
+                let s = Stage { subtask, phase };
+                assert_eq!(Stage::parse(&s.to_string()), Some(s));
+            }
+        }
+        assert_eq!(Stage::parse("success"), None);
+        assert_eq!(Stage::parse("cup/fly"), None);
+    }
 
     #[test]
     fn contact_windows_cover_the_papers_refined_stages_only() {

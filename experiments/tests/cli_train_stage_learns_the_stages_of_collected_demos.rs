@@ -1,0 +1,88 @@
+//! `torl collect` then `torl train-stage` on a few cup demonstrations: the estimator recognises
+//! the held-out episode's stages from proprioception, wrench and object poses, and the run
+//! directory holds the model, the curve and the figures. Half a dataset is refused.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use torl_policy::dataset::DatasetWriter;
+use torl_policy::stage::StageEstimator;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("torl-stage-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn torl(args: &[&str], paths: &[(&str, &Path)]) -> Output {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_torl"));
+    c.args(args);
+    for (flag, p) in paths {
+        c.arg(flag).arg(p);
+    }
+    c.output().unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "stdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn train_stage_learns_the_stages_of_collected_demos() {
+    let root = temp_dir("main");
+    let data = root.join("data");
+    ok(&torl(
+        &["collect", "--task", "cup", "--episodes", "5", "--seed", "3"],
+        &[("--out", &data)],
+    ));
+    let config = root.join("stage.toml");
+    // One held-out episode of five.
+    std::fs::write(&config, "holdout_fraction = 0.2\nepochs = 40\n").unwrap();
+    let out = root.join("stage");
+    ok(&torl(
+        &["train-stage"],
+        &[("--dataset", &data), ("--out", &out), ("--config", &config)],
+    ));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(r["heldout_episodes"], 1);
+    let acc = r["heldout_accuracy"].as_f64().unwrap();
+    assert!(acc > 0.8, "held-out accuracy {acc}");
+    assert!(r["accuracy_by_stage"].get("cup/insert").is_some(), "{r}");
+    let switches = &r["route_switches_per_episode"];
+    assert!(switches["gated"].as_f64().unwrap() <= switches["raw"].as_f64().unwrap());
+    assert!(out.join("curve.png").is_file());
+    let est = StageEstimator::load(&out.join("model"), &torl_rl::Device::flex()).unwrap();
+    assert!(est.classes().iter().any(|c| c == "cup/insert"));
+
+    // Half a dataset: training never starts.
+    let half = root.join("half");
+    DatasetWriter::create(&half, 3).unwrap();
+    let o = torl(
+        &["train-stage"],
+        &[("--dataset", &half), ("--out", &root.join("h"))],
+    );
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("dataset.json") && e.contains("incomplete"),
+        "{e}"
+    );
+    let o = torl(
+        &["train-stage"],
+        &[
+            ("--dataset", &root.join("nope")),
+            ("--out", &root.join("n")),
+        ],
+    );
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"));
+    let _ = std::fs::remove_dir_all(&root);
+}
