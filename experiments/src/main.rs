@@ -88,6 +88,7 @@ impl RunSettings {
         variant: adapt::config::Variant,
         seed: u64,
         router: adapt::config::Router,
+        stage_model: Option<PathBuf>,
     ) -> Result<adapt::config::AdaptConfig> {
         let scene = self.scene.clone().unwrap_or_else(default_scene_path);
         let mut cfg = adapt::config::AdaptConfig::new(variant, scene);
@@ -98,6 +99,10 @@ impl RunSettings {
         cfg.curve_eval_trials = self.curve_eval_trials;
         cfg.shift = self.shift.clone();
         cfg.router = router;
+        cfg.learned_router = stage_model.map(|model| adapt::config::LearnedRouter {
+            model,
+            gate: torl_rl::routing::GateConfig::default(),
+        });
         if let Some(path) = &self.config {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
@@ -152,9 +157,14 @@ struct AdaptArgs {
     /// Continue the run in --out from its checkpoint (repeat the original command and add --resume).
     #[arg(long, requires = "out")]
     resume: bool,
-    /// Route source (only the ground-truth stage until the learned estimator lands).
+    /// Route source: the ground-truth stage (oracle) or the stage estimator through the route
+    /// gate (learned, with --stage-model).
     #[arg(long, value_enum, default_value = "oracle")]
     router: adapt::config::Router,
+    /// The stage estimator for `--router learned`: the `model/` directory of a `torl train-stage`
+    /// run (train it on demonstrations of the same task: `torl collect --task latch`).
+    #[arg(long)]
+    stage_model: Option<PathBuf>,
     /// Save a rerun recording to this .rrd file: the first online episode, the first after every
     /// curve point, and every final evaluation trial (scene, pads, wrenches, stage, source, route,
     /// critic values).
@@ -699,7 +709,9 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
 }
 
 fn cmd_adapt(a: AdaptArgs) -> Result<()> {
-    let cfg = a.settings.adapt_config(a.variant, a.seed, a.router)?;
+    let cfg = a
+        .settings
+        .adapt_config(a.variant, a.seed, a.router, a.stage_model)?;
     let start = if a.resume {
         adapt::Start::Resume
     } else {
@@ -737,6 +749,12 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
             .unwrap_or("-".into()),
         d.last_50.interventions_per_episode
     );
+    if r.routing.router == adapt::config::Router::Learned {
+        println!(
+            "learned router: {} of {} online route decisions differ from the true stage's",
+            r.routing.mismatches, r.routing.queries
+        );
+    }
     println!("run directory: {}", dir.path().display());
     Ok(())
 }
@@ -823,7 +841,7 @@ fn cmd_ablate(a: AblateArgs) -> Result<()> {
     }
     // Check the settings once here rather than in every child.
     a.settings
-        .adapt_config(a.variants[0], 1, adapt::config::Router::Oracle)?;
+        .adapt_config(a.variants[0], 1, adapt::config::Router::Oracle, None)?;
     let args = a.settings.adapt_args()?;
     let cfg = ablate::AblateConfig {
         variants: a.variants,

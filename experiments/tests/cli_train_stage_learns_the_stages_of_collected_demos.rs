@@ -62,6 +62,80 @@ fn train_stage_learns_the_stages_of_collected_demos() {
     let est = StageEstimator::load(&out.join("model"), &torl_rl::Device::flex()).unwrap();
     assert!(est.classes().iter().any(|c| c == "cup/insert"));
 
+    // An estimator of cup stages cannot route the latch window.
+    let adapt_tiny = root.join("tiny.toml");
+    std::fs::write(
+        &adapt_tiny,
+        "warmup_chunks = 10\nwarmup_updates = 5\nbatch_size = 8\ncurve_every_min = 0.5\n\
+         [refiner]\nhidden = 16\nactor_layers = 1\ncritic_layers = 1\n",
+    )
+    .unwrap();
+    let adapt = |model: &Path, out: &Path| {
+        torl(
+            &[
+                "adapt",
+                "--budget-min",
+                "0.5",
+                "--eval-trials",
+                "1",
+                "--curve-eval-trials",
+                "0",
+                "--router",
+                "learned",
+            ],
+            &[
+                ("--stage-model", model),
+                ("--config", &adapt_tiny),
+                ("--out", out),
+            ],
+        )
+    };
+    let o = adapt(&out.join("model"), &root.join("a-cup"));
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("latch window"));
+
+    // One of latch stages routes the online episodes.
+    let latch = root.join("latch");
+    ok(&torl(
+        &[
+            "collect",
+            "--task",
+            "latch",
+            "--episodes",
+            "5",
+            "--seed",
+            "3",
+        ],
+        &[("--out", &latch)],
+    ));
+    let latch_stage = root.join("latch-stage");
+    ok(&torl(
+        &["train-stage"],
+        &[
+            ("--dataset", &latch),
+            ("--out", &latch_stage),
+            ("--config", &config),
+        ],
+    ));
+    let run = root.join("a-latch");
+    ok(&adapt(&latch_stage.join("model"), &run));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("results.json")).unwrap()).unwrap();
+    let routing = &r["routing"];
+    assert_eq!(routing["router"], "learned");
+    let queries = routing["queries"].as_u64().unwrap();
+    assert!(queries > 10, "{routing}");
+    assert!(
+        routing["mismatches"].as_u64().unwrap() < queries,
+        "{routing}"
+    );
+    let o = torl(
+        &["adapt", "--router", "learned"],
+        &[("--out", &root.join("x"))],
+    );
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--stage-model"));
+
     // Half a dataset: training never starts.
     let half = root.join("half");
     DatasetWriter::create(&half, 3).unwrap();

@@ -5,7 +5,9 @@
 #![allow(clippy::unwrap_used)]
 
 use torl_experiments::adapt::config::{AdaptConfig, Variant};
-use torl_experiments::adapt::episode::{EpisodeSpec, Mode, WindowPolicy, reset, run_episode};
+use torl_experiments::adapt::episode::{
+    EpisodeSpec, Mode, Routing, WindowPolicy, reset, run_episode,
+};
 use torl_experiments::adapt::scripted::scripted;
 use torl_hw::robot::Robot;
 use torl_sim::SimRobot;
@@ -28,6 +30,7 @@ fn outcome_with_keeper_offset(offset_rad: f64) -> (Outcome, u64) {
     let obs = robot.read().unwrap();
     let mut reference = scripted(&cfg, &nominal, starts, &obs).unwrap();
     let spec = EpisodeSpec {
+        routing: Routing::Oracle,
         config: &cfg,
         layout: &cfg.layout,
         episode: 0,

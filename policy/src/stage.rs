@@ -62,29 +62,76 @@ fn cols(name: &str) -> std::ops::Range<usize> {
     column(name).unwrap_or(0..0)
 }
 
+/// What the features are made of, at one query.
+#[derive(Debug, Clone, Copy)]
+pub struct FeatureParts<'a> {
+    /// Joints (6, rad) and gripper opening (m).
+    pub proprio: &'a [f64; 7],
+    /// The current wrench.
+    pub wrench: &'a [f64; 12],
+    /// The wrench `k · history_stride_steps` steps back for k = 1..=J, newest first (the first
+    /// sample of the episode where that is before its start).
+    pub history: &'a [[f64; 12]],
+    /// Cup position (m) and quaternion `[x, y, z, w]`.
+    pub cup_pose: &'a [f64; 7],
+    /// Egg position and quaternion.
+    pub egg_pose: &'a [f64; 7],
+    /// Latch hinge angle, rad.
+    pub latch_angle_rad: f64,
+}
+
+/// The feature vector of one query (`StageFeatureConfig::dim` values for J history samples).
+pub fn features_from(p: &FeatureParts<'_>) -> Vec<f32> {
+    let mut f: Vec<f32> = Vec::with_capacity(7 + 12 * (p.history.len() + 1) + 15);
+    f.extend(p.proprio.iter().map(|v| *v as f32));
+    f.extend(p.wrench.iter().map(|v| *v as f32));
+    for past in p.history {
+        // Current-centred in f32, as the dataset stores them.
+        f.extend(
+            past.iter()
+                .zip(p.wrench)
+                .map(|(a, c)| *a as f32 - *c as f32),
+        );
+    }
+    f.extend(p.cup_pose.iter().map(|v| *v as f32));
+    f.extend(p.egg_pose.iter().map(|v| *v as f32));
+    f.push(p.latch_angle_rad as f32);
+    f
+}
+
+fn take<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
+    let mut out = [0.0; N];
+    out.iter_mut()
+        .zip(&row[cols(name)])
+        .for_each(|(o, v)| *o = f64::from(*v));
+    out
+}
+
 /// The features of row `t` of one episode (`rows`: `steps × ROW_WIDTH`); history samples before
 /// the first row repeat the first row.
 pub fn features(rows: &[f32], t: usize, cfg: &StageFeatureConfig) -> Vec<f32> {
     let row = |i: usize| &rows[i * ROW_WIDTH..(i + 1) * ROW_WIDTH];
     let now = row(t);
-    let wrench = cols("wrench");
-    let mut f = Vec::with_capacity(cfg.dim());
-    f.extend_from_slice(&now[cols("q_rad")]);
-    f.extend_from_slice(&now[cols("gripper_m")]);
-    f.extend_from_slice(&now[wrench.clone()]);
-    for k in 1..=cfg.history_len {
-        let past = row(t.saturating_sub(k * cfg.history_stride_steps));
-        f.extend(
-            past[wrench.clone()]
-                .iter()
-                .zip(&now[wrench.clone()])
-                .map(|(p, c)| p - c),
-        );
-    }
-    f.extend_from_slice(&now[cols("cup_pose")]);
-    f.extend_from_slice(&now[cols("egg_pose")]);
-    f.extend_from_slice(&now[cols("latch_angle_rad")]);
-    f
+    let q: [f64; 6] = take(now, "q_rad");
+    let g: [f64; 1] = take(now, "gripper_m");
+    let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], g[0]];
+    let history: Vec<[f64; 12]> = (1..=cfg.history_len)
+        .map(|k| {
+            take(
+                row(t.saturating_sub(k * cfg.history_stride_steps)),
+                "wrench",
+            )
+        })
+        .collect();
+    let latch: [f64; 1] = take(now, "latch_angle_rad");
+    features_from(&FeatureParts {
+        proprio: &proprio,
+        wrench: &take(now, "wrench"),
+        history: &history,
+        cup_pose: &take(now, "cup_pose"),
+        egg_pose: &take(now, "egg_pose"),
+        latch_angle_rad: latch[0],
+    })
 }
 
 /// Whether a vocabulary entry is a stage (`subtask/phase`) rather than an outcome label.

@@ -4,9 +4,9 @@
 //! A predicted route is accepted only when its confidence exceeds a threshold (0.9) *and* the same
 //! route was predicted for two consecutive chunks. Otherwise the gate keeps the last stable route
 //! or, when there is none yet, falls back to the base route, where the reference chunk executes
-//! unchanged. The oracle router of the sim (`--router oracle`) feeds the ground-truth route at
-//! confidence 1. It passes the gate after the second chunk of a window, exactly as a perfect
-//! estimator would.
+//! unchanged. `torl adapt --router learned` runs the stage estimator's prediction through it at
+//! every reference query; the oracle router of the sim (`--router oracle`) routes the true stage
+//! directly (it is never unsure).
 
 use serde::{Deserialize, Serialize};
 

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use torl_rl::background::Schedule;
 use torl_rl::context::{ActionScale, ContextLayout, WrenchContext};
 use torl_rl::refiner::{IcMode, RefinerConfig};
+use torl_rl::routing::GateConfig;
 use torl_sim::expert::ExpertConfig;
 use torl_sim::operator::OperatorConfig;
 use torl_sim::reference::ReferenceConfig;
@@ -83,8 +84,21 @@ pub enum StageArg {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Router {
-    /// The ground-truth stage of the simulated physical state (until the learned estimator lands).
+    /// The ground-truth stage of the simulated physical state (no gate: it is never unsure).
     Oracle,
+    /// The stage estimator of `torl train-stage` (`learned_router.model`), through the route gate.
+    Learned,
+}
+
+/// The learned router's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnedRouter {
+    /// The estimator's directory (`model/` of a `torl train-stage` run).
+    pub model: PathBuf,
+    /// The route gate. Default: confidence > 0.9, the same route twice in a row.
+    #[serde(default)]
+    pub gate: GateConfig,
 }
 
 /// The whole configuration of one `torl adapt` run.
@@ -106,6 +120,9 @@ pub struct AdaptConfig {
     pub shift: String,
     /// Route source. Default oracle.
     pub router: Router,
+    /// The learned router (with `router = learned` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_router: Option<LearnedRouter>,
     /// Final evaluation trials (autonomous, no updates). Default 30.
     pub eval_trials: u64,
     /// Refiner networks, optimiser and targets (context/action widths and IC mode are derived
@@ -160,6 +177,7 @@ impl AdaptConfig {
             scene,
             shift: "worn_keeper".into(),
             router: Router::Oracle,
+            learned_router: None,
             eval_trials: 30,
             refiner: RefinerConfig::default(),
             layout: ContextLayout::default(),
@@ -236,6 +254,15 @@ impl AdaptConfig {
             if v == 0 {
                 return Err(format!("`{field}` must be at least 1"));
             }
+        }
+        match (self.router, &self.learned_router) {
+            (Router::Learned, None) => {
+                return Err("`--router learned` needs the estimator: `--stage-model DIR`".into());
+            }
+            (Router::Oracle, Some(_)) => {
+                return Err("`learned_router` is set but the router is the oracle".into());
+            }
+            _ => {}
         }
         if self.reference.horizon < self.refiner.targets.chunk_len {
             return Err(format!(

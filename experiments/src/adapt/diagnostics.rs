@@ -321,6 +321,8 @@ mod tests {
             human_steps,
             interventions,
             window_chunks: 0,
+            route_mismatches: 0,
+            queries: 0,
             autonomous_success: human_steps == 0,
             learner_step: 0,
             online_min: 0.0,

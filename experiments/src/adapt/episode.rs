@@ -1,7 +1,7 @@
 //! One online-adaptation episode at the chunk level (paper §3.2): at each chunk boundary the
 //! reference is queried for `A_ref` and `Ŵ_ref`, the route is decided from the ground-truth stage
-//! (`--router oracle`), and inside the contact window the refiner's chunk executes instead of the
-//! reference's. The simulated operator may take over any step during collection; evaluation runs
+//! (`--router oracle`) or by the stage estimator through the route gate (`--router learned`), and
+//! inside the contact window the refiner's chunk executes instead of the reference's. The simulated operator may take over any step during collection; evaluation runs
 //! without it. Every executed step is labelled policy or human.
 //!
 //! # The replay's view of an episode
@@ -16,16 +16,19 @@
 //! pose the human has since left.
 
 use super::config::AdaptConfig;
+use crate::train_stage::route_of;
 use crate::viz::{ChunkView, RecordingObserver};
 use anyhow::{Context, Result};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 use torl_hw::robot::{Lifecycle, Robot};
 use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
+use torl_policy::stage::{FeatureParts, StageEstimator, StageFeatureConfig, features_from};
 use torl_policy::{Executed, ReferencePolicy};
 use torl_rl::context::{ActionScale, ContextLayout, ContextParts};
 use torl_rl::refiner::{ActorSnapshot, IcMode, Refiner};
 use torl_rl::replay::ChunkTransition;
+use torl_rl::routing::{GateConfig, RouteGate};
 use torl_sim::SimRobot;
 use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::operator::SimOperator;
@@ -33,6 +36,7 @@ use torl_sim::robot::CONTROL_PERIOD_S;
 use torl_sim::seed::standard_normal;
 use torl_sim::task::{ContactWindow, Outcome, Phase, Progress, Stage, Task, TaskMonitor};
 use torl_sim::world::StartPoses;
+use torl_sim::world::{ObjectState, WorldState};
 
 /// What watches an episode besides its log: a recording, and the critics whose values it shows.
 pub struct Watch<'a> {
@@ -82,6 +86,10 @@ pub struct EpisodeLog {
     pub interventions: usize,
     /// Chunks routed to the refiner's window.
     pub window_chunks: u64,
+    /// Queries where the route run differs from the true stage's (learned router only).
+    pub route_mismatches: u64,
+    /// Queries.
+    pub queries: u64,
     /// The stored chunks (collection only; empty in evaluation).
     pub chunks: Vec<ChunkTransition>,
 }
@@ -203,8 +211,92 @@ fn query_context(
     })
 }
 
+/// Where an episode's routes come from.
+#[derive(Debug, Clone, Copy)]
+pub enum Routing<'a> {
+    /// The true stage's contact window.
+    Oracle,
+    /// The stage estimator's prediction at each query, through the route gate.
+    Learned {
+        /// The estimator.
+        estimator: &'a StageEstimator,
+        /// The gate.
+        gate: &'a GateConfig,
+    },
+}
+
+/// Per-step wrenches, enough for the stage estimator's history.
+struct RecentWrenches {
+    samples: VecDeque<[f64; WRENCH_DIM]>,
+    stride: usize,
+    len: usize,
+}
+
+impl RecentWrenches {
+    fn new(cfg: &StageFeatureConfig) -> Self {
+        RecentWrenches {
+            samples: VecDeque::new(),
+            stride: cfg.history_stride_steps,
+            len: cfg.history_len,
+        }
+    }
+
+    fn push(&mut self, w: [f64; WRENCH_DIM]) {
+        self.samples.push_back(w);
+        while self.samples.len() > self.len * self.stride + 1 {
+            self.samples.pop_front();
+        }
+    }
+
+    /// `k · stride` steps back for k = 1..=J, newest first; the oldest kept sample before that.
+    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
+        let last = self.samples.len().saturating_sub(1);
+        (1..=self.len)
+            .map(|k| {
+                let i = last.saturating_sub(k * self.stride);
+                self.samples.get(i).copied().unwrap_or([0.0; WRENCH_DIM])
+            })
+            .collect()
+    }
+}
+
+/// The learned route at a query: the estimator's stage, through the gate.
+fn learned_route(
+    estimator: &StageEstimator,
+    gate: &mut RouteGate<ContactWindow>,
+    obs: &Observation,
+    recent: &RecentWrenches,
+    s: &WorldState,
+) -> Result<Option<ContactWindow>> {
+    let q = obs.q_rad;
+    let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], obs.gripper_m];
+    let pose = |o: &ObjectState| {
+        let (p, r) = (o.position_m, o.quaternion_xyzw);
+        [p[0], p[1], p[2], r[0], r[1], r[2], r[3]]
+    };
+    let f = features_from(&FeatureParts {
+        proprio: &proprio,
+        wrench: &wrench_of(obs),
+        history: &recent.history(),
+        cup_pose: &pose(&s.cup),
+        egg_pose: &pose(&s.egg),
+        latch_angle_rad: s.latch_angle_rad,
+    });
+    let p = estimator
+        .predict(&f)
+        .context("running the stage estimator")?;
+    let label = estimator
+        .classes()
+        .get(p.class)
+        .map(String::as_str)
+        .unwrap_or_default();
+    Ok(gate.update(route_of(label), f64::from(p.confidence)))
+}
+
 /// Everything an episode needs besides the robot and the reference.
 pub struct EpisodeSpec<'a> {
+    /// Where routes come from.
+    pub routing: Routing<'a>,
     /// The run's configuration.
     pub config: &'a AdaptConfig,
     /// The context layout of this variant.
@@ -252,15 +344,35 @@ pub fn run_episode(
         human_steps: 0,
         interventions: 0,
         window_chunks: 0,
+        route_mismatches: 0,
+        queries: 0,
         chunks: Vec::new(),
     };
+    let mut gate = match spec.routing {
+        Routing::Learned { gate, .. } => RouteGate::new(gate.clone()),
+        Routing::Oracle => RouteGate::new(GateConfig::default()),
+    };
+    let mut recent = match spec.routing {
+        Routing::Learned { estimator, .. } => RecentWrenches::new(&estimator.config().features),
+        Routing::Oracle => RecentWrenches::new(&StageFeatureConfig::default()),
+    };
+    recent.push(wrench_of(&obs));
     let mut open: Option<Open> = None;
     let mut last_gripper = obs.gripper_m;
     let mut chunk_index = 0u64;
     let outcome = 'episode: loop {
         // Chunk boundary: query, route, plan K steps.
         let q = query_context(reference, &obs, &trace, layout, scale, k)?;
-        let routed = stage.contact_window() == Some(window);
+        let oracle = stage.contact_window() == Some(window);
+        let routed = match spec.routing {
+            Routing::Oracle => oracle,
+            Routing::Learned { estimator, .. } => {
+                let s = robot.world().state();
+                learned_route(estimator, &mut gate, &obs, &recent, &s)? == Some(window)
+            }
+        };
+        log.queries += 1;
+        log.route_mismatches += u64::from(routed != oracle);
         // The previous stored chunk's successor is this one (collapsed across non-window steps).
         if routed && let Some(o) = open.take() {
             let mut t = o.t;
@@ -348,6 +460,7 @@ pub fn run_episode(
             sources.push(source);
             obs = robot.read().context("reading an observation")?;
             trace.push(wrench_of(&obs));
+            recent.push(wrench_of(&obs));
             reference.observe(&obs);
             let s = robot.world().state();
             let limits = applied.limits.clone();

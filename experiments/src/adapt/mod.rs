@@ -27,22 +27,26 @@ pub mod episode;
 pub mod scripted;
 
 use crate::rundir::RunDir;
+use crate::train_stage::route_of;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
 use diagnostics::Diagnostics;
-use episode::{EpisodeLog, EpisodeSpec, Mode, Watch, WindowPolicy};
+use episode::{EpisodeLog, EpisodeSpec, Mode, Routing, Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 use torl_hw::robot::Robot;
+use torl_policy::stage::StageEstimator;
 use torl_rl::Device;
 use torl_rl::refiner::{ActorSnapshot, Batch, Refiner};
 use torl_rl::replay::Replay;
+use torl_rl::routing::GateConfig;
 use torl_sim::SimRobot;
 use torl_sim::operator::SimOperator;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, derive, rng};
+use torl_sim::task::ContactWindow;
 use torl_sim::world::StartPoses;
 
 /// One online episode, as the run's log keeps it.
@@ -62,6 +66,12 @@ pub struct EpisodeSummary {
     pub interventions: usize,
     /// Chunks routed to the window.
     pub window_chunks: u64,
+    /// Queries whose route differed from the true stage's (learned router).
+    #[serde(default)]
+    pub route_mismatches: u64,
+    /// Queries.
+    #[serde(default)]
+    pub queries: u64,
     /// Success with no human step.
     pub autonomous_success: bool,
     /// Learner steps when the episode ended.
@@ -80,6 +90,8 @@ impl EpisodeSummary {
             human_steps: log.human_steps,
             interventions: log.interventions,
             window_chunks: log.window_chunks,
+            route_mismatches: log.route_mismatches,
+            queries: log.queries,
             autonomous_success: log.autonomous_success(),
             learner_step,
             online_min,
@@ -188,6 +200,19 @@ pub struct AdaptResults {
     pub updates_per_s: f64,
     /// Wall time of the whole run, s.
     pub wall_s: f64,
+    /// How the online episodes' routes compared with the true stage's.
+    pub routing: RoutingSummary,
+}
+
+/// Routing over the online episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoutingSummary {
+    /// The router.
+    pub router: config::Router,
+    /// Reference queries (one route decision each).
+    pub queries: u64,
+    /// Queries whose route differed from the true stage's window (0 for the oracle).
+    pub mismatches: u64,
 }
 
 /// 95% Wilson score interval of `k` successes in `n` trials.
@@ -251,11 +276,34 @@ impl Learner {
     }
 }
 
-/// The world and the scenes of a run.
+/// The world, the scenes and the router of a run.
 struct Worlds {
     robot: SimRobot,
     nominal: SceneConfig,
     shifted: SceneConfig,
+    /// The learned router's estimator and gate.
+    learned: Option<(StageEstimator, GateConfig)>,
+}
+
+/// Loads the learned router's estimator and checks it can name the run's window.
+fn learned_router(cfg: &AdaptConfig) -> Result<Option<(StageEstimator, GateConfig)>> {
+    let Some(r) = &cfg.learned_router else {
+        return Ok(None);
+    };
+    let est = StageEstimator::load(&r.model, &Device::flex())
+        .with_context(|| format!("cannot load the stage estimator in {}", r.model.display()))?;
+    if !est
+        .classes()
+        .iter()
+        .any(|c| route_of(c) == Some(ContactWindow::Latch))
+    {
+        bail!(
+            "the stage estimator in {} knows no stage of the latch window (it knows {}); train it on `torl collect --task latch` or full-task demonstrations",
+            r.model.display(),
+            est.classes().join(", ")
+        );
+    }
+    Ok(Some((est, r.gate.clone())))
 }
 
 fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
@@ -269,6 +317,7 @@ fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
         robot,
         nominal,
         shifted,
+        learned: learned_router(cfg)?,
     })
 }
 
@@ -286,6 +335,10 @@ fn episode(
     let obs = w.robot.read().context("reading the first observation")?;
     let mut reference = scripted::scripted(cfg, &w.nominal, starts, &obs)?;
     let spec = EpisodeSpec {
+        routing: match &w.learned {
+            Some((estimator, gate)) => Routing::Learned { estimator, gate },
+            None => Routing::Oracle,
+        },
         config: cfg,
         layout: &cfg.layout,
         episode,
@@ -560,6 +613,11 @@ pub fn adapt(
             0.0
         },
         wall_s,
+        routing: RoutingSummary {
+            router: cfg.router,
+            queries: state.episodes.iter().map(|e| e.queries).sum(),
+            mismatches: state.episodes.iter().map(|e| e.route_mismatches).sum(),
+        },
     };
     write_outputs(dir, &state, &results)?;
     Ok(results)
