@@ -8,10 +8,12 @@
 //! assertions on, the update ran ~2.6× slower).
 //!
 //! gemm's AVX-512 kernels are compiled in (burn's `x86-v4`) and picked at run time; the JSON's
-//! `avx512f` says whether they ran. On the 2-core AVX-512 build box, one thread: 18.3–18.9
-//! updates/s with the AVX2 kernels only, 27.6–27.9 with AVX-512. Raising glibc's malloc
-//! thresholds (`GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824`)
-//! made no difference there (27.2–28.4).
+//! `avx512f` says whether they ran. On the 2-core AVX-512 build box, one thread, idle: 16.2–18.9
+//! updates/s with the AVX2 kernels only, 27.1–27.9 with AVX-512, 29.1–30.7 with AVX-512 and the
+//! one-pass Adam/EMA of [`crate::fused`]; `scripts/learner_update.py` (PyTorch 2.15, fused Adam)
+//! ran 26.7–28.5 alongside. Raising glibc's malloc thresholds
+//! (`GLIBC_TUNABLES=glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824`)
+//! made no difference with AVX-512 (27.2–28.4).
 
 use std::time::Instant;
 
