@@ -759,19 +759,26 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
     Ok(())
 }
 
+/// Settings from a TOML file (unknown fields refused by the type), or the defaults without one;
+/// errors name the file.
+fn settings_or_default<T: Default + serde::de::DeserializeOwned>(
+    path: Option<&std::path::Path>,
+    what: &str,
+) -> Result<T> {
+    let Some(p) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}: bad {what} settings", p.display()))
+}
+
 fn cmd_collect(a: CollectArgs) -> Result<()> {
     if a.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1");
     }
-    let coverage = match &a.coverage {
-        None => torl_sim::coverage::CoverageConfig::default(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("{}: bad coverage settings", p.display()))?
-        }
-    };
+    let coverage: torl_sim::coverage::CoverageConfig =
+        settings_or_default(a.coverage.as_deref(), "coverage")?;
     let cfg = collect::CollectConfig {
         seed: a.seed,
         episodes: a.episodes,
@@ -799,15 +806,8 @@ fn cmd_collect(a: CollectArgs) -> Result<()> {
 }
 
 fn cmd_train_stage(a: TrainStageArgs) -> Result<()> {
-    let estimator = match &a.config {
-        None => torl_policy::stage::StageEstimatorConfig::default(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("{}: bad estimator settings", p.display()))?
-        }
-    };
+    let estimator: torl_policy::stage::StageEstimatorConfig =
+        settings_or_default(a.config.as_deref(), "estimator")?;
     let cfg = train_stage::TrainStageConfig {
         dataset: a.dataset,
         estimator,

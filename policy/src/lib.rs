@@ -6,10 +6,12 @@
 //!   so this crate never depends on the simulator.
 //! - [`dataset`]: demonstration datasets (`torl collect`): a manifest and one binary file per
 //!   episode, written atomically and resumable, refused when incomplete or truncated.
+//! - [`mlp`]: the seeded MLP the stage estimator and the refiners share.
 //! - [`stage`]: the stage estimator (features, an MLP classifier with confidence, training and
 //!   its held-out figures).
 
 pub mod dataset;
+pub mod mlp;
 pub mod reference;
 pub mod stage;
 

@@ -18,18 +18,19 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use burn::module::{Module, Param, ParamId};
+use burn::module::Module;
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::{log_softmax, relu, softmax};
+use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::dataset::{Dataset, ROW_WIDTH, column};
+use crate::mlp::mlp_forward;
 
 /// What the features hold.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -242,39 +243,7 @@ const META: &str = "stage_estimator.json";
 const WEIGHTS: &str = "stage_estimator.mpk";
 
 fn mlp(dims: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Vec<Linear> {
-    let mut id = 0u64;
-    dims.windows(2)
-        .map(|w| {
-            let (i, o) = (w[0], w[1]);
-            let k = 1.0 / (i as f32).sqrt();
-            let weight: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
-            let bias: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
-            let mut next = || {
-                id += 1;
-                ParamId::from(id)
-            };
-            Linear {
-                weight: Param::initialized(
-                    next(),
-                    Tensor::from_data(TensorData::new(weight, [i, o]), device).require_grad(),
-                ),
-                bias: Some(Param::initialized(
-                    next(),
-                    Tensor::from_data(TensorData::new(bias, [o]), device).require_grad(),
-                )),
-            }
-        })
-        .collect()
-}
-
-/// # Shapes
-/// - `x`: `[B, F]` → logits `[B, classes]`
-fn forward(net: &[Linear], x: Tensor<2>) -> Tensor<2> {
-    let last = net.len().saturating_sub(1);
-    net.iter().enumerate().fold(x, |h, (i, l)| {
-        let y = l.forward(h);
-        if i < last { relu(y) } else { y }
-    })
+    crate::mlp::mlp(dims, rng, &mut 0, device)
 }
 
 fn dims(cfg: &StageEstimatorConfig, classes: usize) -> Vec<usize> {
@@ -317,7 +286,7 @@ impl StageEstimator {
             .flat_map(|f| self.standardise(f))
             .collect();
         let x = Tensor::from_data(TensorData::new(x, [b, width]), &self.device);
-        let p = softmax(forward(&self.net, x), 1);
+        let p = softmax(mlp_forward(&self.net, x), 1);
         let p = p
             .into_data()
             .try_to_vec::<f32>()
@@ -560,7 +529,7 @@ pub fn train(
                 .for_each(|(r, &i)| onehot[r * k + tr.y[i]] = 1.0);
             let x = Tensor::from_data(TensorData::new(x, [b, width]), &ad);
             let y = Tensor::from_data(TensorData::new(onehot, [b, k]), &ad);
-            let loss = (log_softmax(forward(&net, x), 1) * y)
+            let loss = (log_softmax(mlp_forward(&net, x), 1) * y)
                 .sum_dim(1)
                 .mean()
                 .neg();
@@ -640,6 +609,7 @@ pub fn near_boundary(episodes: &[HeldoutEpisode], window: usize) -> f64 {
 mod tests {
     use super::*;
     use crate::dataset::DatasetWriter;
+    use rand::Rng;
 
     #[test]
     fn features_centre_the_history_on_the_current_wrench() {

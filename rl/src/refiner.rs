@@ -13,18 +13,18 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
-use burn::nn::Linear;
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TargetConfig;
 use crate::fused::{FusedAdam, polyak_tensor};
+use torl_policy::mlp::{Mlp, mlp_forward};
 
 /// Whether the intervention-censored critics are trained and used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -169,12 +169,7 @@ fn adam() -> ModuleOptimizer {
     ModuleOptimizer::from(FusedAdam::new(0.9, 0.999, 1e-8))
 }
 
-/// An MLP as a list of linear layers; ReLU between them, none after the last.
-type Mlp = Vec<Linear>;
-
-/// Layers `input → hidden × layers → output`, PyTorch's default init `U(±1/√fan_in)` for weights
-/// and biases, drawn from `rng` in layer order; parameter ids numbered from `ids` (deterministic,
-/// so saved optimizer state matches the parameters of any refiner built from the same config).
+/// Layers `input → hidden × layers → output` ([`torl_policy::mlp::mlp`]).
 fn mlp(
     input: usize,
     hidden: usize,
@@ -187,40 +182,7 @@ fn mlp(
     let mut dims = vec![input];
     dims.extend(std::iter::repeat_n(hidden, layers));
     dims.push(output);
-    dims.windows(2)
-        .map(|w| {
-            let (i, o) = (w[0], w[1]);
-            let k = 1.0 / (i as f32).sqrt();
-            let weight: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
-            let bias: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
-            let mut next_id = || {
-                *ids += 1;
-                ParamId::from(*ids)
-            };
-            Linear {
-                weight: Param::initialized(
-                    next_id(),
-                    Tensor::from_data(TensorData::new(weight, [i, o]), device).require_grad(),
-                ),
-                bias: Some(Param::initialized(
-                    next_id(),
-                    Tensor::from_data(TensorData::new(bias, [o]), device).require_grad(),
-                )),
-            }
-        })
-        .collect()
-}
-
-/// The MLP forward pass.
-///
-/// # Shapes
-/// - `x`: `[B, in]` → `[B, out]`
-fn mlp_forward(net: &Mlp, x: Tensor<2>) -> Tensor<2> {
-    let last = net.len().saturating_sub(1);
-    net.iter().enumerate().fold(x, |h, (i, layer)| {
-        let y = layer.forward(h);
-        if i < last { relu(y) } else { y }
-    })
+    torl_policy::mlp::mlp(&dims, rng, ids, device)
 }
 
 /// The actor: `tanh(MLP(c))`.
