@@ -115,20 +115,33 @@ impl ContextLayout {
         check("reference", self.chunk_len, parts.reference.len())?;
         let mut c = Vec::with_capacity(self.dim());
         c.extend_from_slice(parts.z);
-        c.extend(parts.proprio.iter().map(|v| *v as f32));
+        c.extend(parts.proprio.iter().map(|v| learner_value(*v)));
         if self.wrench == WrenchContext::On {
             check("history", self.history_len, parts.history.len())?;
             check("predicted", self.chunk_len, parts.predicted.len())?;
             let w = parts.wrench;
-            c.extend(w.iter().map(|v| *v as f32));
+            c.extend(w.iter().map(|v| learner_value(*v)));
             for sample in parts.history.iter().chain(parts.predicted) {
-                c.extend(sample.iter().zip(w).map(|(s, w)| (s - w) as f32));
+                c.extend(sample.iter().zip(w).map(|(s, w)| learner_value(s - w)));
             }
         }
         c.extend(scale.normalise_chunk(parts.reference));
         debug_assert_eq!(c.len(), self.dim());
         Ok(c)
     }
+}
+
+/// Learner inputs smaller in magnitude than this become exactly 0. 1e-12 (in the input's unit) is far
+/// below any sensor or command resolution (a 1e-12 N force, a 1e-12 rad turn), while the round-off
+/// of the f64 geometry leaves values like 1e-32 rad in the reference's rotations. Those are
+/// normal `f32`s, but their products with small gradients are subnormal, which x86 CPUs compute
+/// through microcode at ~100× the cost: with them the in-run learner ran at 17 updates/s against
+/// the bench's 30 (`torl bench learner`).
+pub const INPUT_FLOOR: f64 = 1e-12;
+
+/// One learner input in `f32`, flushed to 0 below [`INPUT_FLOOR`].
+pub fn learner_value(v: f64) -> f32 {
+    if v.abs() < INPUT_FLOOR { 0.0 } else { v as f32 }
 }
 
 /// Per-dimension scale of the 7-D action, so normalised chunks lie in about [-1, 1].
@@ -165,7 +178,7 @@ impl ActionScale {
                 3..=5 => a[i] / self.rotation_rad,
                 _ => (a[i] - self.gripper_centre_m) / self.gripper_half_range_m,
             };
-            v as f32
+            learner_value(v)
         })
     }
 
@@ -297,5 +310,16 @@ mod tests {
             -1.0,
             "closed gripper"
         );
+    }
+
+    #[test]
+    fn round_off_below_the_input_floor_enters_as_exact_zero() {
+        let s = ActionScale::default();
+        let a = s.normalise(&[1e-32, 0.0, 0.0, 3e-33, 0.0, 0.01, 0.035]);
+        assert_eq!(a[0], 0.0);
+        assert_eq!(a[3], 0.0);
+        assert!((a[5] - 0.05).abs() < 1e-7, "a real rotation is kept");
+        assert_eq!(learner_value(-2e-13), 0.0);
+        assert_eq!(learner_value(2e-12), 2e-12_f32);
     }
 }

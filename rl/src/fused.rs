@@ -6,7 +6,9 @@
 //! Here each is one loop over the raw `f32` buffers.
 //!
 //! The arithmetic is burn's, operation for operation and in the same order (`f32`, no fused
-//! multiply-add), so the results are bit-identical to `burn::optim::Adam` and to
+//! multiply-add), with one addition: Adam's moments are flushed to zero where they turn
+//! subnormal (burn keeps them, and each later operation on them then costs ~100 cycles). Away from
+//! that, the results are bit-identical to `burn::optim::Adam` and to
 //! `θ'·(1 − τ) + θ·τ`; the optimizer state is burn's own [`AdamState`], so checkpoints written by
 //! either load in the other. A tensor that is not `f32` takes burn's path.
 
@@ -66,10 +68,18 @@ fn adam_pass(
         } else {
             (*m * b1 + g * f1, *v * b2 + (g * g) * f2)
         };
+        // Subnormal moments (the decaying moments of a unit whose gradient went to zero) would
+        // make every later step of this pass ~100× slower on x86; their update is ~1e-38·lr.
+        let (m1, m2) = (flush_subnormal(m1), flush_subnormal(m2));
         *m = m1;
         *v = m2;
         *p -= ((m1 * combined) / (m2.sqrt() + eps)) * lr;
     }
+}
+
+/// `x`, or 0 where `x` is subnormal.
+fn flush_subnormal(x: f32) -> f32 {
+    if x.is_subnormal() { 0.0 } else { x }
 }
 
 impl Optimizer for FusedAdam {
@@ -229,5 +239,46 @@ mod tests {
         let reference = target.clone().mul_scalar(1.0 - tau) + online.clone().mul_scalar(tau);
         let fused = polyak_tensor(target, online, tau);
         assert_eq!(bits(&reference), bits(&fused));
+    }
+
+    #[test]
+    fn moments_that_decay_into_the_subnormal_range_are_flushed_to_zero() {
+        // Just above f32::MIN_POSITIVE (1.1755e-38); one decay step takes both below it.
+        let (mut p, mut m, mut v) = ([0.5_f32], [1.2e-38_f32], [1.176e-38_f32]);
+        // A dead unit: zero gradient, so both moments only decay.
+        adam_pass(
+            &mut p,
+            &[0.0],
+            &mut m,
+            &mut v,
+            [0.9, 0.999],
+            1e-8,
+            7,
+            3e-4,
+            false,
+        );
+        assert_eq!(
+            (m[0], v[0]),
+            (0.0, 0.0),
+            "both decayed moments are subnormal"
+        );
+        assert_eq!(p[0], 0.5);
+        let (mut m, mut v) = ([1e-3_f32], [1e-3_f32]);
+        adam_pass(
+            &mut p,
+            &[0.0],
+            &mut m,
+            &mut v,
+            [0.9, 0.999],
+            1e-8,
+            7,
+            3e-4,
+            false,
+        );
+        assert_eq!(
+            (m[0], v[0]),
+            (1e-3 * 0.9, 1e-3 * 0.999),
+            "normal moments decay as in burn"
+        );
     }
 }
