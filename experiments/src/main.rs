@@ -170,6 +170,17 @@ struct AdaptArgs {
     /// critic values).
     #[arg(long)]
     rrd: Option<PathBuf>,
+    /// Where the online episodes run: the simulator, or the Piper (`--backend piper`, with
+    /// `--router learned`). On the rig the learner runs beside the 20 Hz loop, the operator takes
+    /// over with the leader arm and types each episode's verdict (`s`/`f` + Enter); there are no
+    /// curve points (`--curve-eval-trials` and `--shift` do not apply).
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: BackendArg,
+    #[command(flatten)]
+    piper: PiperArgs,
+    /// Piper: cap each episode at this many seconds (default: the Latch time limit).
+    #[arg(long)]
+    max_episode_s: Option<f64>,
     #[command(flatten)]
     settings: RunSettings,
 }
@@ -250,6 +261,89 @@ enum PiperWhat {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The rig's options (with `--backend piper`).
+#[derive(Debug, Clone, clap::Args)]
+struct PiperArgs {
+    #[command(flatten)]
+    link: LinkArgs,
+    /// Piper: send nothing; log what would be sent (with --can-log) and count it.
+    #[arg(long)]
+    dry_run: bool,
+    /// Piper: bind the tactile UDP input here (e.g. 0.0.0.0:9870; packet layout in hw/src/tactile_udp.rs).
+    /// The emulator feeds a local one when not given.
+    #[arg(long)]
+    tactile_udp: Option<String>,
+    /// Piper: SocketCAN interface of a leader arm for human take-over (keyboard `t`/`h` + Enter switch).
+    #[arg(long)]
+    leader_can: Option<String>,
+    /// Piper: driver settings (TOML; any field of `PiperConfig`, e.g. `feedback_timeout_s = 0.1`;
+    /// the rest keep their defaults).
+    #[arg(long)]
+    piper_config: Option<PathBuf>,
+}
+
+impl PiperArgs {
+    /// The flags that only mean something on the rig, and whether each was given.
+    fn rig_only_flags(&self) -> [(&'static str, bool); 7] {
+        [
+            ("--piper-emulator", self.link.piper_emulator),
+            ("--replay", self.link.replay.is_some()),
+            ("--can-log", self.link.can_log.is_some()),
+            ("--dry-run", self.dry_run),
+            ("--tactile-udp", self.tactile_udp.is_some()),
+            ("--leader-can", self.leader_can.is_some()),
+            ("--piper-config", self.piper_config.is_some()),
+        ]
+    }
+
+    /// Refuses rig-only flags on the simulator.
+    fn refuse_on_sim(&self) -> Result<()> {
+        for (flag, set) in self.rig_only_flags() {
+            if set {
+                anyhow::bail!("{flag} needs --backend piper");
+            }
+        }
+        Ok(())
+    }
+
+    /// The rig: its link, CAN log, tactile input, leader arm and driver settings. Refuses a
+    /// recorded log (episodes need a live arm) and an unwritable CAN log before anything moves.
+    fn setup(&self) -> Result<rig::RigSetup> {
+        if self.link.replay.is_some() {
+            anyhow::bail!(
+                "--replay is for `torl piper check`; an episode needs a live arm or --piper-emulator"
+            );
+        }
+        let mut driver = match &self.piper_config {
+            Some(path) => load_piper_config(path)?,
+            None => torl_hw::piper::driver::PiperConfig::default(),
+        };
+        if self.dry_run {
+            driver.send_mode = torl_hw::piper::driver::SendMode::DryRun;
+        }
+        if let Some(log) = &self.link.can_log {
+            std::fs::File::create(log)
+                .with_context(|| format!("cannot write the CAN log {}", log.display()))?;
+        }
+        Ok(rig::RigSetup {
+            link: self.link.link(),
+            can_log: self.link.can_log.clone(),
+            tactile_udp: self.tactile_udp.clone(),
+            leader_can: self.leader_can.clone(),
+            driver,
+        })
+    }
+
+    /// `piper` or `piper-emulator`.
+    fn backend_name(&self) -> &'static str {
+        if self.link.piper_emulator {
+            "piper-emulator"
+        } else {
+            "piper"
+        }
+    }
 }
 
 /// How to reach the Piper.
@@ -402,21 +496,7 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "sim")]
     backend: BackendArg,
     #[command(flatten)]
-    link: LinkArgs,
-    /// Piper: send nothing; log what would be sent (with --can-log) and count it.
-    #[arg(long)]
-    dry_run: bool,
-    /// Piper: bind the tactile UDP input here (e.g. 0.0.0.0:9870; packet layout in hw/src/tactile_udp.rs).
-    /// The emulator feeds a local one when not given.
-    #[arg(long)]
-    tactile_udp: Option<String>,
-    /// Piper: SocketCAN interface of a leader arm for human take-over (keyboard `t`/`h` + Enter switch).
-    #[arg(long)]
-    leader_can: Option<String>,
-    /// Piper: driver settings (TOML; any field of `PiperConfig`, e.g. `feedback_timeout_s = 0.1`;
-    /// the rest keep their defaults).
-    #[arg(long)]
-    piper_config: Option<PathBuf>,
+    piper: PiperArgs,
     /// Cap each episode at this many seconds (default: the task's time limit).
     #[arg(long)]
     max_episode_s: Option<f64>,
@@ -446,19 +526,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     if a.backend == BackendArg::Piper {
         return cmd_run_piper(a);
     }
-    for (flag, set) in [
-        ("--piper-emulator", a.link.piper_emulator),
-        ("--replay", a.link.replay.is_some()),
-        ("--can-log", a.link.can_log.is_some()),
-        ("--dry-run", a.dry_run),
-        ("--tactile-udp", a.tactile_udp.is_some()),
-        ("--leader-can", a.leader_can.is_some()),
-        ("--piper-config", a.piper_config.is_some()),
-    ] {
-        if set {
-            anyhow::bail!("{flag} needs --backend piper");
-        }
-    }
+    a.piper.refuse_on_sim()?;
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let expert = ExpertConfig {
         perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
@@ -509,11 +577,6 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 }
 
 fn cmd_run_piper(a: RunArgs) -> Result<()> {
-    if a.link.replay.is_some() {
-        anyhow::bail!(
-            "--replay is for `torl piper check`; an episode needs a live arm or --piper-emulator"
-        );
-    }
     if a.rrd.is_some() || a.viewer {
         anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
     }
@@ -528,13 +591,7 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
     }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let task = task(a.task);
-    let mut driver = match &a.piper_config {
-        Some(path) => load_piper_config(path)?,
-        None => torl_hw::piper::driver::PiperConfig::default(),
-    };
-    if a.dry_run {
-        driver.send_mode = torl_hw::piper::driver::SendMode::DryRun;
-    }
+    let setup = a.piper.setup()?;
     let config = rig::RigRunConfig {
         task,
         policy: run::PolicyKind::Reference.name().into(),
@@ -549,24 +606,9 @@ fn cmd_run_piper(a: RunArgs) -> Result<()> {
             ..Default::default()
         },
         scene,
-        rig: rig::RigSetup {
-            link: a.link.link(),
-            can_log: a.link.can_log.clone(),
-            tactile_udp: a.tactile_udp,
-            leader_can: a.leader_can,
-            driver,
-        },
+        rig: setup,
     };
-    if let Some(log) = &a.link.can_log {
-        // Refuse an unwritable log before the run directory exists or the arm is touched.
-        std::fs::File::create(log)
-            .with_context(|| format!("cannot write the CAN log {}", log.display()))?;
-    }
-    let backend = if a.link.piper_emulator {
-        "piper-emulator"
-    } else {
-        "piper"
-    };
+    let backend = a.piper.backend_name();
     let dir = RunDir::create(a.out.as_deref(), &format!("{}-{backend}", task.name()))?;
     println!("run directory: {}", dir.path().display());
     let r = rig::run(&config, &dir, a.trace.as_deref())?;
@@ -709,6 +751,18 @@ fn cmd_bench_sim(episodes: u64, seed: u64, scene: Option<PathBuf>, json: bool) -
 }
 
 fn cmd_adapt(a: AdaptArgs) -> Result<()> {
+    if a.backend == BackendArg::Piper {
+        return cmd_adapt_piper(a);
+    }
+    a.piper.refuse_on_sim()?;
+    if a.max_episode_s.is_some() {
+        anyhow::bail!("--max-episode-s needs --backend piper");
+    }
+    if a.router == adapt::config::Router::Belief {
+        anyhow::bail!(
+            "--router belief routes on the scripted reference's belief, the rig's view; in sim use the oracle or the learned router"
+        );
+    }
     let cfg = a
         .settings
         .adapt_config(a.variant, a.seed, a.router, a.stage_model)?;
@@ -756,6 +810,62 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
         );
     }
     println!("run directory: {}", dir.path().display());
+    Ok(())
+}
+
+fn cmd_adapt_piper(a: AdaptArgs) -> Result<()> {
+    if a.rrd.is_some() {
+        anyhow::bail!("--rrd records the simulated scene; it needs --backend sim");
+    }
+    if let Some(m) = a.max_episode_s
+        && !(m.is_finite() && m > 0.0)
+    {
+        anyhow::bail!("--max-episode-s {m} must be a positive number of seconds");
+    }
+    let cfg = a
+        .settings
+        .adapt_config(a.variant, a.seed, a.router, a.stage_model)?;
+    if cfg.router == adapt::config::Router::Oracle {
+        anyhow::bail!(
+            "the rig has no ground-truth stage to route on: use `--router learned --stage-model DIR` or `--router belief`"
+        );
+    }
+    let start = if a.resume {
+        adapt::Start::Resume
+    } else {
+        adapt::Start::Fresh
+    };
+    if let Some(out) = &a.out {
+        adapt::check_dir(out, start)?;
+    }
+    let (_, scene) = load_scene(Some(cfg.scene.clone()), None)?;
+    let setup = adapt::rig::RigAdaptSetup {
+        rig: a.piper.setup()?,
+        time_limit_s: adapt::rig::time_limit_s(&scene, a.max_episode_s),
+    };
+    let stem = format!(
+        "adapt-latch-{}-{}",
+        cfg.variant.name(),
+        a.piper.backend_name()
+    );
+    let dir = RunDir::create(a.out.as_deref(), &stem)?;
+    println!("run directory: {}", dir.path().display());
+    let console = Box::new(std::io::BufReader::new(std::io::stdin()));
+    let r = adapt::rig::rig_adapt(&cfg, &setup, &dir, start, console)?;
+    println!(
+        "{} on {}: final success {}/{} (operator-judged) after {} online episodes ({:.1} min), {} learner steps; slowest chunk boundary {:.2} ms",
+        r.variant,
+        r.backend,
+        r.evaluation
+            .iter()
+            .filter(|v| **v == adapt::rig::Verdict::Success)
+            .count(),
+        r.trials,
+        r.online_episodes,
+        r.online_min,
+        r.learner_steps,
+        r.slowest_boundary_ms
+    );
     Ok(())
 }
 

@@ -194,12 +194,12 @@ pub fn open_rig(setup: &RigSetup, scene: &SceneConfig) -> Result<Rig> {
 }
 
 #[cfg(target_os = "linux")]
-fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
+pub(crate) fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
     Ok(Box::new(torl_hw::piper::bus::SocketCanBus::open(iface)?))
 }
 
 #[cfg(not(target_os = "linux"))]
-fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
+pub(crate) fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
     bail!("SocketCAN interface `{iface}` needs Linux; use --piper-emulator elsewhere")
 }
 

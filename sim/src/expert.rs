@@ -601,6 +601,11 @@ impl PlanCursor {
         self.pending.pop_front()
     }
 
+    /// Whether the whole plan has been handed out.
+    pub fn finished(&self) -> bool {
+        self.pending.is_empty() && self.expert.finished()
+    }
+
     /// The TCP position the plan has commanded so far (world frame), m.
     pub fn commanded_position_m(&self) -> Vector3<f64> {
         self.expert.position_m

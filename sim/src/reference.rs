@@ -139,6 +139,16 @@ impl ScriptedReference {
         self.belief.state()
     }
 
+    /// The arm base in the world frame, as the belief has it.
+    pub fn base_pose(&self) -> &Isometry3<f64> {
+        self.belief.base_pose()
+    }
+
+    /// Whether the plan has been executed to its end (later chunks only hold).
+    pub fn plan_complete(&self) -> bool {
+        self.cursor.finished()
+    }
+
     /// Folds in one observation (call after every control step).
     pub fn observe(&mut self, obs: &Observation) {
         self.belief.update(obs);

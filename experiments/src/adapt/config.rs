@@ -88,6 +88,9 @@ pub enum Router {
     Oracle,
     /// The stage estimator of `torl train-stage` (`learned_router.model`), through the route gate.
     Learned,
+    /// Rig only: the stage the scripted reference's own belief is in (its plan's progress on the
+    /// nominal model), with no gate.
+    Belief,
 }
 
 /// The learned router's settings.
@@ -259,8 +262,8 @@ impl AdaptConfig {
             (Router::Learned, None) => {
                 return Err("`--router learned` needs the estimator: `--stage-model DIR`".into());
             }
-            (Router::Oracle, Some(_)) => {
-                return Err("`learned_router` is set but the router is the oracle".into());
+            (Router::Oracle | Router::Belief, Some(_)) => {
+                return Err("`learned_router` is set but the router is not `learned`".into());
             }
             _ => {}
         }

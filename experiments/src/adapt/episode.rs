@@ -103,15 +103,16 @@ impl EpisodeLog {
 
 /// The measured wrench over the recent past: one sample per control step, the history token's
 /// samples `J` evenly spaced over its window, oldest first.
-struct WrenchTrace {
+pub(super) struct WrenchTrace {
     samples: VecDeque<[f64; WRENCH_DIM]>,
     len: usize,
     stride: usize,
 }
 
 impl WrenchTrace {
-    fn new(history_len: usize, window_s: f64) -> Self {
-        let stride = ((window_s / history_len as f64) / CONTROL_PERIOD_S)
+    /// A trace for `history_len` samples over `window_s`, pushed every `period_s`.
+    pub(super) fn new(history_len: usize, window_s: f64, period_s: f64) -> Self {
+        let stride = ((window_s / history_len as f64) / period_s)
             .round()
             .max(1.0) as usize;
         WrenchTrace {
@@ -121,7 +122,7 @@ impl WrenchTrace {
         }
     }
 
-    fn push(&mut self, w: [f64; WRENCH_DIM]) {
+    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
         self.samples.push_back(w);
         while self.samples.len() > self.len * self.stride {
             self.samples.pop_front();
@@ -144,7 +145,7 @@ impl WrenchTrace {
     }
 }
 
-fn wrench_of(obs: &Observation) -> [f64; WRENCH_DIM] {
+pub(super) fn wrench_of(obs: &Observation) -> [f64; WRENCH_DIM] {
     obs.tactile
         .as_ref()
         .map(|t| t.wrench)
@@ -163,16 +164,16 @@ struct Open {
 }
 
 /// One chunk boundary's query and context.
-struct Query {
-    context: Vec<f32>,
-    a_ref: Vec<[f64; ACTION_DIM]>,
-    w_ref: Vec<[f64; WRENCH_DIM]>,
-    history: Vec<[f64; WRENCH_DIM]>,
-    wrench: [f64; WRENCH_DIM],
-    proprio: Vec<f64>,
+pub(super) struct Query {
+    pub(super) context: Vec<f32>,
+    pub(super) a_ref: Vec<[f64; ACTION_DIM]>,
+    pub(super) w_ref: Vec<[f64; WRENCH_DIM]>,
+    pub(super) history: Vec<[f64; WRENCH_DIM]>,
+    pub(super) wrench: [f64; WRENCH_DIM],
+    pub(super) proprio: Vec<f64>,
 }
 
-fn query_context(
+pub(super) fn query_context(
     reference: &mut dyn ReferencePolicy,
     obs: &Observation,
     trace: &WrenchTrace,
@@ -226,14 +227,14 @@ pub enum Routing<'a> {
 }
 
 /// Per-step wrenches, enough for the stage estimator's history.
-struct RecentWrenches {
+pub(super) struct RecentWrenches {
     samples: VecDeque<[f64; WRENCH_DIM]>,
     stride: usize,
     len: usize,
 }
 
 impl RecentWrenches {
-    fn new(cfg: &StageFeatureConfig) -> Self {
+    pub(super) fn new(cfg: &StageFeatureConfig) -> Self {
         RecentWrenches {
             samples: VecDeque::new(),
             stride: cfg.history_stride_steps,
@@ -241,7 +242,7 @@ impl RecentWrenches {
         }
     }
 
-    fn push(&mut self, w: [f64; WRENCH_DIM]) {
+    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
         self.samples.push_back(w);
         while self.samples.len() > self.len * self.stride + 1 {
             self.samples.pop_front();
@@ -261,7 +262,7 @@ impl RecentWrenches {
 }
 
 /// The learned route at a query: the estimator's stage, through the gate.
-fn learned_route(
+pub(super) fn learned_route(
     estimator: &StageEstimator,
     gate: &mut RouteGate<ContactWindow>,
     obs: &Observation,
@@ -326,7 +327,11 @@ pub fn run_episode(
     let base = robot.world().handles().arm.base_pose;
     let limit_s = task.time_limit_s(&scene);
     let mut monitor = TaskMonitor::new(task);
-    let mut trace = WrenchTrace::new(layout.history_len, cfg.wrench_history_window_s);
+    let mut trace = WrenchTrace::new(
+        layout.history_len,
+        cfg.wrench_history_window_s,
+        CONTROL_PERIOD_S,
+    );
     let mut obs = robot.read().context("reading the first observation")?;
     trace.push(wrench_of(&obs));
     if let Some(w) = watch.as_mut() {

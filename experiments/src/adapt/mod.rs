@@ -24,6 +24,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod diagnostics;
 pub mod episode;
+pub mod rig;
 pub mod scripted;
 
 use crate::rundir::RunDir;
@@ -436,6 +437,11 @@ pub fn adapt(
     start: Start,
     recording: Option<&Sink>,
 ) -> Result<AdaptResults> {
+    if cfg.router == config::Router::Belief {
+        bail!(
+            "`router = belief` is the rig's router (the scripted reference's belief); in sim use `oracle` or `learned`"
+        );
+    }
     let started = Instant::now();
     let mut recorder = match recording {
         Some(sink) => Some(RecordingObserver {

@@ -9,7 +9,7 @@ use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::reference::{self, ScriptedReference};
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::Task;
-use torl_sim::world::StartPoses;
+use torl_sim::world::{StartPoses, WorldState};
 
 /// [`ScriptedReference`] as a [`ReferencePolicy`].
 pub struct Scripted(ScriptedReference);
@@ -35,6 +35,23 @@ pub fn scripted(
         belief,
         obs,
     )))
+}
+
+impl Scripted {
+    /// What the reference believes about the objects (the rig's only view of them).
+    pub fn belief(&self) -> &WorldState {
+        self.0.belief()
+    }
+
+    /// The arm base in the world frame.
+    pub fn base_pose(&self) -> &nalgebra::Isometry3<f64> {
+        self.0.base_pose()
+    }
+
+    /// Whether its plan has run to its end.
+    pub fn plan_complete(&self) -> bool {
+        self.0.plan_complete()
+    }
 }
 
 impl ReferencePolicy for Scripted {
