@@ -9,10 +9,18 @@
 //! - [`mlp`]: the seeded MLP the stage estimator and the refiners share.
 //! - [`stage`]: the stage estimator (features, an MLP classifier with confidence, training and
 //!   its held-out figures).
+//! - [`flow`]: flow matching's pure parts (interpolation, target velocity, the Euler sampler).
+//! - [`wrench_ref`]: the learned wrench-aware reference (paper §3.1): the network, its ablation
+//!   switches and baselines, training on a dataset, checkpoints, and the [`ReferencePolicy`] it
+//!   implements.
+//! - [`config_diff`]: the first differing field of two saved configurations.
 
+pub mod config_diff;
 pub mod dataset;
+pub mod flow;
 pub mod mlp;
 pub mod reference;
 pub mod stage;
+pub mod wrench_ref;
 
 pub use reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};

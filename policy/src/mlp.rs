@@ -17,27 +17,33 @@ pub type Mlp = Vec<Linear>;
 /// require gradients.
 pub fn mlp(dims: &[usize], rng: &mut ChaCha8Rng, ids: &mut u64, device: &Device) -> Mlp {
     dims.windows(2)
-        .map(|w| {
-            let (i, o) = (w[0], w[1]);
-            let k = 1.0 / (i as f32).sqrt();
-            let weight: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
-            let bias: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
-            let mut next_id = || {
-                *ids += 1;
-                ParamId::from(*ids)
-            };
-            Linear {
-                weight: Param::initialized(
-                    next_id(),
-                    Tensor::from_data(TensorData::new(weight, [i, o]), device).require_grad(),
-                ),
-                bias: Some(Param::initialized(
-                    next_id(),
-                    Tensor::from_data(TensorData::new(bias, [o]), device).require_grad(),
-                )),
-            }
-        })
+        .map(|w| linear(w[0], w[1], rng, ids, device))
         .collect()
+}
+
+/// One layer `i → o`, initialised as in [`mlp`].
+pub fn linear(i: usize, o: usize, rng: &mut ChaCha8Rng, ids: &mut u64, device: &Device) -> Linear {
+    let k = 1.0 / (i as f32).sqrt();
+    let weight: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
+    let bias: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
+    Linear {
+        weight: param(weight, [i, o], ids, device),
+        bias: Some(param(bias, [o], ids, device)),
+    }
+}
+
+/// A parameter holding `values` in `shape`, with the next id after `ids`.
+pub fn param<const D: usize>(
+    values: Vec<f32>,
+    shape: [usize; D],
+    ids: &mut u64,
+    device: &Device,
+) -> Param<Tensor<D>> {
+    *ids += 1;
+    Param::initialized(
+        ParamId::from(*ids),
+        Tensor::from_data(TensorData::new(values, shape), device).require_grad(),
+    )
 }
 
 /// The forward pass.

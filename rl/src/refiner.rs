@@ -21,6 +21,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use torl_policy::config_diff::first_difference;
 
 use crate::config::TargetConfig;
 use crate::fused::{FusedAdam, polyak_tensor};
@@ -802,7 +803,7 @@ impl Refiner {
         let saved: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| file_err(&cfg_path, e))?;
         let want = serde_json::to_value(expected).map_err(|e| file_err(&cfg_path, e))?;
-        if let Some((field, e, f)) = first_difference("", &want, &saved) {
+        if let Some((field, e, f)) = first_difference(&want, &saved, &["seed"]) {
             return Err(RefinerError::ConfigMismatch {
                 field,
                 expected: e,
@@ -874,38 +875,6 @@ mod erased {
 }
 
 /// The first field (dotted path) where `found` differs from `want`, ignoring the top-level `seed`.
-fn first_difference(
-    path: &str,
-    want: &serde_json::Value,
-    found: &serde_json::Value,
-) -> Option<(String, String, String)> {
-    use serde_json::Value;
-    match (want, found) {
-        (Value::Object(w), Value::Object(f)) => {
-            let keys: std::collections::BTreeSet<&String> = w.keys().chain(f.keys()).collect();
-            keys.into_iter()
-                .filter(|k| !(path.is_empty() && k.as_str() == "seed"))
-                .find_map(|k| {
-                    let p = if path.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{path}.{k}")
-                    };
-                    match (w.get(k), f.get(k)) {
-                        (Some(a), Some(b)) => first_difference(&p, a, b),
-                        (a, b) => Some((p, show(a), show(b))),
-                    }
-                })
-        }
-        _ if want == found => None,
-        _ => Some((path.to_string(), want.to_string(), found.to_string())),
-    }
-}
-
-fn show(v: Option<&serde_json::Value>) -> String {
-    v.map_or_else(|| "(absent)".into(), ToString::to_string)
-}
-
 fn to_vec(t: Tensor<2>) -> Result<Vec<f32>, RefinerError> {
     t.into_data()
         .try_to_vec::<f32>()

@@ -1,0 +1,274 @@
+//! Every setting of the learned reference in one struct, saved beside its weights; the ablation
+//! switches of the paper's left Table 2 and the offline baselines of Table 1 as named variants.
+
+use serde::{Deserialize, Serialize};
+
+/// How the wrench enters the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WrenchInput {
+    /// Not at all (π0.5-like).
+    None,
+    /// One wrench token `z_tac`, fused after the prefix encoder (the method; ForceVLA-like).
+    LateToken,
+    /// Every history sample as its own token inside the prefix encoder (TA-VLA-like).
+    PrefixTokens,
+}
+
+/// The architecture switches.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Switches {
+    /// How the wrench enters.
+    pub wrench_input: WrenchInput,
+    /// The wrench token sees the J-sample history (off: the current wrench alone; "w/o WHT").
+    pub history: bool,
+    /// Late-fusion self-attention over `[P_t; z_tac]` (off: the tokens go on unfused).
+    pub fusion: bool,
+    /// The soft mixture of experts after fusion (off: `F_t = H_t`; "w/o MoE").
+    pub moe: bool,
+    /// The zero-initialised wrench-token bypass `α·P^H(z_tac)` ("w/o Bypass").
+    pub bypass: bool,
+    /// Future-wrench prediction: the wrench dimensions are trained (`λ_w`) and predicted (off: the
+    /// model predicts actions only and `Ŵ_ref` holds the current wrench; "w/o FWP").
+    pub future_wrench: bool,
+}
+
+/// The named configurations of the paper's tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RefVariant {
+    /// The method (Full w/o RL).
+    Full,
+    /// w/o the wrench-history token: the token encodes the current wrench only.
+    NoWht,
+    /// w/o future-wrench prediction.
+    NoFwp,
+    /// w/o the mixture of experts.
+    NoMoe,
+    /// w/o the zero-initialised bypass.
+    NoBypass,
+    /// π0.5-like: no wrench input, actions only.
+    Pi05,
+    /// TA-VLA-like: wrench history as extra prefix tokens, with future-wrench prediction.
+    TaVla,
+    /// ForceVLA-like: the wrench token routed through the MoE into action generation, without
+    /// the late-fusion attention and the bypass; actions only.
+    ForceVla,
+}
+
+impl RefVariant {
+    /// Every variant: the ablations, then the baselines.
+    pub const ALL: [RefVariant; 8] = [
+        RefVariant::Full,
+        RefVariant::NoWht,
+        RefVariant::NoFwp,
+        RefVariant::NoMoe,
+        RefVariant::NoBypass,
+        RefVariant::Pi05,
+        RefVariant::TaVla,
+        RefVariant::ForceVla,
+    ];
+
+    /// The name on the command line and in run directories.
+    pub fn name(self) -> &'static str {
+        match self {
+            RefVariant::Full => "full",
+            RefVariant::NoWht => "no-wht",
+            RefVariant::NoFwp => "no-fwp",
+            RefVariant::NoMoe => "no-moe",
+            RefVariant::NoBypass => "no-bypass",
+            RefVariant::Pi05 => "pi05",
+            RefVariant::TaVla => "ta-vla",
+            RefVariant::ForceVla => "force-vla",
+        }
+    }
+
+    /// Parses [`RefVariant::name`].
+    pub fn parse(name: &str) -> Option<RefVariant> {
+        RefVariant::ALL.into_iter().find(|v| v.name() == name)
+    }
+
+    /// The switches of this variant.
+    pub fn switches(self) -> Switches {
+        let full = Switches {
+            wrench_input: WrenchInput::LateToken,
+            history: true,
+            fusion: true,
+            moe: true,
+            bypass: true,
+            future_wrench: true,
+        };
+        match self {
+            RefVariant::Full => full,
+            RefVariant::NoWht => Switches {
+                history: false,
+                ..full
+            },
+            RefVariant::NoFwp => Switches {
+                future_wrench: false,
+                ..full
+            },
+            RefVariant::NoMoe => Switches { moe: false, ..full },
+            RefVariant::NoBypass => Switches {
+                bypass: false,
+                ..full
+            },
+            RefVariant::Pi05 => Switches {
+                wrench_input: WrenchInput::None,
+                history: false,
+                fusion: false,
+                moe: false,
+                bypass: false,
+                future_wrench: false,
+            },
+            RefVariant::TaVla => Switches {
+                wrench_input: WrenchInput::PrefixTokens,
+                fusion: false,
+                moe: false,
+                bypass: false,
+                ..full
+            },
+            RefVariant::ForceVla => Switches {
+                fusion: false,
+                bypass: false,
+                future_wrench: false,
+                ..full
+            },
+        }
+    }
+}
+
+/// The learned reference's sizes, flow and training settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WrenchRefConfig {
+    /// The named variant the switches came from (for the record). Default full.
+    pub variant: RefVariant,
+    /// The architecture switches. Default: the full model's.
+    pub switches: Switches,
+    /// Prediction horizon H, steps. Default 50 (paper Table "key hyperparameters").
+    pub horizon: usize,
+    /// Wrench-history samples J. Default 10.
+    pub history_len: usize,
+    /// Control steps between history samples. Default 4 (J = 10 spans 2 s at 20 Hz).
+    pub history_stride_steps: usize,
+    /// Width of the prefix / fusion stream `d_vl`. Default 64.
+    pub d_model: usize,
+    /// Width of the action expert `d_ae`. Default 64.
+    pub d_action: usize,
+    /// Experts M of the soft MoE. Default 4.
+    pub experts: usize,
+    /// Self-attention + MLP blocks of the action expert over the horizon. Default 2.
+    pub expert_blocks: usize,
+    /// Euler steps when sampling the flow. Default 10 (as π0).
+    pub flow_steps: usize,
+    /// Weight of the wrench dimensions in the flow loss `λ_w`. Default 0.3 (paper).
+    pub wrench_loss_weight: f32,
+    /// Adam learning rate. Default 3e-4.
+    pub lr: f64,
+    /// Batch size. Default 128.
+    pub batch_size: usize,
+    /// Passes over the training episodes. Default 10.
+    pub epochs: usize,
+    /// Share of episodes held out (the last ones). Default 0.1.
+    pub holdout_fraction: f64,
+    /// Use every n-th step of an episode as a training query (1 = all). Default 2.
+    pub query_stride: usize,
+    /// Seed of the weights, the batch order and the flow noise. Default 1.
+    pub seed: u64,
+}
+
+impl Default for WrenchRefConfig {
+    fn default() -> Self {
+        WrenchRefConfig {
+            variant: RefVariant::Full,
+            switches: RefVariant::Full.switches(),
+            horizon: 50,
+            history_len: 10,
+            history_stride_steps: 4,
+            d_model: 64,
+            d_action: 64,
+            experts: 4,
+            expert_blocks: 2,
+            flow_steps: 10,
+            wrench_loss_weight: 0.3,
+            lr: 3e-4,
+            batch_size: 128,
+            epochs: 10,
+            holdout_fraction: 0.1,
+            query_stride: 2,
+            seed: 1,
+        }
+    }
+}
+
+impl WrenchRefConfig {
+    /// The defaults for `variant`.
+    pub fn for_variant(variant: RefVariant) -> Self {
+        WrenchRefConfig {
+            variant,
+            switches: variant.switches(),
+            ..WrenchRefConfig::default()
+        }
+    }
+
+    /// Checks the sizes; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let counts = [
+            ("horizon", self.horizon),
+            ("history_len", self.history_len),
+            ("history_stride_steps", self.history_stride_steps),
+            ("d_model", self.d_model),
+            ("d_action", self.d_action),
+            ("experts", self.experts),
+            ("flow_steps", self.flow_steps),
+            ("batch_size", self.batch_size),
+            ("query_stride", self.query_stride),
+        ];
+        for (field, v) in counts {
+            if v == 0 {
+                return Err(format!("`{field}` must be at least 1"));
+            }
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(format!("`lr` must be > 0, got {}", self.lr));
+        }
+        if !(self.wrench_loss_weight.is_finite() && self.wrench_loss_weight >= 0.0) {
+            return Err(format!(
+                "`wrench_loss_weight` must be >= 0, got {}",
+                self.wrench_loss_weight
+            ));
+        }
+        if !(0.0..1.0).contains(&self.holdout_fraction) {
+            return Err(format!(
+                "`holdout_fraction` must be in [0, 1), got {}",
+                self.holdout_fraction
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variants_differ_from_the_full_model_in_the_named_switch_only() {
+        let full = RefVariant::Full.switches();
+        assert!(!RefVariant::NoMoe.switches().moe);
+        assert_eq!(
+            Switches {
+                moe: true,
+                ..RefVariant::NoMoe.switches()
+            },
+            full
+        );
+        assert_eq!(RefVariant::Pi05.switches().wrench_input, WrenchInput::None);
+        for v in RefVariant::ALL {
+            assert_eq!(RefVariant::parse(v.name()), Some(v));
+        }
+        assert_eq!(RefVariant::parse("bogus"), None);
+    }
+}

@@ -1,0 +1,253 @@
+//! Training queries from a demonstration dataset, and the standardisation saved with the model.
+//!
+//! A query is a row `t` of an episode: the prefix state and the wrench (current + J current-centred
+//! history samples, oldest first, `history_stride_steps` apart) *seen at* row `t`, and the target
+//! of the H steps after it. Rows hold what was seen after a step and the action sent at it, so the
+//! action for the observation of row `t` is row `t + 1`'s label (the expert's intended action, not
+//! the coverage noise), and the wrench after it is row `t + 1`'s. Targets past the episode's end
+//! hold: zero motion with the last gripper command, the last wrench.
+
+use super::config::WrenchRefConfig;
+use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
+use crate::dataset::{Dataset, ROW_WIDTH, column};
+use serde::{Deserialize, Serialize};
+
+fn cols(name: &str) -> std::ops::Range<usize> {
+    // This crate's own layout; a miss is a programming error the dataset tests catch.
+    column(name).unwrap_or(0..0)
+}
+
+fn row(rows: &[f32], t: usize) -> &[f32] {
+    &rows[t * ROW_WIDTH..(t + 1) * ROW_WIDTH]
+}
+
+/// The prefix of row `t`: joints, gripper, cup pose, egg pose, latch angle.
+pub fn prefix_of(rows: &[f32], t: usize) -> [f32; PREFIX_DIM] {
+    let r = row(rows, t);
+    let mut p = [0.0; PREFIX_DIM];
+    let parts = [
+        "q_rad",
+        "gripper_m",
+        "cup_pose",
+        "egg_pose",
+        "latch_angle_rad",
+    ];
+    let mut at = 0;
+    for name in parts {
+        let c = &r[cols(name)];
+        p[at..at + c.len()].copy_from_slice(c);
+        at += c.len();
+    }
+    p
+}
+
+/// The wrench input of row `t`: the current wrench, then the J history samples minus it, oldest
+/// first (samples before the episode's start repeat its first row).
+pub fn wrench_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
+    let w = cols("wrench");
+    let now = &row(rows, t)[w.clone()];
+    let mut out = Vec::with_capacity(wrench_input_dim(cfg));
+    out.extend_from_slice(now);
+    for k in (1..=cfg.history_len).rev() {
+        let past = &row(rows, t.saturating_sub(k * cfg.history_stride_steps))[w.clone()];
+        out.extend(past.iter().zip(now).map(|(p, c)| p - c));
+    }
+    out
+}
+
+/// The target of row `t`: H rows of `[action (7), wrench residual (12, with future-wrench
+/// prediction)]`.
+pub fn target_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
+    let n = rows.len() / ROW_WIDTH;
+    let (label, w) = (cols("label"), cols("wrench"));
+    let now = &row(rows, t)[w.clone()];
+    let y = joint_dim(&cfg.switches);
+    let mut out = Vec::with_capacity(cfg.horizon * y);
+    let last = row(rows, n - 1);
+    for k in 0..cfg.horizon {
+        let i = t + 1 + k;
+        let (action, wrench) = if i < n {
+            let r = row(rows, i);
+            (r[label.clone()].to_vec(), &r[w.clone()])
+        } else {
+            let mut hold = vec![0.0; ACTION_DIM];
+            hold[ACTION_DIM - 1] = last[label.clone()][ACTION_DIM - 1];
+            (hold, &last[w.clone()])
+        };
+        out.extend(action);
+        if cfg.switches.future_wrench {
+            out.extend(wrench.iter().zip(now).map(|(a, c)| a - c));
+        }
+    }
+    debug_assert_eq!(out.len(), cfg.horizon * y);
+    out
+}
+
+/// Per-dimension mean and standard deviation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Moments {
+    /// Means.
+    pub mean: Vec<f32>,
+    /// Standard deviations (1 where a dimension is constant).
+    pub std: Vec<f32>,
+}
+
+impl Moments {
+    /// The moments of rows of `width` values.
+    pub fn of(values: &[f32], width: usize) -> Moments {
+        let n = (values.len() / width.max(1)).max(1) as f64;
+        let mut mean = vec![0.0f64; width];
+        let mut sq = vec![0.0f64; width];
+        for r in values.chunks_exact(width) {
+            for (j, v) in r.iter().enumerate() {
+                mean[j] += f64::from(*v);
+                sq[j] += f64::from(*v) * f64::from(*v);
+            }
+        }
+        let mean: Vec<f64> = mean.iter().map(|m| m / n).collect();
+        let std = sq
+            .iter()
+            .zip(&mean)
+            .map(|(s, m)| {
+                let sd = (s / n - m * m).max(0.0).sqrt();
+                if sd > 1e-6 { sd as f32 } else { 1.0 }
+            })
+            .collect();
+        Moments {
+            mean: mean.iter().map(|m| *m as f32).collect(),
+            std,
+        }
+    }
+
+    /// `(x − mean) / std`, in place, for rows of this width.
+    pub fn standardise(&self, x: &mut [f32]) {
+        let w = self.mean.len();
+        for r in x.chunks_exact_mut(w) {
+            for (j, v) in r.iter_mut().enumerate() {
+                *v = (*v - self.mean[j]) / self.std[j];
+            }
+        }
+    }
+
+    /// `x · std + mean`, in place.
+    pub fn restore(&self, x: &mut [f32]) {
+        let w = self.mean.len();
+        for r in x.chunks_exact_mut(w) {
+            for (j, v) in r.iter_mut().enumerate() {
+                *v = *v * self.std[j] + self.mean[j];
+            }
+        }
+    }
+}
+
+/// The standardisation of a model's inputs and targets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standardisation {
+    /// Prefix values.
+    pub prefix: Moments,
+    /// Wrench input values (current, then residuals).
+    pub wrench: Moments,
+    /// Target values per joint dimension (shared over the horizon).
+    pub target: Moments,
+}
+
+/// The queries of some episodes: `(episode, row)` pairs.
+pub fn queries(data: &Dataset, episodes: &[usize], stride: usize) -> Vec<(usize, usize)> {
+    episodes
+        .iter()
+        .flat_map(|&e| {
+            let n = data.episodes[e].len() / ROW_WIDTH;
+            // The last row has no action after it.
+            (0..n.saturating_sub(1))
+                .step_by(stride.max(1))
+                .map(move |t| (e, t))
+        })
+        .collect()
+}
+
+/// The standardisation of `queries`.
+pub fn standardisation(
+    data: &Dataset,
+    queries: &[(usize, usize)],
+    cfg: &WrenchRefConfig,
+) -> Standardisation {
+    let (mut p, mut w, mut y) = (Vec::new(), Vec::new(), Vec::new());
+    for &(e, t) in queries {
+        let rows = &data.episodes[e];
+        p.extend(prefix_of(rows, t));
+        w.extend(wrench_of(rows, t, cfg));
+        y.extend(target_of(rows, t, cfg));
+    }
+    Standardisation {
+        prefix: Moments::of(&p, PREFIX_DIM),
+        wrench: Moments::of(&w, wrench_input_dim(cfg)),
+        target: Moments::of(&y, joint_dim(&cfg.switches)),
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn rows(n: usize) -> Vec<f32> {
+        let mut r = vec![0.0; n * ROW_WIDTH];
+        for t in 0..n {
+            let row = &mut r[t * ROW_WIDTH..(t + 1) * ROW_WIDTH];
+            row[cols("wrench")].iter_mut().for_each(|v| *v = t as f32);
+            row[cols("label")]
+                .iter_mut()
+                .for_each(|v| *v = 10.0 + t as f32);
+        }
+        r
+    }
+
+    #[test]
+    fn targets_are_the_next_actions_and_wrench_residuals_then_hold() {
+        let cfg = WrenchRefConfig {
+            horizon: 4,
+            ..WrenchRefConfig::default()
+        };
+        let r = rows(4);
+        let y = target_of(&r, 1, &cfg);
+        assert_eq!(y.len(), 4 * 19);
+        assert_eq!(&y[0..7], &[12.0; 7], "the action for row 1 is row 2's");
+        assert_eq!(&y[7..19], &[1.0; 12], "row 2's wrench minus row 1's");
+        assert_eq!(&y[19..26], &[13.0; 7]);
+        // Past the end (row 4 does not exist): no motion, the last gripper, the last wrench.
+        assert_eq!(&y[38..44], &[0.0; 6]);
+        assert_eq!(y[44], 13.0);
+        assert_eq!(&y[45..57], &[2.0; 12]);
+    }
+
+    #[test]
+    fn history_is_current_centred_oldest_first_and_repeats_the_first_row() {
+        let cfg = WrenchRefConfig {
+            history_len: 3,
+            history_stride_steps: 2,
+            ..WrenchRefConfig::default()
+        };
+        let w = wrench_of(&rows(10), 5, &cfg);
+        assert_eq!(w.len(), 12 * 4);
+        assert_eq!(w[0], 5.0, "the current wrench first");
+        // Rows 5 − 6 → 0 (clamped), 5 − 4 = 1, 5 − 2 = 3, minus the current 5.
+        assert_eq!([w[12], w[24], w[36]], [-5.0, -4.0, -2.0]);
+    }
+
+    #[test]
+    fn moments_standardise_and_restore() {
+        let x = vec![1.0, 5.0, 3.0, 5.0];
+        let m = Moments::of(&x, 2);
+        assert_eq!(m.mean, vec![2.0, 5.0]);
+        assert_eq!(
+            m.std,
+            vec![1.0, 1.0],
+            "a constant dimension keeps unit scale"
+        );
+        let mut y = x.clone();
+        m.standardise(&mut y);
+        assert_eq!(y, vec![-1.0, 0.0, 1.0, 0.0]);
+        m.restore(&mut y);
+        assert_eq!(y, x);
+    }
+}

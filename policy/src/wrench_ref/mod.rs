@@ -1,0 +1,368 @@
+//! The learned wrench-aware reference (paper §3.1): an action chunk and the future wrench predicted
+//! together by joint action–wrench flow matching, trained on demonstrations.
+//!
+//! - [`config`]: every setting, the ablation switches and the named variants.
+//! - [`net`]: the network (prefix tokens, wrench-history token, late fusion, soft MoE, bypass,
+//!   action expert).
+//! - [`data`]: training queries from a dataset and the standardisation saved with the model.
+//! - [`train`]: training with held-out losses, atomic checkpoints and resume.
+//!
+//! [`WrenchRef`] is a trained model: [`WrenchRef::predict`] samples a chunk by integrating the
+//! learned flow, and it implements [`ReferencePolicy`] once told what the camera-free prefix sees
+//! ([`WrenchRef::perceive`]).
+
+pub mod config;
+pub mod data;
+pub mod net;
+pub mod train;
+
+use crate::dataset::DatasetError;
+use crate::flow::euler_sample;
+use crate::reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use config::WrenchRefConfig;
+use data::Standardisation;
+use net::{ACTION_DIM, PREFIX_DIM, RefNet, WRENCH_DIM, joint_dim, wrench_input_dim};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+use torl_hw::types::{Observation, Pose};
+
+/// Why the learned reference failed.
+#[derive(Debug, Error)]
+pub enum WrenchRefError {
+    /// A file could not be read, written or understood; the path and the cause are named.
+    #[error("{path}: {detail}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        detail: String,
+    },
+    /// A checkpoint from another model configuration.
+    #[error("{path}: saved with `{field}` = {found}, this run has {expected}")]
+    ConfigMismatch {
+        /// The config file.
+        path: PathBuf,
+        /// The first differing field.
+        field: String,
+        /// This run's value.
+        expected: String,
+        /// The saved value.
+        found: String,
+    },
+    /// The dataset.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// Bad settings or inputs.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+fn file_err(path: &Path, detail: impl std::fmt::Display) -> WrenchRefError {
+    WrenchRefError::File {
+        path: path.to_owned(),
+        detail: detail.to_string(),
+    }
+}
+
+/// What the camera-free prefix sees besides proprioception: the objects' poses (the stand-in for
+/// the VLM's images). In sim they come from the world, on the rig from the belief.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Perception {
+    /// Cup position (m) and quaternion `[x, y, z, w]`.
+    pub cup_pose: [f64; 7],
+    /// Egg position and quaternion.
+    pub egg_pose: [f64; 7],
+    /// Latch hinge angle, rad.
+    pub latch_angle_rad: f64,
+}
+
+/// One sampled chunk.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// H actions (m, rad, m).
+    pub actions: Vec<[f64; ACTION_DIM]>,
+    /// H predicted wrenches (the current wrench plus the predicted residuals; the current wrench
+    /// held without future-wrench prediction).
+    pub wrench: Vec<[f64; WRENCH_DIM]>,
+}
+
+/// The file names of a saved model.
+const CONFIG_FILE: &str = "reference_config.json";
+const STATS_FILE: &str = "standardisation.json";
+const WEIGHTS_FILE: &str = "reference.bpk";
+
+/// A trained reference; see the module docs.
+#[derive(Debug)]
+pub struct WrenchRef {
+    config: WrenchRefConfig,
+    stats: Standardisation,
+    net: RefNet,
+    device: Device,
+    /// Flow-noise stream of the queries (seeded from the config, so runs repeat).
+    noise: ChaCha8Rng,
+    perception: Perception,
+}
+
+/// The saved description of a model.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Meta {
+    config: WrenchRefConfig,
+}
+
+impl WrenchRef {
+    /// A model of `net` with its settings and standardisation.
+    pub fn new(
+        config: WrenchRefConfig,
+        stats: Standardisation,
+        net: RefNet,
+        device: &Device,
+    ) -> Self {
+        WrenchRef {
+            noise: ChaCha8Rng::seed_from_u64(config.seed ^ 0xf10),
+            config,
+            stats,
+            net,
+            device: device.clone(),
+            perception: Perception::default(),
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &WrenchRefConfig {
+        &self.config
+    }
+
+    /// The network.
+    pub fn net(&self) -> &RefNet {
+        &self.net
+    }
+
+    /// Sets what the prefix sees at the next query.
+    pub fn perceive(&mut self, p: &Perception) {
+        self.perception = *p;
+    }
+
+    /// Samples one chunk for `prefix` (raw: joints, gripper, cup, egg, latch) and `wrench` (raw:
+    /// the current wrench, then the J history samples oldest first, absolute), integrating the
+    /// flow in `flow_steps` Euler steps from seeded noise.
+    pub fn predict(
+        &mut self,
+        prefix: &[f32; PREFIX_DIM],
+        current: &[f64; WRENCH_DIM],
+        history: &[[f64; WRENCH_DIM]],
+    ) -> Result<Prediction, WrenchRefError> {
+        let cfg = &self.config;
+        if history.len() != cfg.history_len {
+            return Err(WrenchRefError::Invalid(format!(
+                "{} wrench-history samples, the model takes {}",
+                history.len(),
+                cfg.history_len
+            )));
+        }
+        let mut p = prefix.to_vec();
+        self.stats.prefix.standardise(&mut p);
+        let mut w: Vec<f32> = current.iter().map(|v| *v as f32).collect();
+        for past in history {
+            w.extend(past.iter().zip(current).map(|(a, c)| (*a - *c) as f32));
+        }
+        self.stats.wrench.standardise(&mut w);
+        let (h, y) = (cfg.horizon, joint_dim(&cfg.switches));
+        let cond = self.net.condition(
+            Tensor::from_data(TensorData::new(p, [1, PREFIX_DIM]), &self.device),
+            Tensor::from_data(TensorData::new(w, [1, wrench_input_dim(cfg)]), &self.device),
+        );
+        let noise: Vec<f32> = (0..h * y)
+            .map(|_| standard_normal(&mut self.noise))
+            .collect();
+        let (net, device) = (&self.net, &self.device);
+        let mut out = euler_sample(noise, cfg.flow_steps, |x, s| {
+            let x = Tensor::from_data(TensorData::new(x.to_vec(), [1, h, y]), device);
+            net.velocity(cond.guidance.clone(), x, &[s])
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| WrenchRefError::Invalid(format!("velocity read-back: {e:?}")))
+        })?;
+        self.stats.target.restore(&mut out);
+        let actions = out
+            .chunks_exact(y)
+            .map(|r| std::array::from_fn(|i| f64::from(r[i])))
+            .collect();
+        let wrench = out
+            .chunks_exact(y)
+            .map(|r| {
+                std::array::from_fn(|i| {
+                    let residual = r.get(ACTION_DIM + i).copied().unwrap_or(0.0);
+                    current[i] + f64::from(residual)
+                })
+            })
+            .collect();
+        Ok(Prediction { actions, wrench })
+    }
+
+    /// Writes the config, the standardisation and the weights into `dir`, each atomically.
+    pub fn save(&self, dir: &Path) -> Result<(), WrenchRefError> {
+        fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+        let meta = serde_json::to_string_pretty(&Meta {
+            config: self.config.clone(),
+        })
+        .map_err(|e| file_err(&dir.join(CONFIG_FILE), e))?;
+        write_atomic(&dir.join(CONFIG_FILE), meta.as_bytes())?;
+        let stats =
+            serde_json::to_string(&self.stats).map_err(|e| file_err(&dir.join(STATS_FILE), e))?;
+        write_atomic(&dir.join(STATS_FILE), stats.as_bytes())?;
+        let weights = dir.join(WEIGHTS_FILE);
+        let tmp = dir.join(".reference.tmp.bpk");
+        self.net
+            .clone()
+            .save_file(&tmp)
+            .map_err(|e| file_err(&tmp, e))?;
+        fs::rename(&tmp, &weights).map_err(|e| file_err(&weights, e))
+    }
+
+    /// Loads a model saved by [`WrenchRef::save`]. With `expected`, refuses a model saved with
+    /// another configuration, naming the first differing field; a missing file, a corrupt file or
+    /// weights that do not fit the saved configuration are named.
+    pub fn load(
+        dir: &Path,
+        expected: Option<&WrenchRefConfig>,
+        device: &Device,
+    ) -> Result<Self, WrenchRefError> {
+        let config = load_config(dir)?;
+        if let Some(want) = expected {
+            check_config(&dir.join(CONFIG_FILE), want, &config, &[])?;
+        }
+        let stats_path = dir.join(STATS_FILE);
+        let text = fs::read_to_string(&stats_path).map_err(|e| file_err(&stats_path, e))?;
+        let stats: Standardisation =
+            serde_json::from_str(&text).map_err(|e| file_err(&stats_path, e))?;
+        let widths = [
+            (stats.prefix.mean.len(), PREFIX_DIM),
+            (stats.wrench.mean.len(), wrench_input_dim(&config)),
+            (stats.target.mean.len(), joint_dim(&config.switches)),
+        ];
+        if widths.iter().any(|(got, want)| got != want) {
+            return Err(file_err(
+                &stats_path,
+                format!(
+                    "standardisation widths {widths:?} (found, expected) do not fit the saved configuration"
+                ),
+            ));
+        }
+        let weights = dir.join(WEIGHTS_FILE);
+        if !weights.is_file() {
+            return Err(file_err(&weights, "missing"));
+        }
+        let net = RefNet::init_inference(&config, device)
+            .try_load_file(&weights)
+            .map_err(|e| {
+                file_err(
+                    &weights,
+                    format!("does not fit the saved configuration: {e}"),
+                )
+            })?;
+        Ok(WrenchRef::new(config, stats, net, device))
+    }
+}
+
+/// The configuration saved in `dir`.
+pub fn load_config(dir: &Path) -> Result<WrenchRefConfig, WrenchRefError> {
+    let path = dir.join(CONFIG_FILE);
+    let text = fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+    let meta: Meta = serde_json::from_str(&text).map_err(|e| file_err(&path, e))?;
+    meta.config.validate().map_err(|e| file_err(&path, e))?;
+    Ok(meta.config)
+}
+
+/// Refuses `found` (saved in `path`) where it differs from `want` (top-level fields in `ignore`
+/// aside).
+fn check_config(
+    path: &Path,
+    want: &WrenchRefConfig,
+    found: &WrenchRefConfig,
+    ignore: &[&str],
+) -> Result<(), WrenchRefError> {
+    let (w, f) = (
+        serde_json::to_value(want).map_err(|e| file_err(path, e))?,
+        serde_json::to_value(found).map_err(|e| file_err(path, e))?,
+    );
+    match crate::config_diff::first_difference(&w, &f, ignore) {
+        Some((field, expected, found)) => Err(WrenchRefError::ConfigMismatch {
+            path: path.to_owned(),
+            field,
+            expected,
+            found,
+        }),
+        None => Ok(()),
+    }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WrenchRefError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    fs::write(&tmp, bytes).map_err(|e| file_err(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| file_err(path, e))
+}
+
+/// A standard normal draw (Box–Muller).
+pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
+impl ReferencePolicy for WrenchRef {
+    fn horizon(&self) -> usize {
+        self.config.horizon
+    }
+
+    fn z_dim(&self) -> usize {
+        0
+    }
+
+    fn observe(&mut self, _obs: &Observation) {}
+
+    fn query(
+        &mut self,
+        obs: &Observation,
+        wrench_history: &[[f64; WRENCH_DIM]],
+    ) -> Result<ReferenceChunk, ReferenceError> {
+        let p = &self.perception;
+        let mut prefix = [0.0f32; PREFIX_DIM];
+        let values = obs
+            .q_rad
+            .iter()
+            .chain(std::iter::once(&obs.gripper_m))
+            .chain(&p.cup_pose)
+            .chain(&p.egg_pose)
+            .chain(std::iter::once(&p.latch_angle_rad));
+        prefix
+            .iter_mut()
+            .zip(values)
+            .for_each(|(o, v)| *o = *v as f32);
+        let current = obs
+            .tactile
+            .as_ref()
+            .map(|t| t.wrench)
+            .unwrap_or([0.0; WRENCH_DIM]);
+        let pred = self
+            .predict(&prefix, &current, wrench_history)
+            .map_err(|e| ReferenceError::Model(e.to_string()))?;
+        Ok(ReferenceChunk {
+            actions: pred.actions,
+            wrench: pred.wrench,
+            z: Vec::new(),
+        })
+    }
+
+    /// A learned reference keeps no plan: each query starts from what it sees.
+    fn executed(&mut self, _steps: usize, _by: Executed, _commanded: &Pose) {}
+}
