@@ -47,6 +47,12 @@ enum Command {
     /// per episode with and without the route gate. Writes config.json, model/, curve.png and
     /// results.json.
     TrainStage(Box<TrainStageArgs>),
+    /// Train the learned wrench-aware reference (paper §3.1: wrench-history token, late fusion,
+    /// soft MoE, zero-initialised bypass, joint action-wrench flow matching) on a `torl collect`
+    /// dataset, or one of its ablations / baselines; then measure the held-out losses, the query
+    /// latency and the future-wrench prediction. Writes config.json, checkpoint/ (every epoch;
+    /// --resume), model/, curve.png, wrench.png and results.json.
+    TrainRef(Box<TrainRefArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -225,6 +231,43 @@ struct TrainStageArgs {
     /// `holdout_fraction`, `boundary_window_steps`, `seed`, `[features]`).
     #[arg(long)]
     config: Option<PathBuf>,
+}
+
+/// `torl train-ref` options.
+#[derive(Debug, clap::Args)]
+struct TrainRefArgs {
+    /// The dataset directory (from `torl collect`).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// The model: full (the method), the ablations no-wht, no-fwp, no-moe, no-bypass, or the
+    /// offline baselines pi05 (no wrench), ta-vla (wrench history as prefix tokens), force-vla
+    /// (wrench through the MoE, no late fusion or bypass).
+    #[arg(long, default_value = "full", value_parser = parse_ref_variant)]
+    variant: torl_policy::wrench_ref::config::RefVariant,
+    /// Passes over the training episodes (default: the config's, 10).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Seed of the weights, batch order and flow noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run directory (default: a fresh runs/ref-<variant>-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint (repeat the command; --epochs may grow).
+    #[arg(long, requires = "out")]
+    resume: bool,
+    /// TOML overriding any setting of the model (`d_model`, `experts`, `flow_steps`,
+    /// `wrench_loss_weight`, `batch_size`, `[switches]`, ...; see config.json of a run).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+fn parse_ref_variant(s: &str) -> Result<torl_policy::wrench_ref::config::RefVariant, String> {
+    use torl_policy::wrench_ref::config::RefVariant;
+    RefVariant::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = RefVariant::ALL.iter().map(|v| v.name()).collect();
+        format!("unknown variant `{s}`; one of {}", names.join(", "))
+    })
 }
 
 /// `torl ablate` options.
@@ -456,6 +499,10 @@ struct RunArgs {
     /// expert needs the simulator's true state).
     #[arg(long, value_enum)]
     policy: Option<PolicyArg>,
+    /// With `--policy reference`: run the learned reference in this model directory (`model/` of
+    /// a `torl train-ref` run) instead of the scripted one.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Number of episodes (start poses are randomised per episode from the seed).
     #[arg(long, default_value_t = 30)]
     episodes: u64,
@@ -527,6 +574,9 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         return cmd_run_piper(a);
     }
     a.piper.refuse_on_sim()?;
+    if a.checkpoint.is_some() && a.policy != Some(PolicyArg::Reference) {
+        anyhow::bail!("--checkpoint is the learned reference's model: add --policy reference");
+    }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let expert = ExpertConfig {
         perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
@@ -535,10 +585,12 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     let task = task(a.task);
     let config = run::RunConfig {
         task,
-        policy: match a.policy {
-            None | Some(PolicyArg::Expert) => run::PolicyKind::Expert,
-            Some(PolicyArg::Reference) => run::PolicyKind::Reference,
+        policy: match (a.policy, &a.checkpoint) {
+            (Some(PolicyArg::Reference), Some(_)) => run::PolicyKind::Learned,
+            (None | Some(PolicyArg::Expert), _) => run::PolicyKind::Expert,
+            (Some(PolicyArg::Reference), None) => run::PolicyKind::Reference,
         },
+        checkpoint: a.checkpoint.clone(),
         episodes: a.episodes,
         seed: a.seed,
         scene_file,
@@ -577,6 +629,11 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 }
 
 fn cmd_run_piper(a: RunArgs) -> Result<()> {
+    if a.checkpoint.is_some() {
+        anyhow::bail!(
+            "--checkpoint runs the learned reference, whose prefix reads the objects' poses from the simulator; on the rig the scripted reference runs"
+        );
+    }
     if a.rrd.is_some() || a.viewer {
         anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
     }
@@ -942,6 +999,82 @@ fn cmd_train_stage(a: TrainStageArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
+    use torl_policy::wrench_ref::config::WrenchRefConfig;
+    use torl_policy::wrench_ref::train::Start;
+    let mut reference = WrenchRefConfig {
+        seed: a.seed,
+        ..WrenchRefConfig::for_variant(a.variant)
+    };
+    if let Some(p) = &a.config {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+        let over: toml::Table =
+            toml::from_str(&text).with_context(|| format!("{}: not valid TOML", p.display()))?;
+        let mut base = toml::Table::try_from(&reference)?;
+        torl_sim::scene::merge_toml(&mut base, &over, "")
+            .map_err(|f| anyhow::anyhow!("{}: unknown setting `{f}`", p.display()))?;
+        reference = toml::Value::Table(base)
+            .try_into()
+            .with_context(|| format!("{}: bad reference settings", p.display()))?;
+    }
+    if let Some(e) = a.epochs {
+        reference.epochs = e;
+    }
+    reference
+        .validate()
+        .map_err(|e| anyhow::anyhow!("reference settings: {e}"))?;
+    let cfg = torl_experiments::train_ref::TrainRefConfig {
+        dataset: a.dataset,
+        reference,
+        query_every_steps: 10,
+        latency_queries: 50,
+    };
+    let start = if a.resume {
+        Start::Resume
+    } else {
+        Start::Fresh
+    };
+    let dir = match (&a.out, start) {
+        (Some(out), Start::Resume) => RunDir::reopen(out)?,
+        (Some(out), Start::Fresh) if out.join("config.json").exists() => anyhow::bail!(
+            "{} already holds a training run: add --resume to continue it, or pick another --out",
+            out.display()
+        ),
+        (out, _) => RunDir::create(
+            out.as_deref(),
+            &format!("ref-{}", cfg.reference.variant.name()),
+        )?,
+    };
+    let r = torl_experiments::train_ref::train_ref(&cfg, &dir, start)?;
+    if let Some(e) = &r.final_epoch {
+        println!(
+            "{} ({} parameters): {} epochs in {:.0} s; final loss train {:.4}, held out {:.4} (action {:.4}, wrench {:.4}); bypass gate {}",
+            r.variant,
+            r.parameters,
+            e.epoch + 1,
+            r.train_wall_s,
+            e.train_loss,
+            e.heldout_loss,
+            e.heldout_action_loss,
+            e.heldout_wrench_loss,
+            e.alpha.map_or("-".into(), |a| format!("{a:.4}"))
+        );
+    }
+    println!(
+        "query latency p50 {:.2} ms, p95 {:.2} ms ({} flow steps)",
+        r.latency.p50_ms, r.latency.p95_ms, r.latency.flow_steps
+    );
+    if let Some(w) = &r.future_wrench {
+        println!(
+            "future wrench on {} held-out queries: |w| MAE {:.3} N (holding the current wrench: {:.3} N), correlation {:.3}",
+            w.queries, w.mae_n, w.hold_mae_n, w.correlation
+        );
+    }
+    println!("run directory: {}", dir.path().display());
+    Ok(())
+}
+
 fn cmd_ablate(a: AblateArgs) -> Result<()> {
     if a.variants.is_empty() {
         anyhow::bail!("--variants is empty");
@@ -975,6 +1108,7 @@ fn main() {
         Command::Adapt(a) => cmd_adapt(*a),
         Command::Collect(a) => cmd_collect(*a),
         Command::TrainStage(a) => cmd_train_stage(*a),
+        Command::TrainRef(a) => cmd_train_ref(*a),
         Command::Ablate(a) => cmd_ablate(*a),
         Command::Bench {
             what:

@@ -1,6 +1,7 @@
 //! `torl run`: episodes of a policy on a task in the latch-box world, with a progress bar, one line per
 //! episode, a summary, a run directory and an optional per-step JSON-lines trace.
 
+use crate::learned_episode::run_learned_episode;
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result};
@@ -9,6 +10,7 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use torl_policy::wrench_ref::WrenchRef;
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::{
     Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
@@ -39,7 +41,13 @@ pub struct RunConfig {
     pub scene: SceneConfig,
     /// The expert's settings (perturbation included).
     pub expert: ExpertConfig,
+    /// The learned reference's model directory (`model/` of a `torl train-ref` run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<PathBuf>,
 }
+
+/// Actions of each learned-reference query that run before the next query (K).
+pub const LEARNED_CHUNK_LEN: usize = 10;
 
 /// The policies `torl run` can run in the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -52,6 +60,9 @@ pub enum PolicyKind {
     /// gripper; fixtures, friction and stiffness nominal). Imperfect under shift, as the paper's
     /// reference is.
     Reference,
+    /// The learned wrench-aware reference (`torl train-ref`), with receding horizon: the first K
+    /// of every H-step chunk.
+    Learned,
 }
 
 impl PolicyKind {
@@ -60,6 +71,7 @@ impl PolicyKind {
         match self {
             PolicyKind::Expert => "expert",
             PolicyKind::Reference => "reference",
+            PolicyKind::Learned => "learned-reference",
         }
     }
 }
@@ -256,8 +268,16 @@ pub fn run(
             },
         };
     // The reference plans on the unshifted scene: a shift is what it does not know about.
+    let mut learned = match (&config.checkpoint, config.policy) {
+        (Some(dir), PolicyKind::Learned) => Some(
+            WrenchRef::load(dir, None, &torl_rl::Device::flex()).with_context(|| {
+                format!("cannot load the learned reference in {}", dir.display())
+            })?,
+        ),
+        _ => None,
+    };
     let nominal_scene = match config.policy {
-        PolicyKind::Expert => None,
+        PolicyKind::Expert | PolicyKind::Learned => None,
         PolicyKind::Reference => Some(SceneConfig::load(&config.scene_file, None).with_context(
             || {
                 format!(
@@ -284,16 +304,28 @@ pub fn run(
             Some(b) => PlanFrom::Belief(b),
             None => PlanFrom::TrueState,
         };
-        let r = run_planned_episode(
-            &mut robot,
-            config.task,
-            &config.expert,
-            i,
-            starts,
-            plan_from,
-            Assist::Nobody,
-            &mut observer,
-        )
+        let r = match learned.as_mut() {
+            Some(model) => run_learned_episode(
+                &mut robot,
+                model,
+                config.task,
+                i,
+                starts,
+                LEARNED_CHUNK_LEN,
+                &mut observer,
+            ),
+            None => run_planned_episode(
+                &mut robot,
+                config.task,
+                &config.expert,
+                i,
+                starts,
+                plan_from,
+                Assist::Nobody,
+                &mut observer,
+            )
+            .map_err(anyhow::Error::from),
+        }
         .with_context(|| format!("episode {i} failed"))?;
         observer.check()?;
         let line = format!(
@@ -401,6 +433,7 @@ mod tests {
         let config = RunConfig {
             task: Task::Cup,
             policy: PolicyKind::Expert,
+            checkpoint: None,
             episodes: 2,
             seed: 1,
             scene_file: PathBuf::new(),

@@ -33,6 +33,17 @@ impl RunDir {
         Ok(RunDir { path })
     }
 
+    /// Reopens the run in `dir` to continue it (`--resume`): it must hold the run's `config.json`;
+    /// its files are replaced as the run goes on.
+    pub fn reopen(dir: &Path) -> Result<Self> {
+        if !dir.join("config.json").is_file() {
+            bail!("{} holds no run to resume (no config.json)", dir.display());
+        }
+        Ok(RunDir {
+            path: dir.to_path_buf(),
+        })
+    }
+
     /// The directory.
     pub fn path(&self) -> &Path {
         &self.path

@@ -1,0 +1,398 @@
+//! `torl train-ref`: trains the learned wrench-aware reference ([`torl_policy::wrench_ref`]) on a
+//! `torl collect` dataset, then measures it on the held-out episodes: the flow losses, the
+//! inference latency of one query on this machine, and how well it predicts the wrench of the next
+//! H steps (against holding the current wrench, the trivial predictor).
+//!
+//! The run directory holds `config.json` (first), `checkpoint/` (after every epoch, atomic;
+//! `--resume` continues from it, and may lengthen `epochs`), `model/` (the trained reference),
+//! `curve.png` (losses per epoch), `wrench.png` (measured vs predicted wrench norm on a held-out
+//! episode, and the error over the horizon) and `results.json`.
+
+use crate::plot::{Chart, Series, save_charts};
+use crate::rundir::RunDir;
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::Instant;
+use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
+use torl_policy::wrench_ref::WrenchRef;
+use torl_policy::wrench_ref::config::WrenchRefConfig;
+use torl_policy::wrench_ref::data::prefix_of;
+use torl_policy::wrench_ref::train::{EpochStats, Start, TrainReport, train};
+use torl_rl::Device;
+
+/// Everything `train-ref` depends on (`config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainRefConfig {
+    /// The dataset directory.
+    pub dataset: PathBuf,
+    /// The model and its training.
+    pub reference: WrenchRefConfig,
+    /// Control steps between the held-out queries the wrench prediction is measured at. Default
+    /// 10 (the executed horizon K).
+    pub query_every_steps: usize,
+    /// Queries timed for the latency figure. Default 50.
+    pub latency_queries: usize,
+}
+
+/// Latency of one query (prefix, flow integration), ms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Latency {
+    /// Median.
+    pub p50_ms: f64,
+    /// 95th percentile.
+    pub p95_ms: f64,
+    /// Queries timed.
+    pub queries: usize,
+    /// Euler steps per query.
+    pub flow_steps: usize,
+}
+
+/// Future-wrench prediction on the held-out episodes: the norm of the 12-D wrench, predicted at a
+/// query for each of the next H steps, against the measured one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WrenchQuality {
+    /// Queries.
+    pub queries: usize,
+    /// Mean absolute error of the norm over all horizon steps, N.
+    pub mae_n: f64,
+    /// The same for holding the current wrench, N.
+    pub hold_mae_n: f64,
+    /// Mean absolute error at horizon steps 1, 10, 25 and 50 (where the horizon reaches), N.
+    pub mae_at_steps_n: Vec<(usize, f64)>,
+    /// Correlation of predicted and measured norms over all horizon steps.
+    pub correlation: f64,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainRefResults {
+    /// The variant.
+    pub variant: String,
+    /// Network parameters.
+    pub parameters: usize,
+    /// Training episodes and queries per epoch.
+    pub train_episodes: usize,
+    /// Training queries per epoch.
+    pub train_queries: usize,
+    /// Held-out episodes.
+    pub heldout_episodes: usize,
+    /// The last epoch's figures.
+    pub final_epoch: Option<EpochStats>,
+    /// Training wall time of all epochs (including those of a run this one resumed), s.
+    pub train_wall_s: f64,
+    /// One query on this machine.
+    pub latency: Latency,
+    /// Future-wrench prediction (None for a variant without it).
+    pub future_wrench: Option<WrenchQuality>,
+}
+
+/// Trains and measures `cfg` in `dir`.
+pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<TrainRefResults> {
+    let data = Dataset::open(&cfg.dataset)?;
+    // A resumed run may have lengthened `epochs`; the checkpoint keeps the rest.
+    dir.write_json("config.json", cfg)?;
+    let bar = ProgressBar::new(cfg.reference.epochs as u64);
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:30} epoch {pos}/{len}  {msg}  {elapsed} (eta {eta})")
+    {
+        bar.set_style(style);
+    }
+    let device = Device::flex();
+    let (mut model, report) = train(
+        &data,
+        &cfg.reference,
+        dir.path(),
+        start,
+        &device,
+        &mut |p| {
+            bar.set_position(p.epoch as u64);
+            bar.set_message(format!(
+                "batch {}/{}  loss {:.4}",
+                p.batch, p.batches, p.loss
+            ));
+        },
+    )
+    .context("training the reference")?;
+    bar.finish_and_clear();
+    model.save(&dir.path().join("model"))?;
+    curve_png(dir, &report)?;
+    let latency = latency(&mut model, &data, &report, cfg)?;
+    let future_wrench = if cfg.reference.switches.future_wrench {
+        Some(wrench_quality(&mut model, &data, &report, cfg, dir)?)
+    } else {
+        None
+    };
+    let results = TrainRefResults {
+        variant: cfg.reference.variant.name().into(),
+        parameters: report.parameters,
+        train_episodes: report.train_episodes,
+        train_queries: report.train_queries,
+        heldout_episodes: report.heldout_episodes.len(),
+        final_epoch: report.epochs.last().cloned(),
+        train_wall_s: report.epochs.iter().map(|e| e.wall_s).sum(),
+        latency,
+        future_wrench,
+    };
+    dir.write_json("results.json", &results)?;
+    Ok(results)
+}
+
+fn rows(data: &Dataset, e: usize) -> &[f32] {
+    &data.episodes[e]
+}
+
+fn wrench_row(rows: &[f32], t: usize) -> [f64; 12] {
+    let c = column("wrench").unwrap_or(0..0);
+    let r = &rows[t * ROW_WIDTH..(t + 1) * ROW_WIDTH];
+    std::array::from_fn(|i| f64::from(r[c.start + i]))
+}
+
+/// The model's inputs at row `t`: prefix, current wrench, the J history samples (oldest first).
+fn inputs(rows: &[f32], t: usize, c: &WrenchRefConfig) -> ([f32; 22], [f64; 12], Vec<[f64; 12]>) {
+    let history = (1..=c.history_len)
+        .rev()
+        .map(|k| wrench_row(rows, t.saturating_sub(k * c.history_stride_steps)))
+        .collect();
+    (prefix_of(rows, t), wrench_row(rows, t), history)
+}
+
+fn held_queries(data: &Dataset, report: &TrainReport, every: usize) -> Vec<(usize, usize)> {
+    report
+        .heldout_episodes
+        .iter()
+        .flat_map(|&e| {
+            let n = rows(data, e).len() / ROW_WIDTH;
+            (0..n.saturating_sub(1))
+                .step_by(every.max(1))
+                .map(move |t| (e, t))
+        })
+        .collect()
+}
+
+fn latency(
+    model: &mut WrenchRef,
+    data: &Dataset,
+    report: &TrainReport,
+    cfg: &TrainRefConfig,
+) -> Result<Latency> {
+    let q = held_queries(data, report, cfg.query_every_steps);
+    let mut ms: Vec<f64> = Vec::new();
+    for &(e, t) in q.iter().cycle().take(cfg.latency_queries.max(1)) {
+        let (p, w, h) = inputs(rows(data, e), t, &cfg.reference);
+        let t0 = Instant::now();
+        model.predict(&p, &w, &h)?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    let at = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
+    Ok(Latency {
+        p50_ms: at(0.5),
+        p95_ms: at(0.95),
+        queries: ms.len(),
+        flow_steps: cfg.reference.flow_steps,
+    })
+}
+
+fn norm(w: &[f64; 12]) -> f64 {
+    w.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+fn wrench_quality(
+    model: &mut WrenchRef,
+    data: &Dataset,
+    report: &TrainReport,
+    cfg: &TrainRefConfig,
+    dir: &RunDir,
+) -> Result<WrenchQuality> {
+    let h = cfg.reference.horizon;
+    let (mut abs, mut hold) = (vec![(0.0, 0usize); h], 0.0);
+    let (mut pred_all, mut meas_all) = (Vec::new(), Vec::new());
+    let q = held_queries(data, report, cfg.query_every_steps);
+    let first = report.heldout_episodes.first().copied();
+    let (mut measured_series, mut predicted_series) = (Vec::new(), Vec::new());
+    for &(e, t) in &q {
+        let r = rows(data, e);
+        let n = r.len() / ROW_WIDTH;
+        let (p, w, hist) = inputs(r, t, &cfg.reference);
+        let pred = model.predict(&p, &w, &hist)?;
+        let mut line = Vec::new();
+        for (k, pw) in pred.wrench.iter().enumerate() {
+            let i = t + 1 + k;
+            if i >= n {
+                break;
+            }
+            let m = norm(&wrench_row(r, i));
+            let pn = norm(pw);
+            abs[k].0 += (pn - m).abs();
+            abs[k].1 += 1;
+            hold += (norm(&w) - m).abs();
+            pred_all.push(pn);
+            meas_all.push(m);
+            line.push((i as f64 * 0.05, pn));
+        }
+        if Some(e) == first {
+            predicted_series.push(Series {
+                label: String::new(),
+                points: line,
+                color: [214, 39, 40],
+                thickness: 1,
+            });
+        }
+    }
+    if let Some(e) = first {
+        let r = rows(data, e);
+        measured_series = (0..r.len() / ROW_WIDTH)
+            .map(|t| (t as f64 * 0.05, norm(&wrench_row(r, t))))
+            .collect();
+    }
+    let count: usize = abs.iter().map(|a| a.1).sum();
+    let total: f64 = abs.iter().map(|a| a.0).sum();
+    let mae_k: Vec<(usize, f64)> = abs
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| a.1 > 0)
+        .map(|(k, a)| (k + 1, a.0 / a.1 as f64))
+        .collect();
+    let picks = [1, 10, 25, 50];
+    let quality = WrenchQuality {
+        queries: q.len(),
+        mae_n: total / count.max(1) as f64,
+        hold_mae_n: hold / count.max(1) as f64,
+        mae_at_steps_n: mae_k
+            .iter()
+            .filter(|(k, _)| picks.contains(k))
+            .copied()
+            .collect(),
+        correlation: correlation(&pred_all, &meas_all),
+    };
+    let mut series = vec![
+        Series {
+            label: "measured".into(),
+            points: measured_series,
+            color: [31, 119, 180],
+            thickness: 2,
+        },
+        Series {
+            label: "predicted at each query".into(),
+            points: Vec::new(),
+            color: [214, 39, 40],
+            thickness: 1,
+        },
+    ];
+    series.extend(predicted_series);
+    let hold_line = quality.hold_mae_n;
+    save_charts(
+        &dir.path().join("wrench.png"),
+        &[
+            Chart {
+                title: format!("held-out episode {}: wrench norm", first.map_or(0, |e| e)),
+                x_label: "time (s)".into(),
+                y_label: "|w| (N)".into(),
+                series,
+                y_range: None,
+            },
+            Chart {
+                title: "error of the predicted norm over the horizon".into(),
+                x_label: "steps ahead".into(),
+                y_label: "MAE (N)".into(),
+                series: vec![
+                    Series {
+                        label: "model".into(),
+                        points: mae_k.iter().map(|(k, v)| (*k as f64, *v)).collect(),
+                        color: [214, 39, 40],
+                        thickness: 2,
+                    },
+                    Series {
+                        label: "hold current (all steps)".into(),
+                        points: vec![(1.0, hold_line), (h as f64, hold_line)],
+                        color: [127, 127, 127],
+                        thickness: 1,
+                    },
+                ],
+                y_range: None,
+            },
+        ],
+        640,
+        400,
+    )
+    .context("writing wrench.png")?;
+    Ok(quality)
+}
+
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len()).max(1) as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma).powi(2);
+        sbb += (y - mb).powi(2);
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
+}
+
+fn curve_png(dir: &RunDir, report: &TrainReport) -> Result<()> {
+    let x: Vec<f64> = report.epochs.iter().map(|e| e.epoch as f64 + 1.0).collect();
+    let series = |label: &str, v: Vec<f32>, color| Series {
+        label: label.into(),
+        points: x
+            .iter()
+            .copied()
+            .zip(v.into_iter().map(f64::from))
+            .collect(),
+        color,
+        thickness: 2,
+    };
+    let e = &report.epochs;
+    save_charts(
+        &dir.path().join("curve.png"),
+        &[
+            Chart {
+                title: "flow-matching loss".into(),
+                x_label: "epoch".into(),
+                y_label: "loss".into(),
+                series: vec![
+                    series(
+                        "train",
+                        e.iter().map(|e| e.train_loss).collect(),
+                        [31, 119, 180],
+                    ),
+                    series(
+                        "held out",
+                        e.iter().map(|e| e.heldout_loss).collect(),
+                        [214, 39, 40],
+                    ),
+                ],
+                y_range: None,
+            },
+            Chart {
+                title: "held-out loss: action vs wrench entries".into(),
+                x_label: "epoch".into(),
+                y_label: "loss".into(),
+                series: vec![
+                    series(
+                        "action",
+                        e.iter().map(|e| e.heldout_action_loss).collect(),
+                        [44, 160, 44],
+                    ),
+                    series(
+                        "wrench",
+                        e.iter().map(|e| e.heldout_wrench_loss).collect(),
+                        [148, 103, 189],
+                    ),
+                ],
+                y_range: None,
+            },
+        ],
+        640,
+        400,
+    )
+    .context("writing curve.png")
+}

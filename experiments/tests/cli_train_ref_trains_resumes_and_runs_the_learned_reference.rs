@@ -1,0 +1,166 @@
+//! `torl train-ref` end to end on a tiny model: trains on collected demonstrations, writes its
+//! run directory, resumes to a longer schedule, and the trained model drives `torl run --policy
+//! reference --checkpoint`; a missing dataset, a damaged model and a fresh run over an old one
+//! fail clearly.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const TINY: &str = "d_model = 16\nd_action = 16\nexperts = 2\nexpert_blocks = 1\nbatch_size = 32\nholdout_fraction = 0.34\n";
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("torl-train-ref-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn torl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap()
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "stdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn err(o: &Output) -> String {
+    assert!(!o.status.success(), "expected a failure");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn train_ref_trains_resumes_and_its_model_runs() {
+    let root = temp_dir("main");
+    let (data, run, cfg) = (root.join("data"), root.join("run"), root.join("tiny.toml"));
+    std::fs::write(&cfg, TINY).unwrap();
+    ok(&torl(&[
+        "collect",
+        "--task",
+        "latch",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        s(&data),
+    ]));
+    let train = |extra: &[&str]| {
+        let mut a = vec![
+            "train-ref",
+            "--dataset",
+            s(&data),
+            "--config",
+            s(&cfg),
+            "--out",
+            s(&run),
+        ];
+        a.extend_from_slice(extra);
+        torl(&a)
+    };
+    let out = ok(&train(&["--epochs", "2"]));
+    assert!(out.contains("query latency"), "{out}");
+    for f in ["config.json", "results.json", "curve.png", "wrench.png"] {
+        assert!(run.join(f).is_file(), "{f}");
+    }
+    assert!(run.join("model").join("reference.bpk").is_file());
+    let r = json(&run.join("results.json"));
+    assert_eq!(r["variant"], "full");
+    assert_eq!(r["heldout_episodes"], 2);
+    assert_eq!(r["final_epoch"]["epoch"], 1);
+    assert!(r["latency"]["p50_ms"].as_f64().unwrap() > 0.0);
+    let w = &r["future_wrench"];
+    assert!(w["mae_n"].as_f64().unwrap().is_finite() && w["queries"].as_u64().unwrap() > 0);
+
+    // A fresh run over it is refused; --resume goes on to a longer schedule.
+    assert!(err(&train(&["--epochs", "2"])).contains("--resume"));
+    ok(&train(&["--epochs", "3", "--resume"]));
+    let r = json(&run.join("results.json"));
+    assert_eq!(r["final_epoch"]["epoch"], 2);
+    // Another architecture is refused on resume, naming the field.
+    let e = err(&train(&[
+        "--epochs",
+        "3",
+        "--resume",
+        "--variant",
+        "no-moe",
+    ]));
+    assert!(e.contains("switches.moe") || e.contains("variant"), "{e}");
+
+    // The model drives the arm in sim.
+    let model = run.join("model");
+    let episodes = root.join("episodes");
+    ok(&torl(&[
+        "run",
+        "--task",
+        "latch",
+        "--policy",
+        "reference",
+        "--checkpoint",
+        s(&model),
+        "--episodes",
+        "1",
+        "--out",
+        s(&episodes),
+    ]));
+    let r = json(&episodes.join("results.json"));
+    assert_eq!(r["policy"], "learned-reference");
+    assert_eq!(r["episodes"], 1);
+
+    // Bad input.
+    let missing = root.join("nothing");
+    let e = err(&torl(&["train-ref", "--dataset", s(&missing)]));
+    assert!(e.contains("nothing"), "{e}");
+    assert!(err(&torl(&["run", "--checkpoint", s(&model)])).contains("--policy reference"));
+    let w = model.join("reference.bpk");
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..bytes.len() / 3]).unwrap();
+    let e = err(&torl(&[
+        "run",
+        "--task",
+        "latch",
+        "--policy",
+        "reference",
+        "--checkpoint",
+        s(&model),
+        "--episodes",
+        "1",
+        "--out",
+        s(&root.join("damaged")),
+    ]));
+    assert!(e.contains("reference.bpk"), "{e}");
+    std::fs::remove_file(model.join("reference_config.json")).unwrap();
+    let e = err(&torl(&[
+        "run",
+        "--task",
+        "latch",
+        "--policy",
+        "reference",
+        "--checkpoint",
+        s(&model),
+        "--episodes",
+        "1",
+        "--out",
+        s(&root.join("noconfig")),
+    ]));
+    assert!(e.contains("reference_config.json"), "{e}");
+}
