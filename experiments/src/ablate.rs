@@ -8,12 +8,12 @@
 use crate::adapt::config::Variant;
 use crate::adapt::{AdaptResults, CurvePoint};
 use crate::plot::{Chart, PALETTE, Series, save_charts};
+use crate::procs;
 use crate::rundir::{RunDir, write_atomic};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,25 +50,29 @@ fn jobs(cfg: &AblateConfig, out: &Path) -> Vec<Job> {
     v
 }
 
-fn spawn(exe: &Path, job: &Job, cfg: &AblateConfig) -> Result<Child> {
-    let log = std::fs::File::create(job.dir.with_extension("log"))
-        .with_context(|| format!("cannot create the log of {}", job.dir.display()))?;
-    let mut cmd = Command::new(exe);
-    cmd.arg("adapt")
-        .args(["--variant", job.variant.name()])
-        .args(["--seed", &job.seed.to_string()])
-        .arg("--out")
-        .arg(&job.dir)
-        .args(&cfg.adapt_args)
-        .env("RAYON_NUM_THREADS", "1")
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log);
+/// The `torl adapt` step of `job` (resumed where it has a config).
+fn step(job: &Job, cfg: &AblateConfig) -> procs::Job {
+    let mut args: Vec<String> = vec![
+        "adapt".into(),
+        "--variant".into(),
+        job.variant.name().into(),
+        "--seed".into(),
+        job.seed.to_string(),
+        "--out".into(),
+        job.dir.display().to_string(),
+    ];
+    args.extend(cfg.adapt_args.iter().cloned());
     if job.dir.join("config.json").exists() {
-        cmd.arg("--resume");
+        args.push("--resume".into());
     }
-    cmd.spawn()
-        .with_context(|| format!("cannot start {}", exe.display()))
+    procs::Job {
+        name: format!("{}-s{}", job.variant.name(), job.seed),
+        log: job.dir.with_extension("log"),
+        steps: vec![procs::Step {
+            args,
+            done: job.dir.join("results.json"),
+        }],
+    }
 }
 
 /// Runs the grid (skipping finished runs) and aggregates it into `dir`.
@@ -76,52 +80,12 @@ pub fn ablate(cfg: &AblateConfig, dir: &RunDir) -> Result<Aggregate> {
     dir.write_json("ablate_config.json", cfg)?;
     let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let all = jobs(cfg, dir.path());
-    let mut todo: Vec<Job> = all
-        .iter()
-        .filter(|j| !j.dir.join("results.json").exists())
-        .cloned()
-        .collect();
-    todo.reverse();
     let bar = ProgressBar::new(all.len() as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} runs  {msg}  {elapsed}") {
         bar.set_style(style);
     }
-    bar.set_position((all.len() - todo.len()) as u64);
-    let mut running: Vec<(Job, Child)> = Vec::new();
-    let mut failed = Vec::new();
-    while !todo.is_empty() || !running.is_empty() {
-        while running.len() < cfg.jobs.max(1) {
-            let Some(job) = todo.pop() else { break };
-            let child = spawn(&exe, &job, cfg)?;
-            running.push((job, child));
-        }
-        bar.set_message(
-            running
-                .iter()
-                .map(|(j, _)| format!("{}-s{}", j.variant.name(), j.seed))
-                .collect::<Vec<_>>()
-                .join(", "),
-        );
-        std::thread::sleep(std::time::Duration::from_millis(500));
-        let mut still = Vec::new();
-        for (job, mut child) in running {
-            match child.try_wait()? {
-                Some(status) => {
-                    if !status.success() {
-                        failed.push(format!(
-                            "{}-s{} ({status}; see {})",
-                            job.variant.name(),
-                            job.seed,
-                            job.dir.with_extension("log").display()
-                        ));
-                    }
-                    bar.inc(1);
-                }
-                None => still.push((job, child)),
-            }
-        }
-        running = still;
-    }
+    let steps: Vec<procs::Job> = all.iter().map(|j| step(j, cfg)).collect();
+    let failed = procs::run_jobs(&exe, &steps, cfg.jobs, &bar)?;
     bar.finish_and_clear();
     if !failed.is_empty() {
         bail!("runs failed: {}", failed.join(", "));

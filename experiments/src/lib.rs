@@ -2,12 +2,14 @@
 //! the rerun adapter ([`viz`], the only place rerun is used).
 
 pub mod ablate;
+pub mod ablate_ref;
 pub mod adapt;
 pub mod bench;
 pub mod collect;
 pub mod learned_episode;
 pub mod piper_bench;
 pub mod plot;
+pub mod procs;
 pub mod rig;
 pub mod run;
 pub mod rundir;

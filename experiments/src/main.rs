@@ -53,6 +53,11 @@ enum Command {
     /// latency and the future-wrench prediction. Writes config.json, checkpoint/ (every epoch;
     /// --resume), model/, curve.png, wrench.png and results.json.
     TrainRef(Box<TrainRefArgs>),
+    /// The reference ablation (paper Table 2 left) and offline baselines (Table 1): every variant
+    /// × training seed trained with `train-ref`, then run on each task for the same trials under
+    /// the same shift; writes ablation.md (successes out of the trials, mean ± 95% CI over seeds)
+    /// and ablation.json. Re-running resumes.
+    AblateRef(Box<AblateRefArgs>),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -268,6 +273,55 @@ fn parse_ref_variant(s: &str) -> Result<torl_policy::wrench_ref::config::RefVari
         let names: Vec<&str> = RefVariant::ALL.iter().map(|v| v.name()).collect();
         format!("unknown variant `{s}`; one of {}", names.join(", "))
     })
+}
+
+/// `torl ablate-ref` options.
+#[derive(Debug, clap::Args)]
+struct AblateRefArgs {
+    /// The dataset directory (from `torl collect`).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Comma-separated variants (default: the four ablations, the full model and the three
+    /// baselines).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_parser = parse_ref_variant,
+        default_value = "full,no-wht,no-fwp,no-moe,no-bypass,pi05,ta-vla,force-vla"
+    )]
+    variants: Vec<torl_policy::wrench_ref::config::RefVariant>,
+    /// Training seeds per variant (1..=N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Comma-separated tasks evaluated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "cup,latch,egg"
+    )]
+    tasks: Vec<TaskArg>,
+    /// Trials per task (the same start poses for every variant).
+    #[arg(long, default_value_t = 30)]
+    trials: u64,
+    /// Seed of the evaluation start poses.
+    #[arg(long, default_value_t = 1000)]
+    eval_seed: u64,
+    /// Shift preset of the evaluation ("none" for the nominal scene).
+    #[arg(long, default_value = "worn_keeper")]
+    shift: String,
+    /// Passes over the training episodes (default: the model config's).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// TOML overriding model settings, passed to every `train-ref`.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Processes at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Output directory (default: a fresh runs/ablate-ref-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// `torl ablate` options.
@@ -1075,6 +1129,53 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
+    if a.variants.is_empty() || a.tasks.is_empty() || a.seeds == 0 || a.trials == 0 {
+        anyhow::bail!("--variants, --tasks, --seeds and --trials must each name at least one");
+    }
+    if a.tasks.iter().any(|t| matches!(t, TaskArg::Full)) {
+        anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
+    }
+    torl_policy::dataset::Dataset::open(&a.dataset)?;
+    let shift = (a.shift != "none").then_some(a.shift);
+    if let Some(s) = &shift {
+        SceneConfig::load(&default_scene_path(), Some(s))
+            .with_context(|| format!("--shift {s}"))?;
+    }
+    let dataset = std::path::absolute(&a.dataset)?;
+    let mut train_args = Vec::new();
+    if let Some(e) = a.epochs {
+        train_args.extend(["--epochs".to_string(), e.to_string()]);
+    }
+    if let Some(c) = &a.config {
+        train_args.extend([
+            "--config".to_string(),
+            std::path::absolute(c)?.display().to_string(),
+        ]);
+    }
+    let cfg = torl_experiments::ablate_ref::AblateRefConfig {
+        dataset,
+        variants: a.variants,
+        seeds: a.seeds,
+        tasks: a.tasks.into_iter().map(task).collect(),
+        trials: a.trials,
+        eval_seed: a.eval_seed,
+        shift,
+        jobs: a
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        train_args,
+    };
+    let dir = RunDir::create(a.out.as_deref(), "ablate-ref")?;
+    println!("output: {}", dir.path().display());
+    let agg = torl_experiments::ablate_ref::ablate_ref(&cfg, &dir)?;
+    print!(
+        "{}",
+        torl_experiments::ablate_ref::markdown(&agg, cfg.shift.as_deref())
+    );
+    Ok(())
+}
+
 fn cmd_ablate(a: AblateArgs) -> Result<()> {
     if a.variants.is_empty() {
         anyhow::bail!("--variants is empty");
@@ -1109,6 +1210,7 @@ fn main() {
         Command::Collect(a) => cmd_collect(*a),
         Command::TrainStage(a) => cmd_train_stage(*a),
         Command::TrainRef(a) => cmd_train_ref(*a),
+        Command::AblateRef(a) => cmd_ablate_ref(*a),
         Command::Ablate(a) => cmd_ablate(*a),
         Command::Bench {
             what:

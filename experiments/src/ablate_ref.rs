@@ -1,0 +1,314 @@
+//! `torl ablate-ref`: the reference-model ablation of the paper's left Table 2 and the offline
+//! baselines of Table 1. Each variant × training seed is one job of `torl` processes: `train-ref`
+//! on the dataset, then `run --policy reference --checkpoint` on each task for the same trials
+//! under the same shift (the same start poses for every variant). The aggregate counts successes
+//! out of the trials per task, mean and 95% t-interval over seeds, into `ablation.md` and
+//! `ablation.json`.
+//!
+//! Runs live in `<out>/<variant>-s<seed>/{train,cup,latch,egg}/`. Re-running the same command
+//! skips what is finished and resumes a training run from its checkpoint.
+
+use crate::ablate::mean_ci;
+use crate::procs::{self, Step};
+use crate::rundir::{RunDir, write_atomic};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use torl_policy::wrench_ref::config::RefVariant;
+use torl_sim::task::Task;
+
+/// What to run (`ablate_ref_config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AblateRefConfig {
+    /// The dataset.
+    pub dataset: PathBuf,
+    /// The variants.
+    pub variants: Vec<RefVariant>,
+    /// Training seeds 1..=seeds.
+    pub seeds: u64,
+    /// Tasks evaluated.
+    pub tasks: Vec<Task>,
+    /// Trials per task.
+    pub trials: u64,
+    /// Seed of the evaluation start poses (the same for every variant).
+    pub eval_seed: u64,
+    /// Shift preset of the evaluation (None: nominal).
+    pub shift: Option<String>,
+    /// Parallel processes.
+    pub jobs: usize,
+    /// Arguments passed to every `train-ref` (epochs, config file).
+    pub train_args: Vec<String>,
+}
+
+fn run_dir(out: &Path, v: RefVariant, seed: u64) -> PathBuf {
+    out.join(format!("{}-s{seed}", v.name()))
+}
+
+fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Job {
+    let dir = run_dir(out, v, seed);
+    let train = dir.join("train");
+    let mut args: Vec<String> = [
+        "train-ref",
+        "--dataset",
+        &cfg.dataset.display().to_string(),
+        "--variant",
+        v.name(),
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        &train.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    args.extend(cfg.train_args.iter().cloned());
+    if train.join("config.json").exists() {
+        args.push("--resume".into());
+    }
+    let mut steps = vec![Step {
+        args,
+        done: train.join("results.json"),
+    }];
+    for task in &cfg.tasks {
+        let out = dir.join(task.name());
+        let mut a: Vec<String> = [
+            "run",
+            "--task",
+            task.name(),
+            "--policy",
+            "reference",
+            "--checkpoint",
+            &train.join("model").display().to_string(),
+            "--episodes",
+            &cfg.trials.to_string(),
+            "--seed",
+            &cfg.eval_seed.to_string(),
+            "--out",
+            &out.display().to_string(),
+        ]
+        .map(String::from)
+        .to_vec();
+        if let Some(s) = &cfg.shift {
+            a.extend(["--shift".into(), s.clone()]);
+        }
+        steps.push(Step {
+            args: a,
+            done: out.join("results.json"),
+        });
+    }
+    procs::Job {
+        name: format!("{}-s{seed}", v.name()),
+        log: dir.with_extension("log"),
+        steps,
+    }
+}
+
+/// One variant's successes per task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefRow {
+    /// The variant.
+    pub variant: String,
+    /// Per task: successes per seed, their mean and 95% half-width.
+    pub tasks: Vec<TaskCell>,
+}
+
+/// One table cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskCell {
+    /// The task.
+    pub task: String,
+    /// Successes per seed.
+    pub successes: Vec<u64>,
+    /// Mean successes.
+    pub mean: f64,
+    /// 95% t-interval half-width over seeds.
+    pub ci95: f64,
+}
+
+/// `ablation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefAggregate {
+    /// Trials per task.
+    pub trials: u64,
+    /// Training seeds.
+    pub seeds: u64,
+    /// The rows.
+    pub rows: Vec<RefRow>,
+}
+
+fn successes(path: &Path) -> Result<u64> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run's results", path.display()))?;
+    v["successes"]
+        .as_u64()
+        .with_context(|| format!("{}: no `successes`", path.display()))
+}
+
+fn aggregate(cfg: &AblateRefConfig, out: &Path) -> Result<RefAggregate> {
+    let mut rows = Vec::new();
+    for &v in &cfg.variants {
+        let mut tasks = Vec::new();
+        for task in &cfg.tasks {
+            let s: Vec<u64> = (1..=cfg.seeds)
+                .map(|seed| {
+                    successes(&run_dir(out, v, seed).join(task.name()).join("results.json"))
+                })
+                .collect::<Result<_>>()?;
+            let f: Vec<f64> = s.iter().map(|k| *k as f64).collect();
+            let (mean, ci95) = mean_ci(&f);
+            tasks.push(TaskCell {
+                task: task.name().into(),
+                successes: s,
+                mean,
+                ci95,
+            });
+        }
+        rows.push(RefRow {
+            variant: v.name().into(),
+            tasks,
+        });
+    }
+    Ok(RefAggregate {
+        trials: cfg.trials,
+        seeds: cfg.seeds,
+        rows,
+    })
+}
+
+/// The markdown table.
+pub fn markdown(a: &RefAggregate, shift: Option<&str>) -> String {
+    let Some(first) = a.rows.first() else {
+        return String::new();
+    };
+    let names: Vec<&str> = first.tasks.iter().map(|c| c.task.as_str()).collect();
+    let mut s = format!(
+        "# Reference ablation: successes out of {} per task, mean ± 95% CI over {} training seed(s){}\n\n| variant | {} |\n|---|{}\n",
+        a.trials,
+        a.seeds,
+        shift.map_or(String::new(), |s| format!(", shift `{s}`")),
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    for r in &a.rows {
+        let cells: Vec<String> = r
+            .tasks
+            .iter()
+            .map(|c| {
+                let per: Vec<String> = c.successes.iter().map(u64::to_string).collect();
+                if c.ci95.is_finite() {
+                    format!("{:.1} ± {:.1} ({})", c.mean, c.ci95, per.join(", "))
+                } else {
+                    format!("{:.1} ({})", c.mean, per.join(", "))
+                }
+            })
+            .collect();
+        s.push_str(&format!("| {} | {} |\n", r.variant, cells.join(" | ")));
+    }
+    s
+}
+
+/// Runs the grid (skipping what is finished) and aggregates it into `dir`.
+pub fn ablate_ref(cfg: &AblateRefConfig, dir: &RunDir) -> Result<RefAggregate> {
+    dir.write_json("ablate_ref_config.json", cfg)?;
+    let exe = std::env::current_exe().context("cannot find the torl executable")?;
+    let mut jobs = Vec::new();
+    for seed in 1..=cfg.seeds {
+        for &v in &cfg.variants {
+            std::fs::create_dir_all(run_dir(dir.path(), v, seed))?;
+            jobs.push(job(cfg, dir.path(), v, seed));
+        }
+    }
+    let bar = ProgressBar::new(jobs.len() as u64);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} models  {msg}  {elapsed}")
+    {
+        bar.set_style(style);
+    }
+    let failed = procs::run_jobs(&exe, &jobs, cfg.jobs, &bar)?;
+    bar.finish_and_clear();
+    if !failed.is_empty() {
+        bail!("runs failed: {}", failed.join(", "));
+    }
+    let agg = aggregate(cfg, dir.path())?;
+    dir.write_json("ablation.json", &agg)?;
+    write_atomic(
+        &dir.path().join("ablation.md"),
+        markdown(&agg, cfg.shift.as_deref()).as_bytes(),
+    )?;
+    Ok(agg)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> AblateRefConfig {
+        AblateRefConfig {
+            dataset: "/data".into(),
+            variants: vec![RefVariant::Full, RefVariant::NoMoe],
+            seeds: 2,
+            tasks: vec![Task::Latch, Task::Egg],
+            trials: 30,
+            eval_seed: 1000,
+            shift: Some("worn_keeper".into()),
+            jobs: 2,
+            train_args: vec!["--epochs".into(), "4".into()],
+        }
+    }
+
+    #[test]
+    fn a_job_trains_then_runs_every_task_on_the_same_starts_and_resumes_training() {
+        let out = std::env::temp_dir().join(format!("torl-ablate-ref-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let j = job(&cfg(), &out, RefVariant::NoMoe, 2);
+        assert_eq!(j.name, "no-moe-s2");
+        assert_eq!(j.steps.len(), 3);
+        let train = &j.steps[0].args;
+        assert_eq!(train[0], "train-ref");
+        assert!(train.windows(2).any(|w| w == ["--variant", "no-moe"]));
+        assert!(train.windows(2).any(|w| w == ["--epochs", "4"]));
+        assert!(!train.contains(&"--resume".to_string()));
+        for (step, task) in j.steps[1..].iter().zip(["latch", "egg"]) {
+            assert!(step.args.windows(2).any(|w| w == ["--task", task]));
+            assert!(step.args.windows(2).any(|w| w == ["--seed", "1000"]));
+            assert!(
+                step.args
+                    .windows(2)
+                    .any(|w| w == ["--shift", "worn_keeper"])
+            );
+            assert!(
+                step.done
+                    .ends_with(format!("no-moe-s2/{task}/results.json"))
+            );
+        }
+        // A started training run resumes.
+        let train_dir = out.join("no-moe-s2").join("train");
+        std::fs::create_dir_all(&train_dir).unwrap();
+        std::fs::write(train_dir.join("config.json"), "{}").unwrap();
+        let j = job(&cfg(), &out, RefVariant::NoMoe, 2);
+        assert!(j.steps[0].args.contains(&"--resume".to_string()));
+    }
+
+    #[test]
+    fn the_table_has_a_column_per_task_and_a_row_per_variant() {
+        let a = RefAggregate {
+            trials: 30,
+            seeds: 2,
+            rows: vec![RefRow {
+                variant: "full".into(),
+                tasks: vec![TaskCell {
+                    task: "latch".into(),
+                    successes: vec![20, 22],
+                    mean: 21.0,
+                    ci95: 12.7,
+                }],
+            }],
+        };
+        let md = markdown(&a, Some("worn_keeper"));
+        assert!(md.contains("| variant | latch |"), "{md}");
+        assert!(md.contains("| full | 21.0 ± 12.7 (20, 22) |"), "{md}");
+        assert!(md.contains("out of 30"));
+    }
+}

@@ -1,0 +1,100 @@
+//! A pool of `torl` child processes for the grid commands (`ablate`, `ablate-ref`): jobs of one or
+//! more steps, up to `parallel` jobs at once, each step skipped when its output already exists, so
+//! re-running a grid command picks up where it stopped.
+
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// One `torl` invocation of a job.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The arguments.
+    pub args: Vec<String>,
+    /// The file whose existence means the step is done.
+    pub done: PathBuf,
+}
+
+/// A sequence of steps with one log.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// The name shown in the progress bar and in failures.
+    pub name: String,
+    /// Stdout and stderr of every step, appended.
+    pub log: PathBuf,
+    /// The steps, run in order.
+    pub steps: Vec<Step>,
+}
+
+impl Job {
+    fn next_step(&self, from: usize) -> Option<usize> {
+        (from..self.steps.len()).find(|&i| !self.steps[i].done.exists())
+    }
+}
+
+fn spawn(exe: &Path, job: &Job, step: usize) -> Result<Child> {
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&job.log)
+        .with_context(|| format!("cannot open the log {}", job.log.display()))?;
+    Command::new(exe)
+        .args(&job.steps[step].args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("cannot start {}", exe.display()))
+}
+
+/// Runs `jobs` with `exe`, `parallel` at once; the bar counts finished jobs. Returns the jobs that
+/// failed, each with its exit status and log.
+pub fn run_jobs(
+    exe: &Path,
+    jobs: &[Job],
+    parallel: usize,
+    bar: &ProgressBar,
+) -> Result<Vec<String>> {
+    let mut todo: Vec<&Job> = jobs.iter().rev().collect();
+    let mut running: Vec<(&Job, usize, Child)> = Vec::new();
+    let mut failed = Vec::new();
+    while !todo.is_empty() || !running.is_empty() {
+        while running.len() < parallel.max(1) {
+            let Some(job) = todo.pop() else { break };
+            match job.next_step(0) {
+                Some(step) => running.push((job, step, spawn(exe, job, step)?)),
+                None => bar.inc(1),
+            }
+        }
+        bar.set_message(
+            running
+                .iter()
+                .map(|(j, _, _)| j.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        );
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let mut still = Vec::new();
+        for (job, step, mut child) in running {
+            match child.try_wait()? {
+                None => still.push((job, step, child)),
+                Some(status) if !status.success() => {
+                    failed.push(format!(
+                        "{} ({status}; see {})",
+                        job.name,
+                        job.log.display()
+                    ));
+                    bar.inc(1);
+                }
+                Some(_) => match job.next_step(step + 1) {
+                    Some(next) => still.push((job, next, spawn(exe, job, next)?)),
+                    None => bar.inc(1),
+                },
+            }
+        }
+        running = still;
+    }
+    Ok(failed)
+}
