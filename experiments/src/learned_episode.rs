@@ -5,11 +5,10 @@
 
 use anyhow::{Context, Result};
 use std::collections::VecDeque;
-use torl_hw::intervention::GRIPPER_MAX_M;
 use torl_hw::robot::{Lifecycle, Robot};
 use torl_hw::types::{Action, ControlSource, WRENCH_DIM};
-use torl_policy::ReferencePolicy;
-use torl_policy::wrench_ref::{Perception, WrenchRef};
+use torl_policy::wrench_ref::WrenchRef;
+use torl_policy::{Perception, ReferencePolicy};
 use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::robot::{CONTROL_PERIOD_S, SimRobot};
 use torl_sim::task::{Progress, Task, TaskMonitor};
@@ -90,9 +89,7 @@ pub fn run_learned_episode(
             .query(&obs, &history.window())
             .context("querying the learned reference")?;
         for a in chunk.actions.iter().take(chunk_len.max(1)) {
-            // A sampled gripper command can fall outside the stroke; the rest the safety layer limits.
-            let mut action = Action::from_array(*a);
-            action.gripper_m = action.gripper_m.clamp(0.0, GRIPPER_MAX_M);
+            let action = Action::from_array(*a);
             let applied = robot.write(&action).context("writing an action")?;
             robot
                 .advance(CONTROL_PERIOD_S)

@@ -90,6 +90,10 @@ struct RunSettings {
     /// `[refiner] hidden = 128`); config.json of a run shows every field.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The learned reference (`model/` of a `torl train-ref` run) instead of the scripted one;
+    /// its compact token z joins the refiner's context.
+    #[arg(long)]
+    reference_model: Option<PathBuf>,
 }
 
 impl RunSettings {
@@ -121,6 +125,13 @@ impl RunSettings {
                 .with_overrides(&text)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         }
+        if let Some(dir) = &self.reference_model {
+            let m = torl_policy::wrench_ref::load_config(dir).with_context(|| {
+                format!("cannot read the learned reference in {}", dir.display())
+            })?;
+            cfg.reference_model = Some(std::path::absolute(dir)?);
+            cfg.layout.z_dim = m.d_model;
+        }
         let cfg = cfg
             .resolve()
             .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))?;
@@ -147,6 +158,9 @@ impl RunSettings {
         }
         if let Some(c) = &self.config {
             args.push(format!("--config={}", abs(c)?.display()));
+        }
+        if let Some(m) = &self.reference_model {
+            args.push(format!("--reference-model={}", abs(m)?.display()));
         }
         Ok(args)
     }

@@ -126,6 +126,33 @@ fn train_ref_trains_resumes_and_its_model_runs() {
     assert_eq!(r["policy"], "learned-reference");
     assert_eq!(r["episodes"], 1);
 
+    // It plugs into online refinement: its compact token joins the refiner's context.
+    let adapt_cfg = root.join("adapt.toml");
+    std::fs::write(
+        &adapt_cfg,
+        "warmup_chunks = 3\nwarmup_updates = 5\nbatch_size = 8\n[refiner]\nhidden = 16\nactor_layers = 2\ncritic_layers = 2\n",
+    )
+    .unwrap();
+    let adapted = root.join("adapt");
+    ok(&torl(&[
+        "adapt",
+        "--reference-model",
+        s(&model),
+        "--config",
+        s(&adapt_cfg),
+        "--budget-min",
+        "0.3",
+        "--eval-trials",
+        "1",
+        "--curve-eval-trials",
+        "0",
+        "--out",
+        s(&adapted),
+    ]));
+    let c = json(&adapted.join("config.json"));
+    assert_eq!(c["layout"]["z_dim"], 16, "the token is d_model wide");
+    assert!(json(&adapted.join("results.json"))["trials"].as_u64() == Some(1));
+
     // Bad input.
     let missing = root.join("nothing");
     let e = err(&torl(&["train-ref", "--dataset", s(&missing)]));

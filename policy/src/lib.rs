@@ -23,4 +23,4 @@ pub mod reference;
 pub mod stage;
 pub mod wrench_ref;
 
-pub use reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};
+pub use reference::{Executed, Perception, ReferenceChunk, ReferenceError, ReferencePolicy};

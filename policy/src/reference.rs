@@ -34,6 +34,18 @@ pub enum ReferenceError {
     Model(String),
 }
 
+/// What a camera-free prefix sees besides proprioception: the objects' poses, the stand-in for
+/// the VLM's images. In sim they come from the world.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Perception {
+    /// Cup position (m) and quaternion `[x, y, z, w]`.
+    pub cup_pose: [f64; 7],
+    /// Egg position and quaternion.
+    pub egg_pose: [f64; 7],
+    /// Latch hinge angle, rad.
+    pub latch_angle_rad: f64,
+}
+
 /// A reference policy; see the module docs.
 pub trait ReferencePolicy {
     /// Horizon H of every chunk, steps.
@@ -44,6 +56,9 @@ pub trait ReferencePolicy {
 
     /// Folds in the observation after a control step (every step, queried or not).
     fn observe(&mut self, obs: &Observation);
+
+    /// What the prefix sees at the next query (a reference that keeps its own belief ignores it).
+    fn perceive(&mut self, _perception: &Perception) {}
 
     /// The chunk at a chunk boundary, from the latest observation and the measured wrench history
     /// (oldest first).

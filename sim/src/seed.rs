@@ -29,6 +29,8 @@ pub enum Stream {
     Evaluation,
     /// Coverage perturbations of a demonstration episode (`torl collect`).
     Coverage,
+    /// Flow noise of a learned reference in an episode.
+    Reference,
 }
 
 /// The sub-seed of `stream` for item `index` (e.g. the episode number) of the run seeded `seed`.

@@ -167,6 +167,10 @@ pub struct AdaptConfig {
     pub expert: ExpertConfig,
     /// The scripted reference.
     pub reference: ReferenceConfig,
+    /// The learned reference (`model/` of a `torl train-ref` run) instead of the scripted one; its
+    /// compact token `z` enters the refiner's context. Default none (the scripted reference).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_model: Option<PathBuf>,
 }
 
 impl AdaptConfig {
@@ -200,6 +204,7 @@ impl AdaptConfig {
             operator: OperatorConfig::default(),
             expert: ExpertConfig::default(),
             reference: ReferenceConfig::default(),
+            reference_model: None,
         }
     }
 

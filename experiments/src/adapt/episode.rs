@@ -16,6 +16,7 @@
 //! pose the human has since left.
 
 use super::config::AdaptConfig;
+use crate::learned_episode::perception;
 use crate::train_stage::route_of;
 use crate::viz::{ChunkView, RecordingObserver};
 use anyhow::{Context, Result};
@@ -367,6 +368,7 @@ pub fn run_episode(
     let mut chunk_index = 0u64;
     let outcome = 'episode: loop {
         // Chunk boundary: query, route, plan K steps.
+        reference.perceive(&perception(&robot.world().state()));
         let q = query_context(reference, &obs, &trace, layout, scale, k)?;
         let oracle = stage.contact_window() == Some(window);
         let routed = match spec.routing {
@@ -562,6 +564,7 @@ pub fn run_episode(
         t.terminated = !truncated;
         t.truncated = truncated;
         // The context where the episode stopped: a truncated chunk bootstraps from it.
+        reference.perceive(&perception(&s));
         t.next_context = query_context(reference, &obs, &trace, layout, scale, k)?.context;
         log.chunks.push(t);
     }

@@ -38,7 +38,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 use torl_hw::robot::Robot;
+use torl_policy::ReferencePolicy;
 use torl_policy::stage::StageEstimator;
+use torl_policy::wrench_ref::WrenchRef;
 use torl_rl::Device;
 use torl_rl::refiner::{ActorSnapshot, Batch, Refiner};
 use torl_rl::replay::Replay;
@@ -277,13 +279,34 @@ impl Learner {
     }
 }
 
-/// The world, the scenes and the router of a run.
+/// The world, the scenes, the router and the learned reference of a run.
 struct Worlds {
     robot: SimRobot,
     nominal: SceneConfig,
     shifted: SceneConfig,
     /// The learned router's estimator and gate.
     learned: Option<(StageEstimator, GateConfig)>,
+    /// The learned reference (None: the scripted one, built per episode).
+    reference: Option<WrenchRef>,
+}
+
+/// Loads the learned reference of `cfg` and checks it fits the run's context.
+fn learned_reference(cfg: &AdaptConfig) -> Result<Option<WrenchRef>> {
+    let Some(dir) = &cfg.reference_model else {
+        return Ok(None);
+    };
+    let m = WrenchRef::load(dir, None, &Device::flex())
+        .with_context(|| format!("cannot load the learned reference in {}", dir.display()))?;
+    let (h, z) = (m.config().horizon, m.config().d_model);
+    if h < cfg.refiner.targets.chunk_len || z != cfg.layout.z_dim {
+        bail!(
+            "the learned reference in {} (horizon {h}, token z of {z}) does not fit this run (chunks of {}, z of {})",
+            dir.display(),
+            cfg.refiner.targets.chunk_len,
+            cfg.layout.z_dim
+        );
+    }
+    Ok(Some(m))
 }
 
 /// Loads the learned router's estimator and checks it can name the run's window.
@@ -319,6 +342,7 @@ fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
         nominal,
         shifted,
         learned: learned_router(cfg)?,
+        reference: learned_reference(cfg)?,
     })
 }
 
@@ -334,7 +358,14 @@ fn episode(
 ) -> Result<EpisodeLog> {
     episode::reset(&mut w.robot, starts)?;
     let obs = w.robot.read().context("reading the first observation")?;
-    let mut reference = scripted::scripted(cfg, &w.nominal, starts, &obs)?;
+    let mut scripted_ref = None;
+    let reference: &mut dyn ReferencePolicy = match w.reference.as_mut() {
+        Some(m) => {
+            m.reseed(derive(cfg.seed, Stream::Reference, episode));
+            m
+        }
+        None => scripted_ref.insert(scripted::scripted(cfg, &w.nominal, starts, &obs)?),
+    };
     let spec = EpisodeSpec {
         routing: match &w.learned {
             Some((estimator, gate)) => Routing::Learned { estimator, gate },
@@ -359,7 +390,7 @@ fn episode(
         };
         episode::run_episode(
             &mut w.robot,
-            &mut reference,
+            reference,
             &spec,
             policy,
             Mode::Collect {
@@ -372,7 +403,7 @@ fn episode(
     } else {
         episode::run_episode(
             &mut w.robot,
-            &mut reference,
+            reference,
             &spec,
             policy,
             Mode::Evaluate,

@@ -708,6 +708,12 @@ pub fn rig_adapt(
     console: Box<dyn BufRead + Send>,
 ) -> Result<RigAdaptResults> {
     let routing = RigRouting::of(cfg)?;
+    if let Some(m) = &cfg.reference_model {
+        bail!(
+            "the learned reference ({}) reads the objects' poses from the simulator; on the rig the scripted reference runs",
+            m.display()
+        );
+    }
     let nominal = SceneConfig::load(&cfg.scene, None)
         .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
     let device = Device::flex();

@@ -8,8 +8,8 @@
 //! - [`train`]: training with held-out losses, atomic checkpoints and resume.
 //!
 //! [`WrenchRef`] is a trained model: [`WrenchRef::predict`] samples a chunk by integrating the
-//! learned flow, and it implements [`ReferencePolicy`] once told what the camera-free prefix sees
-//! ([`WrenchRef::perceive`]).
+//! learned flow, and it implements [`ReferencePolicy`], told what the camera-free prefix sees
+//! through [`ReferencePolicy::perceive`].
 
 pub mod config;
 pub mod data;
@@ -18,7 +18,7 @@ pub mod train;
 
 use crate::dataset::DatasetError;
 use crate::flow::euler_sample;
-use crate::reference::{Executed, ReferenceChunk, ReferenceError, ReferencePolicy};
+use crate::reference::{Executed, Perception, ReferenceChunk, ReferenceError, ReferencePolicy};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use config::WrenchRefConfig;
@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
+use torl_hw::intervention::GRIPPER_MAX_M;
 use torl_hw::types::{Observation, Pose};
 
 /// Why the learned reference failed.
@@ -70,18 +71,6 @@ fn file_err(path: &Path, detail: impl std::fmt::Display) -> WrenchRefError {
     }
 }
 
-/// What the camera-free prefix sees besides proprioception: the objects' poses (the stand-in for
-/// the VLM's images). In sim they come from the world, on the rig from the belief.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Perception {
-    /// Cup position (m) and quaternion `[x, y, z, w]`.
-    pub cup_pose: [f64; 7],
-    /// Egg position and quaternion.
-    pub egg_pose: [f64; 7],
-    /// Latch hinge angle, rad.
-    pub latch_angle_rad: f64,
-}
-
 /// One sampled chunk.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
@@ -90,6 +79,8 @@ pub struct Prediction {
     /// H predicted wrenches (the current wrench plus the predicted residuals; the current wrench
     /// held without future-wrench prediction).
     pub wrench: Vec<[f64; WRENCH_DIM]>,
+    /// The compact token `z` (`d_model` values).
+    pub z: Vec<f32>,
 }
 
 /// The file names of a saved model.
@@ -143,9 +134,9 @@ impl WrenchRef {
         &self.net
     }
 
-    /// Sets what the prefix sees at the next query.
-    pub fn perceive(&mut self, p: &Perception) {
-        self.perception = *p;
+    /// Restarts the flow-noise stream (one per episode keeps resumed runs identical).
+    pub fn reseed(&mut self, seed: u64) {
+        self.noise = ChaCha8Rng::seed_from_u64(seed);
     }
 
     /// Samples one chunk for `prefix` (raw: joints, gripper, cup, egg, latch) and `wrench` (raw:
@@ -177,6 +168,12 @@ impl WrenchRef {
             Tensor::from_data(TensorData::new(p, [1, PREFIX_DIM]), &self.device),
             Tensor::from_data(TensorData::new(w, [1, wrench_input_dim(cfg)]), &self.device),
         );
+        let z = cond
+            .z
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| WrenchRefError::Invalid(format!("token read-back: {e:?}")))?;
         let noise: Vec<f32> = (0..h * y)
             .map(|_| standard_normal(&mut self.noise))
             .collect();
@@ -189,9 +186,14 @@ impl WrenchRef {
                 .map_err(|e| WrenchRefError::Invalid(format!("velocity read-back: {e:?}")))
         })?;
         self.stats.target.restore(&mut out);
+        // A sampled gripper command can fall outside the stroke; the safety layer limits the rest.
         let actions = out
             .chunks_exact(y)
-            .map(|r| std::array::from_fn(|i| f64::from(r[i])))
+            .map(|r| {
+                let mut a: [f64; ACTION_DIM] = std::array::from_fn(|i| f64::from(r[i]));
+                a[ACTION_DIM - 1] = a[ACTION_DIM - 1].clamp(0.0, GRIPPER_MAX_M);
+                a
+            })
             .collect();
         let wrench = out
             .chunks_exact(y)
@@ -202,7 +204,7 @@ impl WrenchRef {
                 })
             })
             .collect();
-        Ok(Prediction { actions, wrench })
+        Ok(Prediction { actions, wrench, z })
     }
 
     /// Writes the config, the standardisation and the weights into `dir`, each atomically.
@@ -325,10 +327,14 @@ impl ReferencePolicy for WrenchRef {
     }
 
     fn z_dim(&self) -> usize {
-        0
+        self.config.d_model
     }
 
     fn observe(&mut self, _obs: &Observation) {}
+
+    fn perceive(&mut self, p: &Perception) {
+        self.perception = *p;
+    }
 
     fn query(
         &mut self,
@@ -359,7 +365,7 @@ impl ReferencePolicy for WrenchRef {
         Ok(ReferenceChunk {
             actions: pred.actions,
             wrench: pred.wrench,
-            z: Vec::new(),
+            z: pred.z,
         })
     }
 

@@ -2,7 +2,9 @@
 //!
 //! - **Prefix** `P_t`: one token per state group (proprioception, cup pose, egg pose, latch angle:
 //!   the camera-free stand-in for the VLM's image, language and state tokens), each by its own
-//!   linear map, then one self-attention block over them (the VLM stand-in).
+//!   linear map, and a learned special token, then one self-attention block over them (the VLM
+//!   stand-in). The special token's output after fusion is the compact token `z` the refiners
+//!   read.
 //! - **Wrench token** `z_tac`: an MLP over the current wrench and the J current-centred history
 //!   samples (the current wrench alone without the history token).
 //! - **Late fusion**: a self-attention block over `[P_t; z_tac]` gives `H_t`.
@@ -86,6 +88,8 @@ pub struct RefNet {
     /// TA-VLA-like: each wrench sample is a prefix token.
     wrench_tokens: Option<Linear>,
     wrench_pos: Option<Param<Tensor<2>>>,
+    /// The learned special token whose output is the compact token `z` for the refiners.
+    special: Param<Tensor<2>>,
     prefix_block: Block,
     /// The wrench-history encoder (late token).
     tac: Option<Vec<Linear>>,
@@ -109,6 +113,9 @@ pub struct Condition {
     pub routing: Option<Tensor<3>>,
     /// The bypass term `α·P^H(z_tac)`: `[B, H, d_ae]` (None without the bypass).
     pub bypass: Option<Tensor<3>>,
+    /// The compact token `z` exported for the refiners: the special token's output after fusion,
+    /// `[B, d_vl]`.
+    pub z: Tensor<2>,
 }
 
 /// Width of the joint variable: actions, plus the wrench with future-wrench prediction.
@@ -126,10 +133,12 @@ pub fn wrench_input_dim(cfg: &WrenchRefConfig) -> usize {
     WRENCH_DIM * (1 + cfg.history_len)
 }
 
-/// Tokens entering the fusion / MoE / projection.
+/// Tokens entering the fusion / MoE / projection: the state groups, the special token, and the
+/// wrench's.
 fn tokens(cfg: &WrenchRefConfig) -> usize {
     let s = &cfg.switches;
     PREFIX_GROUPS.len()
+        + 1
         + match s.wrench_input {
             WrenchInput::None => 0,
             WrenchInput::LateToken => 1,
@@ -204,6 +213,7 @@ impl RefNet {
         let prefix_tokens = s.wrench_input == WrenchInput::PrefixTokens;
         let wrench_tokens = prefix_tokens.then(|| i.linear(WRENCH_DIM, d));
         let wrench_pos = prefix_tokens.then(|| i.embedding(1 + cfg.history_len, d));
+        let special = i.embedding(1, d);
         let prefix_block = i.block(d);
         let late = s.wrench_input == WrenchInput::LateToken;
         let tac_in = if s.history {
@@ -227,6 +237,7 @@ impl RefNet {
             prefix_in,
             wrench_tokens,
             wrench_pos,
+            special,
             prefix_block,
             tac,
             fusion,
@@ -247,7 +258,8 @@ impl RefNet {
     /// - `prefix`: `[B, PREFIX_DIM]` (standardised)
     /// - `wrench`: `[B, 12 · (1 + J)]`: the current wrench, then the J history residuals
     ///   (standardised)
-    /// - returns `guidance` `[B, H, d_ae]`, `routing` `[B, N, M]`, `bypass` `[B, H, d_ae]`
+    /// - returns `guidance` `[B, H, d_ae]`, `routing` `[B, N, M]`, `bypass` `[B, H, d_ae]`, `z`
+    ///   `[B, d_vl]`
     pub fn condition(&self, prefix: Tensor<2>, wrench: Tensor<2>) -> Condition {
         let [b, _] = prefix.dims();
         let mut at = 0;
@@ -261,6 +273,8 @@ impl RefNet {
                 relu(l.forward(x)).unsqueeze_dim(1)
             })
             .collect();
+        let d = self.special.val().dims()[1];
+        toks.push(self.special.val().unsqueeze_dim::<3>(0).expand([b, 1, d]));
         if let (Some(l), Some(pos)) = (&self.wrench_tokens, &self.wrench_pos) {
             let [rows, d] = pos.val().dims();
             let samples = wrench.clone().reshape([b, rows, WRENCH_DIM]);
@@ -280,6 +294,8 @@ impl RefNet {
         if let Some(f) = &self.fusion {
             h = f.forward(h);
         }
+        // The special token sits right after the state groups.
+        let z_out = h.clone().narrow(1, PREFIX_GROUPS.len(), 1).reshape([b, d]);
         let (f, routing) = match &self.moe {
             Some(m) => {
                 let (f, rho) = m.forward(h);
@@ -311,6 +327,7 @@ impl RefNet {
             guidance,
             routing,
             bypass,
+            z: z_out,
         }
     }
 
@@ -474,6 +491,7 @@ mod tests {
             assert_eq!(u.dims(), [2, 6, y], "{v:?}");
             assert!(values(u).iter().all(|x| x.is_finite()));
             assert_eq!(c.routing.is_some(), cfg.switches.moe, "{v:?}");
+            assert_eq!(c.z.dims(), [2, 8], "{v:?}: the compact token");
         }
     }
 
@@ -509,7 +527,7 @@ mod tests {
         let (p, w) = inputs(&cfg, 4, &device);
         let rho = net.condition(p, w).routing.unwrap();
         let [b, n, m] = rho.dims();
-        assert_eq!((b, n, m), (4, PREFIX_GROUPS.len() + 1, 3));
+        assert_eq!((b, n, m), (4, PREFIX_GROUPS.len() + 2, 3));
         for row in values(rho).chunks_exact(m) {
             assert!(row.iter().all(|r| (0.0..=1.0).contains(r)));
             assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{row:?}");
