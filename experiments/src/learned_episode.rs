@@ -8,16 +8,26 @@ use std::collections::VecDeque;
 use torl_hw::robot::{Lifecycle, Robot};
 use torl_hw::types::{Action, ControlSource, WRENCH_DIM};
 use torl_policy::wrench_ref::WrenchRef;
-use torl_policy::{Perception, ReferencePolicy};
+use torl_policy::{Instruction, Perception, ReferencePolicy};
 use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::robot::{CONTROL_PERIOD_S, SimRobot};
-use torl_sim::task::{Progress, Task, TaskMonitor};
+use torl_sim::task::{Progress, Subtask, Task, TaskMonitor};
 use torl_sim::world::{StartPoses, WorldState};
 
-/// What the prefix sees of `s`.
-pub fn perception(s: &WorldState) -> Perception {
+/// The instruction for `subtask`.
+pub fn instruction(subtask: Subtask) -> Instruction {
+    match subtask {
+        Subtask::Cup => Instruction::Cup,
+        Subtask::Latch => Instruction::Latch,
+        Subtask::Egg => Instruction::Egg,
+    }
+}
+
+/// What the prefix sees of `s` while `subtask` is asked for.
+pub fn perception(s: &WorldState, subtask: Subtask) -> Perception {
     let pose = |p: [f64; 3], q: [f64; 4]| [p[0], p[1], p[2], q[0], q[1], q[2], q[3]];
     Perception {
+        instruction: instruction(subtask),
         cup_pose: pose(s.cup.position_m, s.cup.quaternion_xyzw),
         egg_pose: pose(s.egg.position_m, s.egg.quaternion_xyzw),
         latch_angle_rad: s.latch_angle_rad,
@@ -84,7 +94,8 @@ pub fn run_learned_episode(
     history.push(wrench(&obs));
     let mut step = 0u64;
     let outcome = 'episode: loop {
-        model.perceive(&perception(&robot.world().state()));
+        // The evaluator asks for the subtask at hand (the full task's next one once one is done).
+        model.perceive(&perception(&robot.world().state(), monitor.subtask()));
         let chunk = model
             .query(&obs, &history.window())
             .context("querying the learned reference")?;

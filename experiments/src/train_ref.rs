@@ -18,7 +18,8 @@ use std::time::Instant;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::wrench_ref::config::WrenchRefConfig;
-use torl_policy::wrench_ref::data::prefix_of;
+use torl_policy::wrench_ref::data::{instructions, prefix_of};
+use torl_policy::wrench_ref::net::PREFIX_DIM;
 use torl_policy::wrench_ref::train::{EpochStats, Start, TrainReport, train};
 use torl_rl::Device;
 
@@ -150,14 +151,23 @@ fn wrench_row(rows: &[f32], t: usize) -> [f64; 12] {
     std::array::from_fn(|i| f64::from(r[c.start + i]))
 }
 
-/// The model's inputs at row `t`: prefix, current wrench, the J history samples (oldest first).
-fn inputs(rows: &[f32], t: usize, c: &WrenchRefConfig) -> ([f32; 22], [f64; 12], Vec<[f64; 12]>) {
+/// The model's inputs at row `t` of episode `e`: prefix, current wrench, the J history samples
+/// (oldest first).
+fn inputs(data: &Dataset, e: usize, t: usize, c: &WrenchRefConfig) -> Inputs {
+    let rows = rows(data, e);
     let history = (1..=c.history_len)
         .rev()
         .map(|k| wrench_row(rows, t.saturating_sub(k * c.history_stride_steps)))
         .collect();
-    (prefix_of(rows, t), wrench_row(rows, t), history)
+    let instruction = instructions(data, e)[t];
+    (
+        prefix_of(rows, t, instruction),
+        wrench_row(rows, t),
+        history,
+    )
 }
+
+type Inputs = ([f32; PREFIX_DIM], [f64; 12], Vec<[f64; 12]>);
 
 fn held_queries(data: &Dataset, report: &TrainReport, every: usize) -> Vec<(usize, usize)> {
     report
@@ -181,7 +191,7 @@ fn latency(
     let q = held_queries(data, report, cfg.query_every_steps);
     let mut ms: Vec<f64> = Vec::new();
     for &(e, t) in q.iter().cycle().take(cfg.latency_queries.max(1)) {
-        let (p, w, h) = inputs(rows(data, e), t, &cfg.reference);
+        let (p, w, h) = inputs(data, e, t, &cfg.reference);
         let t0 = Instant::now();
         model.predict(&p, &w, &h)?;
         ms.push(t0.elapsed().as_secs_f64() * 1e3);
@@ -216,7 +226,7 @@ fn wrench_quality(
     for &(e, t) in &q {
         let r = rows(data, e);
         let n = r.len() / ROW_WIDTH;
-        let (p, w, hist) = inputs(r, t, &cfg.reference);
+        let (p, w, hist) = inputs(data, e, t, &cfg.reference);
         let pred = model.predict(&p, &w, &hist)?;
         let mut line = Vec::new();
         for (k, pw) in pred.wrench.iter().enumerate() {

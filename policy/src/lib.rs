@@ -23,4 +23,6 @@ pub mod reference;
 pub mod stage;
 pub mod wrench_ref;
 
-pub use reference::{Executed, Perception, ReferenceChunk, ReferenceError, ReferencePolicy};
+pub use reference::{
+    Executed, Instruction, Perception, ReferenceChunk, ReferenceError, ReferencePolicy,
+};

@@ -34,10 +34,45 @@ pub enum ReferenceError {
     Model(String),
 }
 
+/// The instruction of a query: which subtask to do (the stand-in for the VLM's language prompt).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Instruction {
+    /// Put the cup into the holder.
+    #[default]
+    Cup,
+    /// Flip and lock the latch.
+    Latch,
+    /// Grasp and place the egg.
+    Egg,
+}
+
+impl Instruction {
+    /// Every instruction, in one-hot order.
+    pub const ALL: [Instruction; 3] = [Instruction::Cup, Instruction::Latch, Instruction::Egg];
+
+    /// The instruction a stage label (`subtask/phase`) belongs to; `None` for an outcome label.
+    pub fn of_stage(label: &str) -> Option<Instruction> {
+        match label.split_once('/')?.0 {
+            "cup" => Some(Instruction::Cup),
+            "latch" => Some(Instruction::Latch),
+            "egg" => Some(Instruction::Egg),
+            _ => None,
+        }
+    }
+
+    /// Position in [`Instruction::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
 /// What a camera-free prefix sees besides proprioception: the objects' poses, the stand-in for
-/// the VLM's images. In sim they come from the world.
+/// the VLM's images, and the instruction, the stand-in for its language prompt. In sim the poses
+/// come from the world and the instruction from the subtask the evaluation asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Perception {
+    /// The subtask asked for.
+    pub instruction: Instruction,
     /// Cup position (m) and quaternion `[x, y, z, w]`.
     pub cup_pose: [f64; 7],
     /// Egg position and quaternion.

@@ -368,7 +368,7 @@ pub fn run_episode(
     let mut chunk_index = 0u64;
     let outcome = 'episode: loop {
         // Chunk boundary: query, route, plan K steps.
-        reference.perceive(&perception(&robot.world().state()));
+        reference.perceive(&perception(&robot.world().state(), monitor.subtask()));
         let q = query_context(reference, &obs, &trace, layout, scale, k)?;
         let oracle = stage.contact_window() == Some(window);
         let routed = match spec.routing {
@@ -564,7 +564,7 @@ pub fn run_episode(
         t.terminated = !truncated;
         t.truncated = truncated;
         // The context where the episode stopped: a truncated chunk bootstraps from it.
-        reference.perceive(&perception(&s));
+        reference.perceive(&perception(&s, monitor.subtask()));
         t.next_context = query_context(reference, &obs, &trace, layout, scale, k)?.context;
         log.chunks.push(t);
     }

@@ -1,6 +1,7 @@
 //! Training queries from a demonstration dataset, and the standardisation saved with the model.
 //!
-//! A query is a row `t` of an episode: the prefix state and the wrench (current + J current-centred
+//! A query is a row `t` of an episode: the prefix state (with the instruction of the subtask the
+//! row's stage belongs to, as a demonstration annotated per subtask would give it) and the wrench (current + J current-centred
 //! history samples, oldest first, `history_stride_steps` apart) *seen at* row `t`, and the target
 //! of the H steps after it. Rows hold what was seen after a step and the action sent at it, so the
 //! action for the observation of row `t` is row `t + 1`'s label (the expert's intended action, not
@@ -10,6 +11,7 @@
 use super::config::WrenchRefConfig;
 use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
 use crate::dataset::{Dataset, ROW_WIDTH, column};
+use crate::reference::Instruction;
 use serde::{Deserialize, Serialize};
 
 fn cols(name: &str) -> std::ops::Range<usize> {
@@ -21,8 +23,9 @@ fn row(rows: &[f32], t: usize) -> &[f32] {
     &rows[t * ROW_WIDTH..(t + 1) * ROW_WIDTH]
 }
 
-/// The prefix of row `t`: joints, gripper, cup pose, egg pose, latch angle.
-pub fn prefix_of(rows: &[f32], t: usize) -> [f32; PREFIX_DIM] {
+/// The prefix of row `t`: joints, gripper, cup pose, egg pose, latch angle, and `instruction`
+/// one-hot.
+pub fn prefix_of(rows: &[f32], t: usize, instruction: Instruction) -> [f32; PREFIX_DIM] {
     let r = row(rows, t);
     let mut p = [0.0; PREFIX_DIM];
     let parts = [
@@ -38,7 +41,36 @@ pub fn prefix_of(rows: &[f32], t: usize) -> [f32; PREFIX_DIM] {
         p[at..at + c.len()].copy_from_slice(c);
         at += c.len();
     }
+    p[at + instruction.index()] = 1.0;
     p
+}
+
+/// The instruction of every row of an episode: the subtask its stage label belongs to (an outcome
+/// row keeps the subtask before it; rows before the first stage take the first one's).
+pub fn instructions(data: &Dataset, episode: usize) -> Vec<Instruction> {
+    let stage = cols("stage").start;
+    let vocab: Vec<Option<Instruction>> = data
+        .manifest
+        .stages
+        .iter()
+        .map(|s| Instruction::of_stage(s))
+        .collect();
+    let rows = &data.episodes[episode];
+    let labels: Vec<Option<Instruction>> = rows
+        .chunks_exact(ROW_WIDTH)
+        .map(|r| vocab.get(r[stage] as usize).copied().flatten())
+        .collect();
+    let first = labels.iter().flatten().next().copied().unwrap_or_default();
+    let mut last = first;
+    labels
+        .into_iter()
+        .map(|l| {
+            if let Some(i) = l {
+                last = i;
+            }
+            last
+        })
+        .collect()
 }
 
 /// The wrench input of row `t`: the current wrench, then the J history samples minus it, oldest
@@ -172,9 +204,12 @@ pub fn standardisation(
     cfg: &WrenchRefConfig,
 ) -> Standardisation {
     let (mut p, mut w, mut y) = (Vec::new(), Vec::new(), Vec::new());
+    let instr: Vec<Vec<Instruction>> = (0..data.episodes.len())
+        .map(|e| instructions(data, e))
+        .collect();
     for &(e, t) in queries {
         let rows = &data.episodes[e];
-        p.extend(prefix_of(rows, t));
+        p.extend(prefix_of(rows, t, instr[e][t]));
         w.extend(wrench_of(rows, t, cfg));
         y.extend(target_of(rows, t, cfg));
     }
@@ -249,5 +284,42 @@ mod tests {
         assert_eq!(y, vec![-1.0, 0.0, 1.0, 0.0]);
         m.restore(&mut y);
         assert_eq!(y, x);
+    }
+
+    #[test]
+    fn every_row_is_instructed_with_its_stages_subtask_and_outcomes_keep_the_last() {
+        use crate::dataset::Manifest;
+        let stages = ["cup/insert", "success", "latch/grip"]
+            .map(String::from)
+            .to_vec();
+        let mut r = rows(4);
+        let s = cols("stage").start;
+        for (t, label) in [1.0, 0.0, 1.0, 2.0].iter().enumerate() {
+            r[t * ROW_WIDTH + s] = *label;
+        }
+        let data = Dataset {
+            manifest: Manifest {
+                format_version: crate::dataset::FORMAT_VERSION,
+                columns: crate::dataset::column_names(),
+                stages,
+                planned_episodes: 1,
+                episodes: Vec::new(),
+                complete: true,
+            },
+            episodes: vec![r.clone()],
+        };
+        let i = instructions(&data, 0);
+        assert_eq!(
+            i,
+            vec![
+                Instruction::Cup,
+                Instruction::Cup,
+                Instruction::Cup,
+                Instruction::Latch
+            ],
+            "the leading outcome row takes the first stage's subtask"
+        );
+        let p = prefix_of(&r, 3, Instruction::Latch);
+        assert_eq!(&p[22..], &[0.0, 1.0, 0.0]);
     }
 }

@@ -343,13 +343,16 @@ impl ReferencePolicy for WrenchRef {
     ) -> Result<ReferenceChunk, ReferenceError> {
         let p = &self.perception;
         let mut prefix = [0.0f32; PREFIX_DIM];
+        let mut one_hot = [0.0f64; 3];
+        one_hot[p.instruction.index()] = 1.0;
         let values = obs
             .q_rad
             .iter()
             .chain(std::iter::once(&obs.gripper_m))
             .chain(&p.cup_pose)
             .chain(&p.egg_pose)
-            .chain(std::iter::once(&p.latch_angle_rad));
+            .chain(std::iter::once(&p.latch_angle_rad))
+            .chain(&one_hot);
         prefix
             .iter_mut()
             .zip(values)

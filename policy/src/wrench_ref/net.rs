@@ -1,7 +1,8 @@
 //! The wrench-aware reference network (paper §3.1, Appendix A.3 "Wrench-Aware Reference Model").
 //!
-//! - **Prefix** `P_t`: one token per state group (proprioception, cup pose, egg pose, latch angle:
-//!   the camera-free stand-in for the VLM's image, language and state tokens), each by its own
+//! - **Prefix** `P_t`: one token per state group (proprioception, cup pose, egg pose, latch angle,
+//!   the subtask instruction: the camera-free stand-in for the VLM's image, language and state
+//!   tokens), each by its own
 //!   linear map, and a learned special token, then one self-attention block over them (the VLM
 //!   stand-in). The special token's output after fusion is the compact token `z` the refiners
 //!   read.
@@ -29,11 +30,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// Widths of the prefix groups: proprioception (6 joints + gripper), cup pose, egg pose (position
-/// + quaternion each), latch angle.
-pub const PREFIX_GROUPS: [usize; 4] = [7, 7, 7, 1];
+/// + quaternion each), latch angle, the instruction (one-hot over cup, latch, egg).
+pub const PREFIX_GROUPS: [usize; 5] = [7, 7, 7, 1, 3];
 
 /// Prefix width (the sum of [`PREFIX_GROUPS`]).
-pub const PREFIX_DIM: usize = 22;
+pub const PREFIX_DIM: usize = 25;
 
 /// Action dimensions of the joint variable.
 pub const ACTION_DIM: usize = 7;

@@ -9,11 +9,14 @@
 //! where an uninterrupted one does.
 
 use super::config::WrenchRefConfig;
-use super::data::{Standardisation, prefix_of, queries, standardisation, target_of, wrench_of};
+use super::data::{
+    Standardisation, instructions, prefix_of, queries, standardisation, target_of, wrench_of,
+};
 use super::net::{ACTION_DIM, PREFIX_DIM, RefNet, joint_dim, wrench_input_dim};
 use super::{WrenchRef, WrenchRefError, file_err, load_config, standard_normal};
 use crate::dataset::Dataset;
 use crate::flow::{interpolate, target_velocity};
+use crate::reference::Instruction;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -105,6 +108,7 @@ struct HostBatch {
 
 fn host_batch(
     data: &Dataset,
+    instr: &[Vec<Instruction>],
     idx: &[(usize, usize)],
     cfg: &WrenchRefConfig,
     stats: &Standardisation,
@@ -119,7 +123,7 @@ fn host_batch(
     };
     for &(e, t) in idx {
         let rows = &data.episodes[e];
-        let mut p = prefix_of(rows, t).to_vec();
+        let mut p = prefix_of(rows, t, instr[e][t]).to_vec();
         stats.prefix.standardise(&mut p);
         let mut w = wrench_of(rows, t, cfg);
         stats.wrench.standardise(&mut w);
@@ -222,8 +226,10 @@ pub fn train(
         parameters: net.num_params(),
         epochs: Vec::new(),
     };
+    let instr: Vec<Vec<Instruction>> = (0..n).map(|e| instructions(data, e)).collect();
     let held_batch = host_batch(
         data,
+        &instr,
         &held_q,
         cfg,
         &stats,
@@ -237,7 +243,7 @@ pub fn train(
         order.shuffle(&mut rng);
         let (mut sum, mut sum_a, mut sum_w) = (0.0f64, 0.0f64, 0.0f64);
         for (i, idx) in order.chunks(cfg.batch_size).enumerate() {
-            let b = host_batch(data, idx, cfg, &stats, &mut rng);
+            let b = host_batch(data, &instr, idx, cfg, &stats, &mut rng);
             let (total, la, lw) = loss(&net, &b, cfg, &ad);
             sum_a += f64::from(scalar(la.clone().inner()));
             sum_w += lw.map_or(0.0, |l| f64::from(scalar(l.inner())));
