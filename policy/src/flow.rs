@@ -40,14 +40,9 @@ pub fn euler_sample<E>(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use crate::wrench_ref::standard_normal as normal;
+    use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-
-    /// Box–Muller, so the tests need no distribution crate.
-    fn normal(rng: &mut impl Rng) -> f32 {
-        let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
-        ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-    }
 
     #[test]
     fn interpolation_runs_from_noise_to_data_at_the_target_velocity() {
