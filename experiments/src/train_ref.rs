@@ -294,13 +294,14 @@ fn wrench_quality(
     ];
     series.extend(predicted_series);
     let hold_line = quality.hold_mae_n;
+    let top = mae_k.iter().map(|(_, v)| *v).fold(hold_line, f64::max) * 1.15;
     save_charts(
         &dir.path().join("wrench.png"),
         &[
             Chart {
                 title: format!("held-out episode {}: wrench norm", first.map_or(0, |e| e)),
                 x_label: "time (s)".into(),
-                y_label: "|w| (N)".into(),
+                y_label: "norm of w (N)".into(),
                 series,
                 y_range: None,
             },
@@ -319,10 +320,10 @@ fn wrench_quality(
                         label: "hold current (all steps)".into(),
                         points: vec![(1.0, hold_line), (h as f64, hold_line)],
                         color: [127, 127, 127],
-                        thickness: 1,
+                        thickness: 2,
                     },
                 ],
-                y_range: None,
+                y_range: Some((0.0, top)),
             },
         ],
         640,
