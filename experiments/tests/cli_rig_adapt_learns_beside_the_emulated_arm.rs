@@ -88,7 +88,17 @@ fn rig_adapt_stores_judged_chunks_learns_in_the_background_and_resumes() {
         first[0]["chunks"].as_u64().unwrap() > 0,
         "the window was routed: {first:?}"
     );
-    assert!(out.join("checkpoint").join("state.json").is_file());
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("checkpoint").join("state.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(state["episodes_done"], 1);
+    assert_eq!(
+        state["episodes"].as_array().unwrap().len(),
+        1,
+        "the checkpoint holds the judged episode's summary"
+    );
+    assert_eq!(state["episodes"][0]["outcome"], "failure");
 
     // Resumed with the rest of the verdicts: the episodes go on from episode 1 and the run ends
     // with the evaluation.

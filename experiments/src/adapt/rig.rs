@@ -47,7 +47,7 @@ use torl_hw::types::{Action, ControlSource, Observation, Pose};
 use torl_policy::stage::StageEstimator;
 use torl_policy::{Executed, ReferencePolicy};
 use torl_rl::Device;
-use torl_rl::background::{BackgroundLearner, Finish, RefinerLearner};
+use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
 use torl_rl::routing::{GateConfig, RouteGate};
@@ -585,59 +585,76 @@ impl LearnerSlot {
         }
     }
 
-    /// Stores chunks (the learner thread takes them without stopping).
-    fn push(&mut self, chunks: Vec<ChunkTransition>) -> Result<()> {
+    /// Stops the learner thread (`how`). Returns it with its learner steps and how many steps it
+    /// was behind its schedule: the updates already owed that the control loop did not wait for.
+    fn stop(self, how: Finish, cfg: &AdaptConfig) -> Result<(Stopped, u64, u64)> {
+        match self {
+            LearnerSlot::None(replay) => Ok((Stopped::None(replay), 0, 0)),
+            LearnerSlot::Running(b) => {
+                let learner = b.finish(how)?;
+                let steps = learner.refiner.learner_step();
+                let behind = cfg
+                    .schedule()
+                    .owed(learner.replay.len())
+                    .saturating_sub(steps);
+                Ok((Stopped::Learner(Box::new(learner)), steps, behind))
+            }
+        }
+    }
+}
+
+/// The learner between episodes, its thread stopped.
+enum Stopped {
+    /// `ref-only`.
+    None(Replay),
+    /// The refiner on its replay.
+    Learner(Box<RefinerLearner>),
+}
+
+impl Stopped {
+    /// Stores an episode's chunks.
+    fn store(&mut self, chunks: Vec<ChunkTransition>) -> Result<()> {
         for c in chunks {
             match self {
-                LearnerSlot::Running(b) => b.push(c)?,
-                LearnerSlot::None(r) => r.push(c)?,
+                Stopped::None(r) => r.push(c)?,
+                Stopped::Learner(l) => l.store(c)?,
             }
         }
         Ok(())
     }
 
-    /// Stops the learner (`how`), checkpoints the run, and starts it again; returns the steps it
-    /// was behind.
-    fn checkpoint(
-        self,
-        how: Finish,
-        cfg: &AdaptConfig,
+    /// Checkpoints the run with `state`; `actor` is the executing snapshot (None: the refiner's
+    /// own actor, at the end of the run).
+    fn save(
+        &self,
         dir: &RunDir,
         state: &mut AdaptState,
         actor: Option<&(ActorSnapshot, u64)>,
-    ) -> Result<(Self, u64)> {
+    ) -> Result<()> {
         match self {
-            LearnerSlot::None(replay) => {
-                checkpoint::save(dir.path(), state, &replay, None)?;
-                Ok((LearnerSlot::None(replay), 0))
-            }
-            LearnerSlot::Running(b) => {
-                let learner = b.finish(how)?;
-                state.learner_steps = learner.refiner.learner_step();
-                let behind = cfg
-                    .schedule()
-                    .owed(learner.replay.len())
-                    .saturating_sub(state.learner_steps);
+            Stopped::None(replay) => checkpoint::save(dir.path(), state, replay, None),
+            Stopped::Learner(l) => {
                 let snapshot = match actor {
                     Some((a, step)) => {
                         state.snapshot_step = *step;
                         state.warmed_up = true;
                         a.clone()
                     }
-                    // The end of the run: the refiner's own actor is the final one.
                     None => {
                         state.snapshot_step = state.learner_steps;
-                        learner.refiner.actor_snapshot()
+                        l.refiner.actor_snapshot()
                     }
                 };
-                checkpoint::save(
-                    dir.path(),
-                    state,
-                    &learner.replay,
-                    Some((&learner.refiner, &snapshot)),
-                )?;
-                Ok((LearnerSlot::start(learner, cfg)?, behind))
+                checkpoint::save(dir.path(), state, &l.replay, Some((&l.refiner, &snapshot)))
             }
+        }
+    }
+
+    /// Starts the learner thread again.
+    fn restart(self, cfg: &AdaptConfig) -> Result<LearnerSlot> {
+        match self {
+            Stopped::None(r) => Ok(LearnerSlot::None(r)),
+            Stopped::Learner(l) => LearnerSlot::start(*l, cfg),
         }
     }
 }
@@ -798,14 +815,15 @@ pub fn rig_adapt(
         let actor_step = current.as_ref().map(|(_, s)| *s);
         seal_episode(&mut log.chunks, verdict, log.end);
         let chunks = log.chunks.len();
-        learner.push(std::mem::take(&mut log.chunks))?;
+        let (mut stopped, steps, behind) = learner.stop(Finish::Now, cfg)?;
+        stopped.store(std::mem::take(&mut log.chunks))?;
+        state.learner_steps = steps;
         state.episodes_done += 1;
         state.online_s += log.duration_s;
-        let (next, behind) =
-            learner.checkpoint(Finish::Now, cfg, dir, &mut state, current.as_ref())?;
-        learner = next;
-        let summary = summary(&log, verdict, state.learner_steps, state.online_s / 60.0);
+        let summary = summary(&log, verdict, steps, state.online_s / 60.0);
         state.episodes.push(summary.clone());
+        stopped.save(dir, &mut state, current.as_ref())?;
+        learner = stopped.restart(cfg)?;
         slowest_s = slowest_s.max(log.slowest_boundary_s);
         let row = RigEpisodeRow {
             summary,
@@ -831,16 +849,15 @@ pub fn rig_adapt(
         dir.write("rig_episodes.jsonl", rows.as_bytes())?;
     }
     // The final actor has its full schedule.
-    let (learner, _) = learner.checkpoint(Finish::Drain, cfg, dir, &mut state, None)?;
-    let (final_actor, replay_chunks) = match learner {
-        LearnerSlot::Running(b) => {
-            let l = b.finish(Finish::Now)?;
-            (
-                Some((l.refiner.actor_snapshot(), l.refiner.learner_step())),
-                l.replay.len(),
-            )
-        }
-        LearnerSlot::None(r) => (None, r.len()),
+    let (stopped, steps, _) = learner.stop(Finish::Drain, cfg)?;
+    state.learner_steps = steps;
+    stopped.save(dir, &mut state, None)?;
+    let (final_actor, replay_chunks) = match &stopped {
+        Stopped::Learner(l) => (
+            Some((l.refiner.actor_snapshot(), l.refiner.learner_step())),
+            l.replay.len(),
+        ),
+        Stopped::None(r) => (None, r.len()),
     };
     let mut evaluation = Vec::new();
     for t in 0..cfg.eval_trials {
