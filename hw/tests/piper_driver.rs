@@ -50,7 +50,24 @@ fn rig(emu: EmulatorConfig, config: PiperConfig) -> (PiperRobot, EmulatorHandle)
 }
 
 fn active(emu: EmulatorConfig) -> (PiperRobot, EmulatorHandle) {
-    let (mut robot, handle) = rig(emu, PiperConfig::default());
+    active_with(emu, PiperConfig::default())
+}
+
+/// Feedback may go stale for this long before the driver stops, in the tests about something
+/// else: on a loaded two-core box the emulator thread can miss the default 50 ms.
+const TOLERANT_FEEDBACK_S: f64 = 0.25;
+
+/// An active arm whose stale-feedback stop is [`TOLERANT_FEEDBACK_S`].
+fn active_tolerant(emu: EmulatorConfig) -> (PiperRobot, EmulatorHandle) {
+    let config = PiperConfig {
+        feedback_timeout_s: TOLERANT_FEEDBACK_S,
+        ..PiperConfig::default()
+    };
+    active_with(emu, config)
+}
+
+fn active_with(emu: EmulatorConfig, config: PiperConfig) -> (PiperRobot, EmulatorHandle) {
+    let (mut robot, handle) = rig(emu, config);
     robot.configure().unwrap();
     robot.activate().unwrap();
     (robot, handle)
@@ -107,7 +124,7 @@ fn driver_on_the_emulator_keeps_the_robot_contract() {
 #[test]
 fn watchdog_holds_then_quick_stops_when_commands_stop() {
     let _serial = serial();
-    let (mut robot, handle) = active(at_ready());
+    let (mut robot, handle) = active_tolerant(at_ready());
     let last_write = hold_for(&mut robot, 0.2);
     let q_before = handle.state().q_rad;
     let reaction = quick_stop_after(&handle, last_write, Duration::from_secs(2));
@@ -189,7 +206,7 @@ fn silent_feedback_quick_stops_and_writes_are_refused() {
 #[test]
 fn arm_error_state_quick_stops() {
     let _serial = serial();
-    let (mut robot, handle) = active(at_ready());
+    let (mut robot, handle) = active_tolerant(at_ready());
     let _ = hold_for(&mut robot, 0.2);
     let injected = Instant::now();
     handle.set_faults(Faults {
@@ -216,7 +233,7 @@ fn arm_error_state_quick_stops() {
 #[test]
 fn stop_flag_quick_stops_within_a_tick_or_two() {
     let _serial = serial();
-    let (mut robot, handle) = active(at_ready());
+    let (mut robot, handle) = active_tolerant(at_ready());
     let _ = hold_for(&mut robot, 0.2);
     let flag = robot.stop_flag();
     let raised = Instant::now();
@@ -234,7 +251,7 @@ fn stop_flag_quick_stops_within_a_tick_or_two() {
 #[test]
 fn out_of_limit_targets_are_clamped_and_reported() {
     let _serial = serial();
-    let (mut robot, handle) = active(at_ready());
+    let (mut robot, handle) = active_tolerant(at_ready());
     // Far beyond the per-step and workspace limits, and towards J5's joint limit.
     let mut big = Action::hold(0.05);
     big.delta_position_m = [0.0, 0.0, 1.0];
@@ -326,7 +343,7 @@ fn no_feedback_fails_configure_with_a_hint() {
 #[test]
 fn a_quick_stopped_raised_arm_is_not_resumed() {
     let _serial = serial();
-    let (mut robot, handle) = active(at_ready());
+    let (mut robot, handle) = active_tolerant(at_ready());
     let _ = hold_for(&mut robot, 0.1);
     robot
         .stop_flag()
@@ -342,7 +359,7 @@ fn a_quick_stopped_raised_arm_is_not_resumed() {
 #[test]
 fn a_parked_arm_is_resumed_and_enabled_again() {
     let _serial = serial();
-    let (mut robot, handle) = active(EmulatorConfig::default());
+    let (mut robot, handle) = active_tolerant(EmulatorConfig::default());
     robot.deactivate().unwrap();
     assert!(handle.state().estopped);
     robot.activate().unwrap();
