@@ -1133,6 +1133,14 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
         "query latency p50 {:.2} ms, p95 {:.2} ms ({} flow steps)",
         r.latency.p50_ms, r.latency.p95_ms, r.latency.flow_steps
     );
+    println!(
+        "open-loop actions on {} held-out queries: translation error {:.2} mm per step (no motion: {:.2} mm), gripper {:.2} mm, largest step {:.1} mm",
+        r.actions.queries,
+        r.actions.translation_mae_mm,
+        r.actions.zero_motion_mae_mm,
+        r.actions.gripper_mae_mm,
+        r.actions.largest_step_mm
+    );
     if let Some(w) = &r.future_wrench {
         println!(
             "future wrench on {} held-out queries: |w| MAE {:.3} N (holding the current wrench: {:.3} N), correlation {:.3}",

@@ -1,7 +1,8 @@
 //! `torl train-ref`: trains the learned wrench-aware reference ([`torl_policy::wrench_ref`]) on a
 //! `torl collect` dataset, then measures it on the held-out episodes: the flow losses, the
-//! inference latency of one query on this machine, and how well it predicts the wrench of the next
-//! H steps (against holding the current wrench, the trivial predictor).
+//! inference latency of one query on this machine, the open-loop error of its first K actions
+//! against the demonstration's (and against no motion), and how well it predicts the wrench of the
+//! next H steps (against holding the current wrench, the trivial predictor).
 //!
 //! The run directory holds `config.json` (first), `checkpoint/` (after every epoch, atomic;
 //! `--resume` continues from it, and may lengthen `epochs`), `model/` (the trained reference),
@@ -88,6 +89,23 @@ pub struct TrainRefResults {
     pub latency: Latency,
     /// Future-wrench prediction (None for a variant without it).
     pub future_wrench: Option<WrenchQuality>,
+    /// Open-loop action error on the held-out queries.
+    pub actions: ActionQuality,
+}
+
+/// The first K predicted actions of each held-out query against the demonstration's labels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActionQuality {
+    /// Queries.
+    pub queries: usize,
+    /// Mean translation error per step, mm.
+    pub translation_mae_mm: f64,
+    /// The same for predicting no motion, mm.
+    pub zero_motion_mae_mm: f64,
+    /// Mean gripper-command error, mm.
+    pub gripper_mae_mm: f64,
+    /// Largest predicted translation step, mm.
+    pub largest_step_mm: f64,
 }
 
 /// Trains and measures `cfg` in `dir`.
@@ -121,6 +139,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     model.save(&dir.path().join("model"))?;
     curve_png(dir, &report)?;
     let latency = latency(&mut model, &data, &report, cfg)?;
+    let actions = action_quality(&mut model, &data, &report, cfg)?;
     let future_wrench = if cfg.reference.switches.future_wrench {
         Some(wrench_quality(&mut model, &data, &report, cfg, dir)?)
     } else {
@@ -136,6 +155,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
         train_wall_s: report.epochs.iter().map(|e| e.wall_s).sum(),
         latency,
         future_wrench,
+        actions,
     };
     dir.write_json("results.json", &results)?;
     Ok(results)
@@ -203,6 +223,52 @@ fn latency(
         p95_ms: at(0.95),
         queries: ms.len(),
         flow_steps: cfg.reference.flow_steps,
+    })
+}
+
+/// Executed steps per query the action error looks at (K).
+const EXECUTED_STEPS: usize = 10;
+
+fn action_quality(
+    model: &mut WrenchRef,
+    data: &Dataset,
+    report: &TrainReport,
+    cfg: &TrainRefConfig,
+) -> Result<ActionQuality> {
+    let label = column("label").unwrap_or(0..0);
+    let q = held_queries(data, report, cfg.query_every_steps);
+    let (mut err, mut zero, mut grip, mut n, mut largest) = (0.0, 0.0, 0.0, 0usize, 0.0f64);
+    for &(e, t) in &q {
+        let r = rows(data, e);
+        let steps = r.len() / ROW_WIDTH;
+        let (p, w, h) = inputs(data, e, t, &cfg.reference);
+        let pred = model.predict(&p, &w, &h)?;
+        for (k, a) in pred.actions.iter().take(EXECUTED_STEPS).enumerate() {
+            let i = t + 1 + k;
+            if i >= steps {
+                break;
+            }
+            let l = &r[i * ROW_WIDTH + label.start..i * ROW_WIDTH + label.end];
+            let d = ((a[0] - f64::from(l[0])).powi(2)
+                + (a[1] - f64::from(l[1])).powi(2)
+                + (a[2] - f64::from(l[2])).powi(2))
+            .sqrt();
+            let z = (f64::from(l[0]).powi(2) + f64::from(l[1]).powi(2) + f64::from(l[2]).powi(2))
+                .sqrt();
+            err += d;
+            zero += z;
+            grip += (a[6] - f64::from(l[6])).abs();
+            largest = largest.max((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt());
+            n += 1;
+        }
+    }
+    let per = |v: f64| 1e3 * v / n.max(1) as f64;
+    Ok(ActionQuality {
+        queries: q.len(),
+        translation_mae_mm: per(err),
+        zero_motion_mae_mm: per(zero),
+        gripper_mae_mm: per(grip),
+        largest_step_mm: 1e3 * largest,
     })
 }
 

@@ -90,6 +90,12 @@ fn train_ref_trains_resumes_and_its_model_runs() {
     assert!(r["latency"]["p50_ms"].as_f64().unwrap() > 0.0);
     let w = &r["future_wrench"];
     assert!(w["mae_n"].as_f64().unwrap().is_finite() && w["queries"].as_u64().unwrap() > 0);
+    let a = &r["actions"];
+    assert!(a["translation_mae_mm"].as_f64().unwrap().is_finite());
+    assert!(
+        a["zero_motion_mae_mm"].as_f64().unwrap() > 0.0,
+        "the expert moves"
+    );
 
     // A fresh run over it is refused; --resume goes on to a longer schedule.
     assert!(err(&train(&["--epochs", "2"])).contains("--resume"));
