@@ -213,6 +213,38 @@ pub(super) fn query_context(
     })
 }
 
+/// The chunk that runs in the window: the actor's (the reference's before warm-up), with
+/// exploration noise of `noise`'s std when collecting, clamped to the normalised range; and who
+/// produced it.
+pub(super) fn window_chunk(
+    actor: Option<&ActorSnapshot>,
+    q: &Query,
+    scale: &ActionScale,
+    noise: Option<(&mut ChaCha8Rng, f64)>,
+) -> Result<(Vec<[f64; ACTION_DIM]>, Executed)> {
+    let mut by = Executed::Reference;
+    let mut flat = match actor {
+        Some(a) => {
+            by = Executed::Other;
+            a.act(&q.context).context("running the actor")?
+        }
+        None => scale.normalise_chunk(&q.a_ref),
+    };
+    if let Some((rng, std)) = noise
+        && std > 0.0
+    {
+        by = Executed::Other;
+        for v in &mut flat {
+            *v = (*v + std as f32 * standard_normal(rng) as f32).clamp(-1.0, 1.0);
+        }
+    }
+    let planned = match by {
+        Executed::Other => scale.denormalise_chunk(&flat),
+        Executed::Reference => q.a_ref.clone(),
+    };
+    Ok((planned, by))
+}
+
 /// Where an episode's routes come from.
 #[derive(Debug, Clone, Copy)]
 pub enum Routing<'a> {
@@ -386,31 +418,22 @@ pub fn run_episode(
             t.next_context = q.context.clone();
             log.chunks.push(t);
         }
-        let mut planned: Vec<[f64; ACTION_DIM]> = q.a_ref.clone();
-        let mut by = Executed::Reference;
-        if routed {
+        let (planned, by) = if routed {
             log.window_chunks += 1;
-            let mut flat = match window_policy {
-                WindowPolicy::Refiner(actor) => {
-                    by = Executed::Other;
-                    actor.act(&q.context).context("running the actor")?
-                }
-                WindowPolicy::Reference => scale.normalise_chunk(&q.a_ref),
+            let actor = match window_policy {
+                WindowPolicy::Refiner(actor) => Some(*actor),
+                WindowPolicy::Reference => None,
             };
-            if let Mode::Collect {
-                noise, noise_std, ..
-            } = &mut mode
-                && *noise_std > 0.0
-            {
-                by = Executed::Other;
-                for v in &mut flat {
-                    *v = (*v + *noise_std as f32 * standard_normal(noise) as f32).clamp(-1.0, 1.0);
-                }
-            }
-            if by == Executed::Other {
-                planned = scale.denormalise_chunk(&flat);
-            }
-        }
+            let noise = match &mut mode {
+                Mode::Collect {
+                    noise, noise_std, ..
+                } => Some((&mut **noise, *noise_std)),
+                Mode::Evaluate => None,
+            };
+            window_chunk(actor, &q, scale, noise)?
+        } else {
+            (q.a_ref.clone(), Executed::Reference)
+        };
         if let Some(w) = watch.as_mut() {
             let view = chunk_view(
                 w.critics,

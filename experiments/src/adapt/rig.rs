@@ -25,7 +25,9 @@
 
 use super::checkpoint;
 use super::config::{AdaptConfig, Router};
-use super::episode::{RecentWrenches, WrenchTrace, learned_route, query_context, wrench_of};
+use super::episode::{
+    RecentWrenches, WrenchTrace, learned_route, query_context, window_chunk, wrench_of,
+};
 use super::scripted::{self, Scripted};
 use super::{AdaptState, EpisodeSummary, Start, learned_router, wilson_interval};
 use crate::rig::{Rig, RigSetup, open_rig};
@@ -53,7 +55,7 @@ use torl_rl::replay::{ChunkTransition, Replay};
 use torl_rl::routing::{GateConfig, RouteGate};
 use torl_sim::rig_episode::RigEnd;
 use torl_sim::scene::SceneConfig;
-use torl_sim::seed::{Stream, rng, standard_normal};
+use torl_sim::seed::{Stream, rng};
 use torl_sim::task::{ContactWindow, Progress, Task, TaskMonitor};
 use torl_sim::world::{StartPoses, WorldState};
 
@@ -371,31 +373,18 @@ pub fn run_rig_episode(
             t.next_context = q.context.clone();
             log.chunks.push(t);
         }
-        let mut planned = q.a_ref.clone();
-        let mut by = Executed::Reference;
-        if routed {
+        let (planned, by) = if routed {
             log.window_chunks += 1;
-            let mut flat = match &actor.current {
-                Some((a, _)) => {
-                    by = Executed::Other;
-                    a.act(&q.context).context("running the actor")?
-                }
-                None => scale.normalise_chunk(&q.a_ref),
+            let noise = match &mut mode {
+                RigMode::Collect {
+                    noise, noise_std, ..
+                } => Some((&mut **noise, *noise_std)),
+                RigMode::Evaluate => None,
             };
-            if let RigMode::Collect {
-                noise, noise_std, ..
-            } = &mut mode
-                && *noise_std > 0.0
-            {
-                by = Executed::Other;
-                for v in &mut flat {
-                    *v = (*v + *noise_std as f32 * standard_normal(noise) as f32).clamp(-1.0, 1.0);
-                }
-            }
-            if by == Executed::Other {
-                planned = scale.denormalise_chunk(&flat);
-            }
-        }
+            window_chunk(actor.current.as_ref().map(|(a, _)| a), &q, scale, noise)?
+        } else {
+            (q.a_ref.clone(), Executed::Reference)
+        };
         log.slowest_boundary_s = log.slowest_boundary_s.max(boundary.elapsed().as_secs_f64());
         let mut executed = Vec::with_capacity(k);
         let mut sources = Vec::with_capacity(k);
