@@ -115,19 +115,23 @@ fn train_ref_trains_resumes_and_its_model_runs() {
     // The model drives the arm in sim.
     let model = run.join("model");
     let episodes = root.join("episodes");
-    ok(&torl(&[
-        "run",
-        "--task",
-        "latch",
-        "--policy",
-        "reference",
-        "--checkpoint",
-        s(&model),
-        "--episodes",
-        "1",
-        "--out",
-        s(&episodes),
-    ]));
+    // One Latch episode of the learned reference in `model`, into `out`.
+    let run_model = |out: &Path| {
+        torl(&[
+            "run",
+            "--task",
+            "latch",
+            "--policy",
+            "reference",
+            "--checkpoint",
+            s(&model),
+            "--episodes",
+            "1",
+            "--out",
+            s(out),
+        ])
+    };
+    ok(&run_model(&episodes));
     let r = json(&episodes.join("results.json"));
     assert_eq!(r["policy"], "learned-reference");
     assert_eq!(r["episodes"], 1);
@@ -167,33 +171,9 @@ fn train_ref_trains_resumes_and_its_model_runs() {
     let w = model.join("reference.bpk");
     let bytes = std::fs::read(&w).unwrap();
     std::fs::write(&w, &bytes[..bytes.len() / 3]).unwrap();
-    let e = err(&torl(&[
-        "run",
-        "--task",
-        "latch",
-        "--policy",
-        "reference",
-        "--checkpoint",
-        s(&model),
-        "--episodes",
-        "1",
-        "--out",
-        s(&root.join("damaged")),
-    ]));
+    let e = err(&run_model(&root.join("damaged")));
     assert!(e.contains("reference.bpk"), "{e}");
     std::fs::remove_file(model.join("reference_config.json")).unwrap();
-    let e = err(&torl(&[
-        "run",
-        "--task",
-        "latch",
-        "--policy",
-        "reference",
-        "--checkpoint",
-        s(&model),
-        "--episodes",
-        "1",
-        "--out",
-        s(&root.join("noconfig")),
-    ]));
+    let e = err(&run_model(&root.join("noconfig")));
     assert!(e.contains("reference_config.json"), "{e}");
 }
