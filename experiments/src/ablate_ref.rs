@@ -21,8 +21,8 @@ use torl_sim::task::Task;
 /// What to run (`ablate_ref_config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AblateRefConfig {
-    /// The dataset.
-    pub dataset: PathBuf,
+    /// The dataset directories (merged).
+    pub datasets: Vec<PathBuf>,
     /// The variants.
     pub variants: Vec<RefVariant>,
     /// Training seeds 1..=seeds.
@@ -48,19 +48,21 @@ fn run_dir(out: &Path, v: RefVariant, seed: u64) -> PathBuf {
 fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Job {
     let dir = run_dir(out, v, seed);
     let train = dir.join("train");
-    let mut args: Vec<String> = [
-        "train-ref",
-        "--dataset",
-        &cfg.dataset.display().to_string(),
-        "--variant",
-        v.name(),
-        "--seed",
-        &seed.to_string(),
-        "--out",
-        &train.display().to_string(),
-    ]
-    .map(String::from)
-    .to_vec();
+    let mut args: Vec<String> = vec!["train-ref".into()];
+    for d in &cfg.datasets {
+        args.extend(["--dataset".into(), d.display().to_string()]);
+    }
+    args.extend(
+        [
+            "--variant",
+            v.name(),
+            "--seed",
+            &seed.to_string(),
+            "--out",
+            &train.display().to_string(),
+        ]
+        .map(String::from),
+    );
     args.extend(cfg.train_args.iter().cloned());
     if train.join("config.json").exists() {
         args.push("--resume".into());
@@ -246,7 +248,7 @@ mod tests {
 
     fn cfg() -> AblateRefConfig {
         AblateRefConfig {
-            dataset: "/data".into(),
+            datasets: vec!["/data".into()],
             variants: vec![RefVariant::Full, RefVariant::NoMoe],
             seeds: 2,
             tasks: vec![Task::Latch, Task::Egg],

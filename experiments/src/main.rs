@@ -240,9 +240,10 @@ struct CollectArgs {
 /// `torl train-stage` options.
 #[derive(Debug, clap::Args)]
 struct TrainStageArgs {
-    /// The dataset directory (from `torl collect`).
-    #[arg(long)]
-    dataset: PathBuf,
+    /// The dataset directory (from `torl collect`); repeat it to train on several at once (e.g.
+    /// full-task demos and per-subtask ones), merged with their held-out fractions kept.
+    #[arg(long, required = true)]
+    dataset: Vec<PathBuf>,
     /// Run directory (default: a fresh runs/stage-N).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -255,9 +256,10 @@ struct TrainStageArgs {
 /// `torl train-ref` options.
 #[derive(Debug, clap::Args)]
 struct TrainRefArgs {
-    /// The dataset directory (from `torl collect`).
-    #[arg(long)]
-    dataset: PathBuf,
+    /// The dataset directory (from `torl collect`); repeat it to train on several at once (e.g.
+    /// full-task demos and per-subtask ones), merged with their held-out fractions kept.
+    #[arg(long, required = true)]
+    dataset: Vec<PathBuf>,
     /// The model: full (the method), the ablations no-wht, no-fwp, no-moe, no-bypass, or the
     /// offline baselines pi05 (no wrench), ta-vla (wrench history as prefix tokens), force-vla
     /// (wrench through the MoE, no late fusion or bypass).
@@ -292,9 +294,10 @@ fn parse_ref_variant(s: &str) -> Result<torl_policy::wrench_ref::config::RefVari
 /// `torl ablate-ref` options.
 #[derive(Debug, clap::Args)]
 struct AblateRefArgs {
-    /// The dataset directory (from `torl collect`).
-    #[arg(long)]
-    dataset: PathBuf,
+    /// The dataset directory (from `torl collect`); repeat it to train on several at once (e.g.
+    /// full-task demos and per-subtask ones), merged with their held-out fractions kept.
+    #[arg(long, required = true)]
+    dataset: Vec<PathBuf>,
     /// Comma-separated variants (default: the four ablations, the full model and the three
     /// baselines).
     #[arg(
@@ -1044,7 +1047,7 @@ fn cmd_train_stage(a: TrainStageArgs) -> Result<()> {
     let estimator: torl_policy::stage::StageEstimatorConfig =
         settings_or_default(a.config.as_deref(), "estimator")?;
     let cfg = train_stage::TrainStageConfig {
-        dataset: a.dataset,
+        datasets: a.dataset,
         estimator,
         gate: torl_rl::routing::GateConfig::default(),
         chunk_len: 10,
@@ -1093,7 +1096,7 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
         .validate()
         .map_err(|e| anyhow::anyhow!("reference settings: {e}"))?;
     let cfg = torl_experiments::train_ref::TrainRefConfig {
-        dataset: a.dataset,
+        datasets: a.dataset,
         reference,
         query_every_steps: 10,
         latency_queries: 50,
@@ -1158,13 +1161,17 @@ fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
     if a.tasks.iter().any(|t| matches!(t, TaskArg::Full)) {
         anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
     }
-    torl_policy::dataset::Dataset::open(&a.dataset)?;
+    torl_policy::dataset::Dataset::open_all(&a.dataset)?;
     let shift = (a.shift != "none").then_some(a.shift);
     if let Some(s) = &shift {
         SceneConfig::load(&default_scene_path(), Some(s))
             .with_context(|| format!("--shift {s}"))?;
     }
-    let dataset = std::path::absolute(&a.dataset)?;
+    let datasets = a
+        .dataset
+        .iter()
+        .map(std::path::absolute)
+        .collect::<std::io::Result<Vec<_>>>()?;
     let mut train_args = Vec::new();
     if let Some(e) = a.epochs {
         train_args.extend(["--epochs".to_string(), e.to_string()]);
@@ -1176,7 +1183,7 @@ fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
         ]);
     }
     let cfg = torl_experiments::ablate_ref::AblateRefConfig {
-        dataset,
+        datasets,
         variants: a.variants,
         seeds: a.seeds,
         tasks: a.tasks.into_iter().map(task).collect(),

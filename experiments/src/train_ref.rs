@@ -28,8 +28,9 @@ use torl_rl::Device;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainRefConfig {
-    /// The dataset directory.
-    pub dataset: PathBuf,
+    /// The dataset directories (one or more `torl collect` runs, merged by
+    /// [`Dataset::open_all`]).
+    pub datasets: Vec<PathBuf>,
     /// The model and its training.
     pub reference: WrenchRefConfig,
     /// Control steps between the held-out queries the wrench prediction is measured at. Default
@@ -110,7 +111,7 @@ pub struct ActionQuality {
 
 /// Trains and measures `cfg` in `dir`.
 pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<TrainRefResults> {
-    let data = Dataset::open(&cfg.dataset)?;
+    let data = Dataset::open_all(&cfg.datasets)?;
     // A resumed run may have lengthened `epochs`; the checkpoint keeps the rest.
     dir.write_json("config.json", cfg)?;
     let bar = ProgressBar::new(cfg.reference.epochs as u64);

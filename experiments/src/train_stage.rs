@@ -24,8 +24,9 @@ use torl_sim::task::{ContactWindow, Stage};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainStageConfig {
-    /// The dataset directory.
-    pub dataset: PathBuf,
+    /// The dataset directories (one or more `torl collect` runs, merged by
+    /// [`Dataset::open_all`]).
+    pub datasets: Vec<PathBuf>,
     /// The estimator and its training.
     pub estimator: StageEstimatorConfig,
     /// The route gate the switch counts use.
@@ -119,7 +120,7 @@ fn by_stage(heldout: &[HeldoutEpisode], classes: &[String]) -> BTreeMap<String, 
 
 /// Trains and measures `cfg` in `dir`.
 pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageResults> {
-    let data = Dataset::open(&cfg.dataset)?;
+    let data = Dataset::open_all(&cfg.datasets)?;
     dir.write_json("config.json", cfg)?;
     let bar = ProgressBar::new(cfg.estimator.epochs as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} epoch {pos}/{len}  {msg}  {elapsed}")

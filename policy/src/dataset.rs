@@ -347,6 +347,75 @@ impl Dataset {
         Ok(Dataset { manifest, episodes })
     }
 
+    /// Opens several complete datasets ([`Dataset::open`] each) as one: the stage vocabularies
+    /// are united (each episode's `stage` column re-indexed into the union, first seen first) and
+    /// the episodes interleaved by their position within their own dataset, so that the last
+    /// fraction of the merged episodes (what trainers hold out) is the last fraction of each.
+    /// One directory gives that dataset unchanged.
+    pub fn open_all(dirs: &[PathBuf]) -> Result<Self, DatasetError> {
+        let parts = dirs
+            .iter()
+            .map(|d| Dataset::open(d))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Dataset::merge(parts))
+    }
+
+    /// The datasets `parts` as one; see [`Dataset::open_all`].
+    pub fn merge(mut parts: Vec<Dataset>) -> Dataset {
+        if parts.len() == 1
+            && let Some(one) = parts.pop()
+        {
+            return one;
+        }
+        let stage = column("stage").map_or(0, |c| c.start);
+        let mut stages: Vec<String> = Vec::new();
+        // (fractional position within its dataset, dataset, episode entry, rows)
+        let mut all = Vec::new();
+        for (k, part) in parts.into_iter().enumerate() {
+            let remap: Vec<f32> = part
+                .manifest
+                .stages
+                .iter()
+                .map(|name| {
+                    let i = stages.iter().position(|s| s == name).unwrap_or_else(|| {
+                        stages.push(name.clone());
+                        stages.len() - 1
+                    });
+                    i as f32
+                })
+                .collect();
+            let n = part.episodes.len().max(1) as f64;
+            for (i, (entry, mut rows)) in part
+                .manifest
+                .episodes
+                .into_iter()
+                .zip(part.episodes)
+                .enumerate()
+            {
+                for r in rows.chunks_exact_mut(ROW_WIDTH) {
+                    if let Some(v) = remap.get(r[stage] as usize) {
+                        r[stage] = *v;
+                    }
+                }
+                all.push(((i + 1) as f64 / n, k, entry, rows));
+            }
+        }
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let (entries, episodes): (Vec<_>, Vec<_>) =
+            all.into_iter().map(|(_, _, e, r)| (e, r)).unzip();
+        Dataset {
+            manifest: Manifest {
+                format_version: FORMAT_VERSION,
+                columns: column_names(),
+                stages,
+                planned_episodes: entries.len(),
+                episodes: entries,
+                complete: true,
+            },
+            episodes,
+        }
+    }
+
     /// Rows in all episodes.
     pub fn steps(&self) -> usize {
         self.episodes.iter().map(|e| e.len() / ROW_WIDTH).sum()
@@ -453,5 +522,49 @@ mod tests {
             Err(DatasetError::Row(3))
         ));
         let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn merged_datasets_share_one_stage_vocabulary_and_interleave_their_episodes() {
+        let stage = column("stage").unwrap().start;
+        let labelled = |x: f32, st: usize| {
+            let mut r = row(x);
+            r[stage] = st as f32;
+            r
+        };
+        let (a, b) = (temp("merge-a"), temp("merge-b"));
+        let mut w = DatasetWriter::create(&a, 2).unwrap();
+        let grasp = w.stage_index("cup/grasp");
+        w.push_episode(0, "success", &[labelled(1.0, grasp)])
+            .unwrap();
+        w.push_episode(1, "success", &[labelled(2.0, grasp)])
+            .unwrap();
+        let mut w = DatasetWriter::create(&b, 4).unwrap();
+        let (flip, grasp_b) = (w.stage_index("latch/flip"), w.stage_index("cup/grasp"));
+        for e in 0..4 {
+            let st = if e % 2 == 0 { flip } else { grasp_b };
+            w.push_episode(e, "success", &[labelled(10.0 + e as f32, st)])
+                .unwrap();
+        }
+        let d = Dataset::open_all(&[a.clone(), b.clone()]).unwrap();
+        assert_eq!(d.manifest.stages, ["cup/grasp", "latch/flip"]);
+        let firsts: Vec<(f32, f32)> = d.episodes.iter().map(|e| (e[0], e[stage])).collect();
+        // Positions 1/2, 2/2 in A and 1/4 … 4/4 in B; B's `cup/grasp` (index 1 there) is 0 here.
+        assert_eq!(
+            firsts,
+            [
+                (10.0, 1.0),
+                (1.0, 0.0),
+                (11.0, 0.0),
+                (12.0, 1.0),
+                (2.0, 0.0),
+                (13.0, 0.0)
+            ]
+        );
+        assert!(d.manifest.complete);
+        assert_eq!(d.manifest.episodes.len(), 6);
+        let one = Dataset::open_all(std::slice::from_ref(&b)).unwrap();
+        assert_eq!(one.episodes, Dataset::open(&b).unwrap().episodes);
+        let _ = (fs::remove_dir_all(&a), fs::remove_dir_all(&b));
     }
 }

@@ -34,6 +34,26 @@ pub struct Switches {
     pub future_wrench: bool,
 }
 
+/// Which recorded episodes a model learns from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Demonstrations {
+    /// Episodes whose outcome is `success`.
+    Successful,
+    /// Every episode, failures included.
+    All,
+}
+
+impl Demonstrations {
+    /// Whether an episode with `outcome` is used.
+    pub fn admits(self, outcome: &str) -> bool {
+        match self {
+            Demonstrations::Successful => outcome == "success",
+            Demonstrations::All => true,
+        }
+    }
+}
+
 /// The named configurations of the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -171,6 +191,9 @@ pub struct WrenchRefConfig {
     pub batch_size: usize,
     /// Passes over the training episodes. Default 10.
     pub epochs: usize,
+    /// Which demonstrations are imitated (and held out). Default `successful`: an episode whose
+    /// outcome is a failure would teach the failure.
+    pub demonstrations: Demonstrations,
     /// Share of episodes held out (the last ones). Default 0.1.
     pub holdout_fraction: f64,
     /// Use every n-th step of an episode as a training query (1 = all). Default 2.
@@ -196,6 +219,7 @@ impl Default for WrenchRefConfig {
             lr: 3e-4,
             batch_size: 128,
             epochs: 10,
+            demonstrations: Demonstrations::Successful,
             holdout_fraction: 0.1,
             query_stride: 2,
             seed: 1,

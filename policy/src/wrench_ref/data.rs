@@ -11,7 +11,7 @@
 use super::config::WrenchRefConfig;
 use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
 use crate::dataset::{Dataset, ROW_WIDTH, column};
-use crate::reference::Instruction;
+use crate::reference::{Instruction, Perception};
 use serde::{Deserialize, Serialize};
 
 fn cols(name: &str) -> std::ops::Range<usize> {
@@ -23,26 +23,66 @@ fn row(rows: &[f32], t: usize) -> &[f32] {
     &rows[t * ROW_WIDTH..(t + 1) * ROW_WIDTH]
 }
 
-/// The prefix of row `t`: joints, gripper, cup pose, egg pose, latch angle, and `instruction`
-/// one-hot.
+/// What the robot reports of itself at a query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Proprio {
+    /// Joint angles, rad.
+    pub q_rad: [f64; 6],
+    /// Gripper opening, m.
+    pub gripper_m: f64,
+    /// TCP position (m) and quaternion `[x, y, z, w]`.
+    pub ee_pose: [f64; 7],
+}
+
+/// The prefix in [`PREFIX_GROUPS`](super::net::PREFIX_GROUPS) order: proprioception, the cup's and
+/// the egg's positions minus the TCP's, the cup's and the egg's poses, the latch angle, and the
+/// instruction one-hot. Training rows and live queries both go through here.
+pub fn assemble_prefix(robot: &Proprio, seen: &Perception) -> [f32; PREFIX_DIM] {
+    let relative = |pose: [f64; 7]| (0..3).map(move |i| pose[i] - robot.ee_pose[i]);
+    let mut one_hot = [0.0f64; 3];
+    one_hot[seen.instruction.index()] = 1.0;
+    let values = robot
+        .q_rad
+        .iter()
+        .copied()
+        .chain(std::iter::once(robot.gripper_m))
+        .chain(robot.ee_pose)
+        .chain(relative(seen.cup_pose))
+        .chain(relative(seen.egg_pose))
+        .chain(seen.cup_pose)
+        .chain(seen.egg_pose)
+        .chain(std::iter::once(seen.latch_angle_rad))
+        .chain(one_hot);
+    let mut p = [0.0f32; PREFIX_DIM];
+    p.iter_mut().zip(values).for_each(|(o, v)| *o = v as f32);
+    p
+}
+
+/// The prefix of row `t` with `instruction` ([`assemble_prefix`]).
 pub fn prefix_of(rows: &[f32], t: usize, instruction: Instruction) -> [f32; PREFIX_DIM] {
     let r = row(rows, t);
-    let mut p = [0.0; PREFIX_DIM];
-    let parts = [
-        "q_rad",
-        "gripper_m",
-        "cup_pose",
-        "egg_pose",
+    let get = |name: &str| r[cols(name)].iter().map(|v| f64::from(*v));
+    let fill =
+        |name: &str, out: &mut [f64]| out.iter_mut().zip(get(name)).for_each(|(o, v)| *o = v);
+    let mut robot = Proprio {
+        q_rad: [0.0; 6],
+        gripper_m: 0.0,
+        ee_pose: [0.0; 7],
+    };
+    fill("q_rad", &mut robot.q_rad);
+    fill("gripper_m", std::slice::from_mut(&mut robot.gripper_m));
+    fill("ee_pose", &mut robot.ee_pose);
+    let mut seen = Perception {
+        instruction,
+        ..Perception::default()
+    };
+    fill("cup_pose", &mut seen.cup_pose);
+    fill("egg_pose", &mut seen.egg_pose);
+    fill(
         "latch_angle_rad",
-    ];
-    let mut at = 0;
-    for name in parts {
-        let c = &r[cols(name)];
-        p[at..at + c.len()].copy_from_slice(c);
-        at += c.len();
-    }
-    p[at + instruction.index()] = 1.0;
-    p
+        std::slice::from_mut(&mut seen.latch_angle_rad),
+    );
+    assemble_prefix(&robot, &seen)
 }
 
 /// The instruction of every row of an episode: the subtask its stage label belongs to (an outcome
@@ -320,6 +360,41 @@ mod tests {
             "the leading outcome row takes the first stage's subtask"
         );
         let p = prefix_of(&r, 3, Instruction::Latch);
-        assert_eq!(&p[22..], &[0.0, 1.0, 0.0]);
+        assert_eq!(&p[PREFIX_DIM - 3..], &[0.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn the_prefix_holds_the_objects_relative_to_the_tcp_in_group_order() {
+        let robot = Proprio {
+            q_rad: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+            gripper_m: 0.03,
+            ee_pose: [0.3, -0.1, 0.2, 0.0, 1.0, 0.0, 0.0],
+        };
+        let seen = Perception {
+            instruction: Instruction::Egg,
+            cup_pose: [0.25, 0.1, 0.05, 0.0, 0.0, 0.0, 1.0],
+            egg_pose: [0.4, -0.2, 0.03, 0.0, 0.0, 0.0, 1.0],
+            latch_angle_rad: 0.7,
+        };
+        let p = assemble_prefix(&robot, &seen);
+        let groups: Vec<&[f32]> = {
+            let mut at = 0;
+            super::super::net::PREFIX_GROUPS
+                .iter()
+                .map(|w| {
+                    at += w;
+                    &p[at - w..at]
+                })
+                .collect()
+        };
+        assert_eq!(groups[0][6], 0.03);
+        assert_eq!(groups[0][7..10], [0.3, -0.1, 0.2]);
+        let want = [-0.05f32, 0.2, -0.15, 0.1, -0.1, -0.17];
+        for (g, w) in groups[1].iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{:?}", groups[1]);
+        }
+        assert_eq!(groups[2][..3], [0.25, 0.1, 0.05]);
+        assert_eq!(groups[4], [0.7]);
+        assert_eq!(groups[5], [0.0, 0.0, 1.0]);
     }
 }

@@ -139,7 +139,7 @@ impl WrenchRef {
         self.noise = ChaCha8Rng::seed_from_u64(seed);
     }
 
-    /// Samples one chunk for `prefix` (raw: joints, gripper, cup, egg, latch) and `wrench` (raw:
+    /// Samples one chunk for `prefix` (raw, [`data::assemble_prefix`]) and `wrench` (raw:
     /// the current wrench, then the J history samples oldest first, absolute), integrating the
     /// flow in `flow_steps` Euler steps from seeded noise.
     pub fn predict(
@@ -314,6 +314,11 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WrenchRefError> {
     fs::rename(&tmp, path).map_err(|e| file_err(path, e))
 }
 
+fn pose_array(p: &Pose) -> [f64; 7] {
+    let (t, q) = (p.position_m, p.quaternion_xyzw);
+    [t[0], t[1], t[2], q[0], q[1], q[2], q[3]]
+}
+
 /// A standard normal draw (Box–Muller).
 pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
@@ -341,22 +346,12 @@ impl ReferencePolicy for WrenchRef {
         obs: &Observation,
         wrench_history: &[[f64; WRENCH_DIM]],
     ) -> Result<ReferenceChunk, ReferenceError> {
-        let p = &self.perception;
-        let mut prefix = [0.0f32; PREFIX_DIM];
-        let mut one_hot = [0.0f64; 3];
-        one_hot[p.instruction.index()] = 1.0;
-        let values = obs
-            .q_rad
-            .iter()
-            .chain(std::iter::once(&obs.gripper_m))
-            .chain(&p.cup_pose)
-            .chain(&p.egg_pose)
-            .chain(std::iter::once(&p.latch_angle_rad))
-            .chain(&one_hot);
-        prefix
-            .iter_mut()
-            .zip(values)
-            .for_each(|(o, v)| *o = *v as f32);
+        let robot = data::Proprio {
+            q_rad: obs.q_rad,
+            gripper_m: obs.gripper_m,
+            ee_pose: pose_array(&obs.ee_pose),
+        };
+        let prefix = data::assemble_prefix(&robot, &self.perception);
         let current = obs
             .tactile
             .as_ref()

@@ -29,12 +29,13 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-/// Widths of the prefix groups: proprioception (6 joints + gripper), cup pose, egg pose (position
-/// + quaternion each), latch angle, the instruction (one-hot over cup, latch, egg).
-pub const PREFIX_GROUPS: [usize; 5] = [7, 7, 7, 1, 3];
+/// Widths of the prefix groups: proprioception (6 joints, gripper, TCP pose), the cup's and the
+/// egg's positions relative to the TCP (what a wrist camera sees), cup pose, egg pose (position +
+/// quaternion each), latch angle, the instruction (one-hot over cup, latch, egg).
+pub const PREFIX_GROUPS: [usize; 6] = [14, 6, 7, 7, 1, 3];
 
 /// Prefix width (the sum of [`PREFIX_GROUPS`]).
-pub const PREFIX_DIM: usize = 25;
+pub const PREFIX_DIM: usize = 38;
 
 /// Action dimensions of the joint variable.
 pub const ACTION_DIM: usize = 7;

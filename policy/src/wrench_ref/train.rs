@@ -196,15 +196,24 @@ pub fn train(
 ) -> Result<(WrenchRef, TrainReport), WrenchRefError> {
     cfg.validate().map_err(WrenchRefError::Invalid)?;
     let n = data.episodes.len();
-    let held = ((n as f64 * cfg.holdout_fraction).ceil() as usize).min(n.saturating_sub(1));
-    if n < 2 || held == 0 {
+    let used: Vec<usize> = data
+        .manifest
+        .episodes
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| cfg.demonstrations.admits(&e.outcome))
+        .map(|(i, _)| i)
+        .collect();
+    let m = used.len();
+    let held = ((m as f64 * cfg.holdout_fraction).ceil() as usize).min(m.saturating_sub(1));
+    if m < 2 || held == 0 {
         return Err(WrenchRefError::Invalid(format!(
-            "{n} episodes: need at least 2 to train and hold out (holdout_fraction {})",
-            cfg.holdout_fraction
+            "{m} of {n} episodes are {:?} demonstrations: need at least 2 to train and hold out (holdout_fraction {})",
+            cfg.demonstrations, cfg.holdout_fraction
         )));
     }
-    let train_eps: Vec<usize> = (0..n - held).collect();
-    let held_eps: Vec<usize> = (n - held..n).collect();
+    let train_eps = used[..m - held].to_vec();
+    let held_eps = used[m - held..].to_vec();
     let train_q = queries(data, &train_eps, cfg.query_stride);
     let mut held_q = queries(data, &held_eps, 1);
     held_q.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed));
@@ -345,12 +354,18 @@ pub fn checkpoint_config(run: &Path) -> Result<WrenchRefConfig, WrenchRefError> 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use super::super::config::RefVariant;
+    use super::super::config::{Demonstrations, RefVariant};
     use super::*;
     use crate::dataset::{DatasetWriter, ROW_WIDTH, column};
 
     /// Episodes whose action is a smooth function of the first joint, and whose wrench follows it.
     fn toy(dir: &Path, episodes: usize) -> Dataset {
+        toy_with_outcomes(dir, &vec!["success"; episodes])
+    }
+
+    /// [`toy`] episodes with these outcomes.
+    fn toy_with_outcomes(dir: &Path, outcomes: &[&str]) -> Dataset {
+        let episodes = outcomes.len();
         let _ = fs::remove_dir_all(dir);
         let mut w = DatasetWriter::create(dir, episodes).unwrap();
         let (q, label, wrench) = (
@@ -358,7 +373,7 @@ mod tests {
             column("label").unwrap().start,
             column("wrench").unwrap().start,
         );
-        for e in 0..episodes {
+        for (e, outcome) in outcomes.iter().enumerate() {
             let rows: Vec<Vec<f32>> = (0..30)
                 .map(|t| {
                     let mut r = vec![0.0; ROW_WIDTH];
@@ -370,7 +385,7 @@ mod tests {
                     r
                 })
                 .collect();
-            w.push_episode(e as u64, "success", &rows).unwrap();
+            w.push_episode(e as u64, outcome, &rows).unwrap();
         }
         Dataset::open(dir).unwrap()
     }
@@ -421,6 +436,43 @@ mod tests {
         );
         assert!(last.alpha.unwrap() != 0.0, "the bypass gate learns");
         assert_eq!(r.heldout_episodes, vec![6, 7]);
+    }
+
+    #[test]
+    fn failed_demonstrations_are_left_out_unless_asked_for() {
+        let root = scratch("filter");
+        let outcomes = ["success", "egg_slip", "success", "success", "latch_missed"];
+        let data = toy_with_outcomes(&root.join("data"), &outcomes);
+        let run = |demonstrations, name: &str| {
+            let cfg = WrenchRefConfig {
+                demonstrations,
+                ..tiny(1)
+            };
+            let (_, r) = train(
+                &data,
+                &cfg,
+                &root.join(name),
+                Start::Fresh,
+                &Device::flex(),
+                &mut |_| {},
+            )
+            .unwrap();
+            (r.train_episodes, r.heldout_episodes)
+        };
+        assert_eq!(run(Demonstrations::Successful, "ok"), (2, vec![3]));
+        assert_eq!(run(Demonstrations::All, "all"), (3, vec![3, 4]));
+        let few = toy_with_outcomes(&root.join("few"), &["success", "egg_slip"]);
+        let err = train(
+            &few,
+            &tiny(1),
+            &root.join("f"),
+            Start::Fresh,
+            &Device::flex(),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("1 of 2 episodes"), "{err}");
     }
 
     #[test]
