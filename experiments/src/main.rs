@@ -1137,10 +1137,12 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
         r.latency.p50_ms, r.latency.p95_ms, r.latency.flow_steps
     );
     println!(
-        "open-loop actions on {} held-out queries: translation error {:.2} mm per step (no motion: {:.2} mm), gripper {:.2} mm, largest step {:.1} mm",
+        "open-loop actions on {} held-out queries: translation error {:.2} mm per step (no motion: {:.2} mm), rotation {:.1} mrad (none: {:.1} mrad), gripper {:.2} mm, largest step {:.1} mm",
         r.actions.queries,
         r.actions.translation_mae_mm,
         r.actions.zero_motion_mae_mm,
+        r.actions.rotation_mae_mrad,
+        r.actions.zero_rotation_mae_mrad,
         r.actions.gripper_mae_mm,
         r.actions.largest_step_mm
     );

@@ -103,6 +103,10 @@ pub struct ActionQuality {
     pub translation_mae_mm: f64,
     /// The same for predicting no motion, mm.
     pub zero_motion_mae_mm: f64,
+    /// Mean rotation error per step (the axis-angle difference's norm), mrad.
+    pub rotation_mae_mrad: f64,
+    /// The same for predicting no rotation, mrad.
+    pub zero_rotation_mae_mrad: f64,
     /// Mean gripper-command error, mm.
     pub gripper_mae_mm: f64,
     /// Largest predicted translation step, mm.
@@ -239,6 +243,7 @@ fn action_quality(
     let label = column("label").unwrap_or(0..0);
     let q = held_queries(data, report, cfg.query_every_steps);
     let (mut err, mut zero, mut grip, mut n, mut largest) = (0.0, 0.0, 0.0, 0usize, 0.0f64);
+    let (mut rot, mut rot_zero) = (0.0, 0.0);
     for &(e, t) in &q {
         let r = rows(data, e);
         let steps = r.len() / ROW_WIDTH;
@@ -250,14 +255,18 @@ fn action_quality(
                 break;
             }
             let l = &r[i * ROW_WIDTH + label.start..i * ROW_WIDTH + label.end];
-            let d = ((a[0] - f64::from(l[0])).powi(2)
-                + (a[1] - f64::from(l[1])).powi(2)
-                + (a[2] - f64::from(l[2])).powi(2))
-            .sqrt();
-            let z = (f64::from(l[0]).powi(2) + f64::from(l[1]).powi(2) + f64::from(l[2]).powi(2))
-                .sqrt();
-            err += d;
-            zero += z;
+            let gap = |dims: std::ops::Range<usize>| {
+                dims.map(|i| (a[i] - f64::from(l[i])).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            };
+            let size = |dims: std::ops::Range<usize>| {
+                dims.map(|i| f64::from(l[i]).powi(2)).sum::<f64>().sqrt()
+            };
+            err += gap(0..3);
+            zero += size(0..3);
+            rot += gap(3..6);
+            rot_zero += size(3..6);
             grip += (a[6] - f64::from(l[6])).abs();
             largest = largest.max((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt());
             n += 1;
@@ -268,6 +277,8 @@ fn action_quality(
         queries: q.len(),
         translation_mae_mm: per(err),
         zero_motion_mae_mm: per(zero),
+        rotation_mae_mrad: per(rot),
+        zero_rotation_mae_mrad: per(rot_zero),
         gripper_mae_mm: per(grip),
         largest_step_mm: 1e3 * largest,
     })

@@ -155,12 +155,18 @@ pub fn target_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     out
 }
 
-/// Per-dimension mean and standard deviation.
+/// Deviations at or below this count as a constant dimension.
+const CONSTANT_STD: f32 = 1e-6;
+
+/// Per-dimension mean and standard deviation. A constant dimension (deviation at most 1e-6 in its
+/// unit, e.g. the roll and pitch the expert never commands) standardises to exactly 0 and restores
+/// to its mean, whatever the network puts there: with a unit deviation instead, the flow's error
+/// on a target that is always 0 came out as radians of roll per step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Moments {
     /// Means.
     pub mean: Vec<f32>,
-    /// Standard deviations (1 where a dimension is constant).
+    /// Standard deviations.
     pub std: Vec<f32>,
 }
 
@@ -180,10 +186,7 @@ impl Moments {
         let std = sq
             .iter()
             .zip(&mean)
-            .map(|(s, m)| {
-                let sd = (s / n - m * m).max(0.0).sqrt();
-                if sd > 1e-6 { sd as f32 } else { 1.0 }
-            })
+            .map(|(s, m)| (s / n - m * m).max(0.0).sqrt() as f32)
             .collect();
         Moments {
             mean: mean.iter().map(|m| *m as f32).collect(),
@@ -191,22 +194,30 @@ impl Moments {
         }
     }
 
-    /// `(x − mean) / std`, in place, for rows of this width.
+    /// `(x − mean) / std`, in place, for rows of this width (0 in a constant dimension).
     pub fn standardise(&self, x: &mut [f32]) {
         let w = self.mean.len();
         for r in x.chunks_exact_mut(w) {
             for (j, v) in r.iter_mut().enumerate() {
-                *v = (*v - self.mean[j]) / self.std[j];
+                *v = if self.std[j] > CONSTANT_STD {
+                    (*v - self.mean[j]) / self.std[j]
+                } else {
+                    0.0
+                };
             }
         }
     }
 
-    /// `x · std + mean`, in place.
+    /// `x · std + mean`, in place (the mean in a constant dimension).
     pub fn restore(&self, x: &mut [f32]) {
         let w = self.mean.len();
         for r in x.chunks_exact_mut(w) {
             for (j, v) in r.iter_mut().enumerate() {
-                *v = *v * self.std[j] + self.mean[j];
+                *v = if self.std[j] > CONSTANT_STD {
+                    *v * self.std[j] + self.mean[j]
+                } else {
+                    self.mean[j]
+                };
             }
         }
     }
@@ -314,11 +325,7 @@ mod tests {
         let x = vec![1.0, 5.0, 3.0, 5.0];
         let m = Moments::of(&x, 2);
         assert_eq!(m.mean, vec![2.0, 5.0]);
-        assert_eq!(
-            m.std,
-            vec![1.0, 1.0],
-            "a constant dimension keeps unit scale"
-        );
+        assert_eq!(m.std, vec![1.0, 0.0]);
         let mut y = x.clone();
         m.standardise(&mut y);
         assert_eq!(y, vec![-1.0, 0.0, 1.0, 0.0]);
@@ -396,5 +403,19 @@ mod tests {
         assert_eq!(groups[2][..3], [0.25, 0.1, 0.05]);
         assert_eq!(groups[4], [0.7]);
         assert_eq!(groups[5], [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_constant_dimension_restores_to_its_mean_whatever_the_network_says() {
+        let values = [1.0f32, 0.0, 3.0, 0.0, 5.0, 0.0];
+        let m = Moments::of(&values, 2);
+        assert_eq!((m.mean[1], m.std[1]), (0.0, 0.0));
+        let mut x = [3.0f32, 7.0];
+        m.standardise(&mut x);
+        assert_eq!(x, [0.0, 0.0], "{:?}", m);
+        let mut y = [1.0f32, 0.4];
+        m.restore(&mut y);
+        assert!((y[0] - (3.0 + m.std[0])).abs() < 1e-6);
+        assert_eq!(y[1], 0.0, "a constant target leaks the network's output");
     }
 }
