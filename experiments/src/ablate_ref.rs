@@ -27,6 +27,13 @@ pub struct AblateRefConfig {
     pub variants: Vec<RefVariant>,
     /// Training seeds 1..=seeds.
     pub seeds: u64,
+    /// Variants with another number of seeds than `seeds`.
+    #[serde(default)]
+    pub seeds_of: Vec<(RefVariant, u64)>,
+    /// Actions of each query run before the next (K), for every `run`. Default 10.
+    pub steps_per_query: usize,
+    /// Scale of the flow's starting noise, for every `run`. Default 1.
+    pub flow_noise_scale: f32,
     /// Tasks evaluated.
     pub tasks: Vec<Task>,
     /// Trials per task.
@@ -39,6 +46,16 @@ pub struct AblateRefConfig {
     pub jobs: usize,
     /// Arguments passed to every `train-ref` (epochs, config file).
     pub train_args: Vec<String>,
+}
+
+impl AblateRefConfig {
+    /// Training seeds of `v`.
+    pub fn seeds_of(&self, v: RefVariant) -> u64 {
+        self.seeds_of
+            .iter()
+            .find(|(w, _)| *w == v)
+            .map_or(self.seeds, |(_, n)| *n)
+    }
 }
 
 fn run_dir(out: &Path, v: RefVariant, seed: u64) -> PathBuf {
@@ -87,6 +104,10 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
             &cfg.eval_seed.to_string(),
             "--out",
             &out.display().to_string(),
+            "--steps-per-query",
+            &cfg.steps_per_query.to_string(),
+            "--flow-noise-scale",
+            &cfg.flow_noise_scale.to_string(),
         ]
         .map(String::from)
         .to_vec();
@@ -153,7 +174,7 @@ fn aggregate(cfg: &AblateRefConfig, out: &Path) -> Result<RefAggregate> {
     for &v in &cfg.variants {
         let mut tasks = Vec::new();
         for task in &cfg.tasks {
-            let s: Vec<u64> = (1..=cfg.seeds)
+            let s: Vec<u64> = (1..=cfg.seeds_of(v))
                 .map(|seed| {
                     successes(&run_dir(out, v, seed).join(task.name()).join("results.json"))
                 })
@@ -186,9 +207,8 @@ pub fn markdown(a: &RefAggregate, shift: Option<&str>) -> String {
     };
     let names: Vec<&str> = first.tasks.iter().map(|c| c.task.as_str()).collect();
     let mut s = format!(
-        "# Reference ablation: successes out of {} per task, mean ± 95% CI over {} training seed(s){}\n\n| variant | {} |\n|---|{}\n",
+        "# Reference ablation: successes out of {} per task, mean ± 95% CI over the training seeds (each seed's in parentheses){}\n\n| variant | {} |\n|---|{}\n",
         a.trials,
-        a.seeds,
         shift.map_or(String::new(), |s| format!(", shift `{s}`")),
         names.join(" | "),
         "---|".repeat(names.len())
@@ -216,8 +236,14 @@ pub fn ablate_ref(cfg: &AblateRefConfig, dir: &RunDir) -> Result<RefAggregate> {
     dir.write_json("ablate_ref_config.json", cfg)?;
     let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let mut jobs = Vec::new();
-    for seed in 1..=cfg.seeds {
-        for &v in &cfg.variants {
+    let most = cfg
+        .variants
+        .iter()
+        .map(|v| cfg.seeds_of(*v))
+        .max()
+        .unwrap_or(0);
+    for seed in 1..=most {
+        for &v in cfg.variants.iter().filter(|v| cfg.seeds_of(**v) >= seed) {
             std::fs::create_dir_all(run_dir(dir.path(), v, seed))?;
             jobs.push(job(cfg, dir.path(), v, seed));
         }
@@ -251,6 +277,9 @@ mod tests {
             datasets: vec!["/data".into()],
             variants: vec![RefVariant::Full, RefVariant::NoMoe],
             seeds: 2,
+            seeds_of: Vec::new(),
+            steps_per_query: 10,
+            flow_noise_scale: 1.0,
             tasks: vec![Task::Latch, Task::Egg],
             trials: 30,
             eval_seed: 1000,
@@ -278,6 +307,11 @@ mod tests {
             assert!(
                 step.args
                     .windows(2)
+                    .any(|w| w == ["--steps-per-query", "10"])
+            );
+            assert!(
+                step.args
+                    .windows(2)
                     .any(|w| w == ["--shift", "worn_keeper"])
             );
             assert!(
@@ -291,6 +325,17 @@ mod tests {
         std::fs::write(train_dir.join("config.json"), "{}").unwrap();
         let j = job(&cfg(), &out, RefVariant::NoMoe, 2);
         assert!(j.steps[0].args.contains(&"--resume".to_string()));
+    }
+
+    #[test]
+    fn a_variant_can_have_its_own_number_of_seeds() {
+        let c = AblateRefConfig {
+            seeds: 1,
+            seeds_of: vec![(RefVariant::NoMoe, 3)],
+            ..cfg()
+        };
+        assert_eq!(c.seeds_of(RefVariant::Full), 1);
+        assert_eq!(c.seeds_of(RefVariant::NoMoe), 3);
     }
 
     #[test]

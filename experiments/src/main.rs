@@ -281,6 +281,19 @@ struct TrainRefArgs {
     /// `wrench_loss_weight`, `batch_size`, `[switches]`, ...; see config.json of a run).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Where training runs: cpu, or wgpu (a GPU; builds with `--features torl-experiments/wgpu`).
+    /// The measurements after training run on the CPU.
+    #[arg(long, default_value = "cpu", value_parser = parse_device)]
+    device: torl_policy::backend::Backend,
+}
+
+fn parse_device(s: &str) -> Result<torl_policy::backend::Backend, String> {
+    use torl_policy::backend::Backend;
+    match s {
+        "cpu" => Ok(Backend::Cpu),
+        "wgpu" => Ok(Backend::Wgpu),
+        _ => Err(format!("unknown device `{s}`; one of cpu, wgpu")),
+    }
 }
 
 fn parse_ref_variant(s: &str) -> Result<torl_policy::wrench_ref::config::RefVariant, String> {
@@ -289,6 +302,21 @@ fn parse_ref_variant(s: &str) -> Result<torl_policy::wrench_ref::config::RefVari
         let names: Vec<&str> = RefVariant::ALL.iter().map(|v| v.name()).collect();
         format!("unknown variant `{s}`; one of {}", names.join(", "))
     })
+}
+
+fn parse_variant_seeds(
+    s: &str,
+) -> Result<(torl_policy::wrench_ref::config::RefVariant, u64), String> {
+    let (v, n) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected variant=N"))?;
+    let n: u64 = n
+        .parse()
+        .map_err(|_| format!("`{s}`: {n} is not a number of seeds"))?;
+    if n == 0 {
+        return Err(format!("`{s}`: at least one seed"));
+    }
+    Ok((parse_ref_variant(v)?, n))
 }
 
 /// `torl ablate-ref` options.
@@ -310,6 +338,16 @@ struct AblateRefArgs {
     /// Training seeds per variant (1..=N).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
+    /// Comma-separated `variant=N` pairs giving some variants another number of seeds than
+    /// --seeds (e.g. `full=3,no-moe=3` with `--seeds 1`).
+    #[arg(long, value_delimiter = ',', value_parser = parse_variant_seeds)]
+    seeds_of: Vec<(torl_policy::wrench_ref::config::RefVariant, u64)>,
+    /// Actions of each query run before the next one (K of H), passed to every `run`.
+    #[arg(long, default_value_t = 10)]
+    steps_per_query: usize,
+    /// Scale of the flow's starting noise, passed to every `run`.
+    #[arg(long, default_value_t = 1.0)]
+    flow_noise_scale: f32,
     /// Comma-separated tasks evaluated.
     #[arg(
         long,
@@ -574,6 +612,13 @@ struct RunArgs {
     /// a `torl train-ref` run) instead of the scripted one.
     #[arg(long)]
     checkpoint: Option<PathBuf>,
+    /// With --checkpoint: actions of each query run before the next one (K of H).
+    #[arg(long, default_value_t = 10, requires = "checkpoint")]
+    steps_per_query: usize,
+    /// With --checkpoint: scale of the noise the flow starts from (1 samples the learned
+    /// distribution, 0 is deterministic).
+    #[arg(long, default_value_t = 1.0, requires = "checkpoint")]
+    flow_noise_scale: f32,
     /// Number of episodes (start poses are randomised per episode from the seed).
     #[arg(long, default_value_t = 30)]
     episodes: u64,
@@ -648,6 +693,15 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     if a.checkpoint.is_some() && a.policy != Some(PolicyArg::Reference) {
         anyhow::bail!("--checkpoint is the learned reference's model: add --policy reference");
     }
+    if a.steps_per_query == 0 {
+        anyhow::bail!("--steps-per-query must be at least 1");
+    }
+    if !(a.flow_noise_scale.is_finite() && a.flow_noise_scale >= 0.0) {
+        anyhow::bail!(
+            "--flow-noise-scale {} must be a finite number ≥ 0",
+            a.flow_noise_scale
+        );
+    }
     let (scene_file, scene) = load_scene(a.scene, a.shift.as_deref())?;
     let expert = ExpertConfig {
         perturbation: run::perturbation(&a.perturb, a.perturb_amount)?,
@@ -662,6 +716,10 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             (Some(PolicyArg::Reference), None) => run::PolicyKind::Reference,
         },
         checkpoint: a.checkpoint.clone(),
+        learned: run::LearnedExecution {
+            steps_per_query: a.steps_per_query,
+            flow_noise_scale: a.flow_noise_scale,
+        },
         episodes: a.episodes,
         seed: a.seed,
         scene_file,
@@ -1095,11 +1153,13 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
     reference
         .validate()
         .map_err(|e| anyhow::anyhow!("reference settings: {e}"))?;
+    a.device.device().context("--device")?;
     let cfg = torl_experiments::train_ref::TrainRefConfig {
         datasets: a.dataset,
         reference,
         query_every_steps: 10,
         latency_queries: 50,
+        device: a.device,
     };
     let start = if a.resume {
         Start::Resume
@@ -1160,6 +1220,12 @@ fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
     if a.variants.is_empty() || a.tasks.is_empty() || a.seeds == 0 || a.trials == 0 {
         anyhow::bail!("--variants, --tasks, --seeds and --trials must each name at least one");
     }
+    if let Some((v, _)) = a.seeds_of.iter().find(|(v, _)| !a.variants.contains(v)) {
+        anyhow::bail!("--seeds-of names {}, which --variants leaves out", v.name());
+    }
+    if a.steps_per_query == 0 {
+        anyhow::bail!("--steps-per-query must be at least 1");
+    }
     if a.tasks.iter().any(|t| matches!(t, TaskArg::Full)) {
         anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
     }
@@ -1188,6 +1254,9 @@ fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
         datasets,
         variants: a.variants,
         seeds: a.seeds,
+        seeds_of: a.seeds_of,
+        steps_per_query: a.steps_per_query,
+        flow_noise_scale: a.flow_noise_scale,
         tasks: a.tasks.into_iter().map(task).collect(),
         trials: a.trials,
         eval_seed: a.eval_seed,

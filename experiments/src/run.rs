@@ -44,10 +44,29 @@ pub struct RunConfig {
     /// The learned reference's model directory (`model/` of a `torl train-ref` run).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub checkpoint: Option<PathBuf>,
+    /// How the learned reference runs (with `checkpoint`).
+    pub learned: LearnedExecution,
 }
 
-/// Actions of each learned-reference query that run before the next query (K).
-pub const LEARNED_CHUNK_LEN: usize = 10;
+/// How the learned reference is executed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LearnedExecution {
+    /// Actions of each query that run before the next query (K). Default 10 (paper: the first K of
+    /// H = 50).
+    pub steps_per_query: usize,
+    /// Scale of the noise the flow integration starts from: 1 samples the learned distribution,
+    /// 0 integrates from its centre (deterministic). Default 1.
+    pub flow_noise_scale: f32,
+}
+
+impl Default for LearnedExecution {
+    fn default() -> Self {
+        LearnedExecution {
+            steps_per_query: 10,
+            flow_noise_scale: 1.0,
+        }
+    }
+}
 
 /// The policies `torl run` can run in the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -270,9 +289,9 @@ pub fn run(
     // The reference plans on the unshifted scene: a shift is what it does not know about.
     let mut learned = match (&config.checkpoint, config.policy) {
         (Some(dir), PolicyKind::Learned) => Some(
-            WrenchRef::load(dir, None, &torl_rl::Device::flex()).with_context(|| {
-                format!("cannot load the learned reference in {}", dir.display())
-            })?,
+            WrenchRef::load(dir, None, &torl_rl::Device::flex())
+                .with_context(|| format!("cannot load the learned reference in {}", dir.display()))?
+                .with_noise_scale(config.learned.flow_noise_scale),
         ),
         _ => None,
     };
@@ -311,7 +330,7 @@ pub fn run(
                 config.task,
                 i,
                 starts,
-                LEARNED_CHUNK_LEN,
+                config.learned.steps_per_query,
                 &mut observer,
             ),
             None => run_planned_episode(
@@ -434,6 +453,7 @@ mod tests {
             task: Task::Cup,
             policy: PolicyKind::Expert,
             checkpoint: None,
+            learned: LearnedExecution::default(),
             episodes: 2,
             seed: 1,
             scene_file: PathBuf::new(),

@@ -16,6 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Instant;
+use torl_policy::backend::Backend;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::wrench_ref::config::WrenchRefConfig;
@@ -38,6 +39,10 @@ pub struct TrainRefConfig {
     pub query_every_steps: usize,
     /// Queries timed for the latency figure. Default 50.
     pub latency_queries: usize,
+    /// Where training runs. Default `cpu`; the measurements after it (latency, held-out queries)
+    /// run on the CPU, one query at a time, as the loop queries the model.
+    #[serde(default)]
+    pub device: Backend,
 }
 
 /// Latency of one query (prefix, flow integration), ms.
@@ -124,8 +129,8 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     {
         bar.set_style(style);
     }
-    let device = Device::flex();
-    let (mut model, report) = train(
+    let device = cfg.device.device()?;
+    let (model, report) = train(
         &data,
         &cfg.reference,
         dir.path(),
@@ -142,6 +147,8 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     .context("training the reference")?;
     bar.finish_and_clear();
     model.save(&dir.path().join("model"))?;
+    // Measured as the loop runs it: loaded back from disk, on the CPU.
+    let mut model = WrenchRef::load(&dir.path().join("model"), None, &Device::flex())?;
     curve_png(dir, &report)?;
     let latency = latency(&mut model, &data, &report, cfg)?;
     let actions = action_quality(&mut model, &data, &report, cfg)?;

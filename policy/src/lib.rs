@@ -15,6 +15,7 @@
 //!   implements.
 //! - [`config_diff`]: the first differing field of two saved configurations.
 
+pub mod backend;
 pub mod config_diff;
 pub mod dataset;
 pub mod flow;

@@ -97,6 +97,8 @@ pub struct WrenchRef {
     device: Device,
     /// Flow-noise stream of the queries (seeded from the config, so runs repeat).
     noise: ChaCha8Rng,
+    /// Scale of the starting noise (1: the learned distribution).
+    noise_scale: f32,
     perception: Perception,
 }
 
@@ -120,8 +122,16 @@ impl WrenchRef {
             stats,
             net,
             device: device.clone(),
+            noise_scale: 1.0,
             perception: Perception::default(),
         }
+    }
+
+    /// This model sampling from noise scaled by `scale` (1: the learned distribution; 0: the
+    /// flow integrated from the noise's centre, deterministic).
+    pub fn with_noise_scale(mut self, scale: f32) -> Self {
+        self.noise_scale = scale;
+        self
     }
 
     /// The settings.
@@ -175,7 +185,7 @@ impl WrenchRef {
             .try_to_vec::<f32>()
             .map_err(|e| WrenchRefError::Invalid(format!("token read-back: {e:?}")))?;
         let noise: Vec<f32> = (0..h * y)
-            .map(|_| standard_normal(&mut self.noise))
+            .map(|_| self.noise_scale * standard_normal(&mut self.noise))
             .collect();
         let (net, device) = (&self.net, &self.device);
         let mut out = euler_sample(noise, cfg.flow_steps, |x, s| {
