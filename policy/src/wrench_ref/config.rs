@@ -196,7 +196,8 @@ pub struct WrenchRefConfig {
     pub demonstrations: Demonstrations,
     /// Share of episodes held out (the last ones). Default 0.1.
     pub holdout_fraction: f64,
-    /// Use every n-th step of an episode as a training query (1 = all). Default 2.
+    /// Use every n-th step of an episode as a training query (1 = all). Default 4: rows 50 ms
+    /// apart are near-duplicates, and 4 halves an epoch against 2 (75 s on the 646-episode set).
     pub query_stride: usize,
     /// Seed of the weights, the batch order and the flow noise. Default 1.
     pub seed: u64,
@@ -221,7 +222,7 @@ impl Default for WrenchRefConfig {
             epochs: 10,
             demonstrations: Demonstrations::Successful,
             holdout_fraction: 0.1,
-            query_stride: 2,
+            query_stride: 4,
             seed: 1,
         }
     }
