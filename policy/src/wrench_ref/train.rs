@@ -414,19 +414,20 @@ mod tests {
         d
     }
 
+    /// A fresh training run of `cfg` on `data` in `run`, on the CPU.
+    fn fresh(
+        data: &Dataset,
+        cfg: &WrenchRefConfig,
+        run: &Path,
+    ) -> Result<(WrenchRef, TrainReport), WrenchRefError> {
+        train(data, cfg, run, Start::Fresh, &Device::flex(), &mut |_| {})
+    }
+
     #[test]
     fn training_lowers_the_heldout_flow_loss_and_the_gate_moves_off_zero() {
         let root = scratch("learn");
         let data = toy(&root.join("data"), 8);
-        let (_, r) = train(
-            &data,
-            &tiny(12),
-            &root.join("run"),
-            Start::Fresh,
-            &Device::flex(),
-            &mut |_| {},
-        )
-        .unwrap();
+        let (_, r) = fresh(&data, &tiny(12), &root.join("run")).unwrap();
         let (first, last) = (&r.epochs[0], &r.epochs[11]);
         assert!(
             last.heldout_loss < 0.7 * first.heldout_loss,
@@ -448,30 +449,15 @@ mod tests {
                 demonstrations,
                 ..tiny(1)
             };
-            let (_, r) = train(
-                &data,
-                &cfg,
-                &root.join(name),
-                Start::Fresh,
-                &Device::flex(),
-                &mut |_| {},
-            )
-            .unwrap();
+            let (_, r) = fresh(&data, &cfg, &root.join(name)).unwrap();
             (r.train_episodes, r.heldout_episodes)
         };
         assert_eq!(run(Demonstrations::Successful, "ok"), (2, vec![3]));
         assert_eq!(run(Demonstrations::All, "all"), (3, vec![3, 4]));
         let few = toy_with_outcomes(&root.join("few"), &["success", "egg_slip"]);
-        let err = train(
-            &few,
-            &tiny(1),
-            &root.join("f"),
-            Start::Fresh,
-            &Device::flex(),
-            &mut |_| {},
-        )
-        .unwrap_err()
-        .to_string();
+        let err = fresh(&few, &tiny(1), &root.join("f"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("1 of 2 episodes"), "{err}");
     }
 
