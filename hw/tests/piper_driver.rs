@@ -99,7 +99,13 @@ fn quick_stop_after(handle: &EmulatorHandle, since: Instant, within: Duration) -
 #[test]
 fn driver_on_the_emulator_keeps_the_robot_contract() {
     let _serial = serial();
-    let (mut robot, handle) = rig(at_ready(), PiperConfig::default());
+    // The contract is not about the stale-feedback stop (its own tests keep the default): a CI
+    // run saw the emulator thread answer 67 ms late here.
+    let config = PiperConfig {
+        feedback_timeout_s: TOLERANT_FEEDBACK_S,
+        ..PiperConfig::default()
+    };
+    let (mut robot, handle) = rig(at_ready(), config);
     let tol = ContractTolerances {
         // The driver sleeps to real-time deadlines: allow one 200 Hz tick over a second.
         clock_s: 0.005,
