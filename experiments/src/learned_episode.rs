@@ -1,33 +1,29 @@
 //! One simulated episode driven by a learned reference with receding horizon: at every chunk
 //! boundary the model is queried (prefix from the proprioception and the objects' poses, the
 //! camera-free stand-in; the measured wrench and its history), and the first K of its H actions
-//! run. Outcome and stage labels come from the simulated physical state, as for every policy.
+//! run (the one episode loop of `torl_hw::runner` with the model as chunk source). Outcome and
+//! stage labels come from the simulated physical state, as for every policy.
 
 use anyhow::{Context, Result};
 use std::collections::VecDeque;
-use torl_hw::robot::{Lifecycle, Robot};
-use torl_hw::types::{Action, ControlSource, WRENCH_DIM};
+use torl_hw::robot::Robot;
+use torl_hw::runner::{
+    Chunk, ChunkSource, Flow, Nobody, PartError, Parts, StepInfo, run_episode,
+};
+use torl_hw::types::{Action, Observation, WRENCH_DIM};
 use torl_policy::wrench_ref::WrenchRef;
-use torl_policy::{Instruction, Perception, ReferencePolicy};
-use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
-use torl_sim::robot::{CONTROL_PERIOD_S, SimRobot};
-use torl_sim::task::{Progress, Subtask, Task, TaskMonitor};
+use torl_policy::{Perception, ReferencePolicy};
+use torl_sim::episode::{EpisodeObserver, EpisodeResult};
+use torl_sim::parts::{Recorded, TaskEnd, start_episode};
+use torl_sim::robot::SimRobot;
+use torl_sim::task::{Outcome, Stage, Subtask, Task};
 use torl_sim::world::{StartPoses, WorldState};
-
-/// The instruction for `subtask`.
-pub fn instruction(subtask: Subtask) -> Instruction {
-    match subtask {
-        Subtask::Cup => Instruction::Cup,
-        Subtask::Latch => Instruction::Latch,
-        Subtask::Egg => Instruction::Egg,
-    }
-}
 
 /// What the prefix sees of `s` while `subtask` is asked for.
 pub fn perception(s: &WorldState, subtask: Subtask) -> Perception {
     let pose = |p: [f64; 3], q: [f64; 4]| [p[0], p[1], p[2], q[0], q[1], q[2], q[3]];
     Perception {
-        instruction: instruction(subtask),
+        instruction: subtask,
         cup_pose: pose(s.cup.position_m, s.cup.quaternion_xyzw),
         egg_pose: pose(s.egg.position_m, s.egg.quaternion_xyzw),
         latch_angle_rad: s.latch_angle_rad,
@@ -62,6 +58,65 @@ impl History {
     }
 }
 
+/// The learned reference as a chunk source: at every boundary the model is queried and the first
+/// `chunk_len` of its H actions run.
+struct Learned<'m> {
+    model: &'m mut WrenchRef,
+    history: History,
+    chunk_len: usize,
+    subtask: Subtask,
+}
+
+impl ChunkSource<SimRobot, Outcome> for Learned<'_> {
+    type View = ();
+
+    fn view(&self) -> &() {
+        &()
+    }
+
+    fn begin(&mut self, _robot: &SimRobot, obs: &Observation) -> Result<(), PartError> {
+        self.history.push(wrench(obs));
+        Ok(())
+    }
+
+    fn plan(
+        &mut self,
+        robot: &SimRobot,
+        obs: &Observation,
+        stage: Option<Stage>,
+    ) -> Result<Option<Chunk>, PartError> {
+        // The evaluator asks for the subtask at hand (the full task's next one once one is done).
+        if let Some(st) = stage {
+            self.subtask = st.subtask;
+        }
+        self.model
+            .perceive(&perception(&robot.world().state(), self.subtask));
+        let chunk = self.model.query(obs, &self.history.window())?;
+        Ok(Some(Chunk {
+            actions: chunk
+                .actions
+                .iter()
+                .take(self.chunk_len.max(1))
+                .map(|a| Action::from_array(*a))
+                .collect(),
+            note: None,
+        }))
+    }
+
+    fn after_step(
+        &mut self,
+        _robot: &SimRobot,
+        step: &StepInfo<'_, Outcome>,
+    ) -> Result<Flow, PartError> {
+        self.history.push(wrench(step.obs));
+        Ok(Flow::Continue)
+    }
+}
+
+fn wrench(o: &Observation) -> [f64; WRENCH_DIM] {
+    o.tactile.as_ref().map_or([0.0; WRENCH_DIM], |t| t.wrench)
+}
+
 /// Runs one episode of `task` from `starts`, executing the first `chunk_len` actions of each query.
 pub fn run_learned_episode(
     robot: &mut SimRobot,
@@ -72,76 +127,38 @@ pub fn run_learned_episode(
     chunk_len: usize,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult> {
-    robot.reset(starts).context("resetting the world")?;
-    if robot.lifecycle() == Lifecycle::Unconfigured {
-        robot.configure().context("configuring the simulator")?;
-    }
-    robot.activate().context("activating the simulator")?;
-    observer.begin(episode, robot.world());
+    start_episode(robot, starts).context("starting the episode")?;
     let scene = robot.world().scene().clone();
-    let limit_s = task.time_limit_s(&scene);
-    let mut monitor = TaskMonitor::new(task);
     let c = model.config();
-    let mut history = History {
+    let history = History {
         samples: VecDeque::new(),
         len: c.history_len,
         stride: c.history_stride_steps,
     };
-    let wrench = |o: &torl_hw::types::Observation| {
-        o.tactile.as_ref().map_or([0.0; WRENCH_DIM], |t| t.wrench)
+    let mut source = Learned {
+        model,
+        history,
+        chunk_len,
+        subtask: task.subtasks()[0],
     };
-    let mut obs = robot.read().context("reading the first observation")?;
-    history.push(wrench(&obs));
-    let mut step = 0u64;
-    let outcome = 'episode: loop {
-        // The evaluator asks for the subtask at hand (the full task's next one once one is done).
-        model.perceive(&perception(&robot.world().state(), monitor.subtask()));
-        let chunk = model
-            .query(&obs, &history.window())
-            .context("querying the learned reference")?;
-        for a in chunk.actions.iter().take(chunk_len.max(1)) {
-            let action = Action::from_array(*a);
-            let applied = robot.write(&action).context("writing an action")?;
-            robot
-                .advance(CONTROL_PERIOD_S)
-                .context("stepping the world")?;
-            step += 1;
-            let s = robot.world().state();
-            let progress = match monitor.update(&s, &scene) {
-                Progress::Running(_) if s.t_s >= limit_s => {
-                    Progress::Done(monitor.final_outcome(&s, &scene))
-                }
-                p => p,
-            };
-            obs = robot.read().context("reading an observation")?;
-            history.push(wrench(&obs));
-            let label = match progress {
-                Progress::Running(st) => st.to_string(),
-                Progress::Done(o) => o.label(),
-            };
-            let record = StepRecord::new(
-                episode,
-                step,
-                label,
-                obs.clone(),
-                &action,
-                ControlSource::Policy,
-                applied.limits.clone(),
-                &s,
-            );
-            observer.step(&record, robot.world());
-            if let Progress::Done(o) = progress {
-                break 'episode o;
-            }
-        }
-    };
+    let run = run_episode(
+        robot,
+        Parts {
+            source: &mut source,
+            human: &mut Nobody,
+            perturb: None,
+            end: &mut TaskEnd::new(task, &scene),
+            observer: &mut Recorded { episode, observer },
+        },
+    )
+    .context("running the learned reference")?;
     robot.deactivate().context("deactivating the simulator")?;
     let s = robot.world().state();
     let result = EpisodeResult {
         episode,
-        outcome,
+        outcome: run.outcome,
         duration_s: s.t_s,
-        steps: step,
+        steps: run.steps,
         starts,
         egg_peak_force_n: s.egg_peak_force_n,
     };

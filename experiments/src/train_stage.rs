@@ -69,20 +69,15 @@ pub struct TrainStageResults {
     pub train_wall_s: f64,
 }
 
-/// The contact window of a stage label (`None`: the base route).
-pub fn route_of(label: &str) -> Option<ContactWindow> {
-    Stage::parse(label).and_then(|s| s.contact_window())
-}
-
 /// Route switches of one episode at the query cadence: of the truth, of the raw predictions, and
 /// through the gate (all starting on the base route).
 pub fn switches(
     e: &HeldoutEpisode,
-    classes: &[String],
+    classes: &[Stage],
     chunk_len: usize,
     gate: &GateConfig,
 ) -> [usize; 3] {
-    let route = |c: usize| classes.get(c).and_then(|l| route_of(l));
+    let route = |c: usize| classes.get(c).and_then(|s| s.contact_window());
     let queries: Vec<usize> = (0..e.truth.len()).step_by(chunk_len.max(1)).collect();
     let changes = |routes: &mut dyn Iterator<Item = Option<ContactWindow>>| {
         let mut last = None;
@@ -103,11 +98,11 @@ pub fn switches(
     [truth, raw, g.switches()]
 }
 
-fn by_stage(heldout: &[HeldoutEpisode], classes: &[String]) -> BTreeMap<String, f64> {
+fn by_stage(heldout: &[HeldoutEpisode], classes: &[Stage]) -> BTreeMap<String, f64> {
     let mut counts: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for e in heldout {
         for (p, t) in e.predicted.iter().zip(&e.truth) {
-            let c = counts.entry(classes[*t].clone()).or_default();
+            let c = counts.entry(classes[*t].to_string()).or_default();
             c.0 += usize::from(p == t);
             c.1 += 1;
         }
@@ -208,8 +203,8 @@ mod tests {
 
     #[test]
     fn the_gate_removes_a_one_query_flicker() {
-        let classes: Vec<String> = ["latch/grip", "latch/flip", "latch/lock"]
-            .map(String::from)
+        let classes: Vec<Stage> = ["latch/grip", "latch/flip", "latch/lock"]
+            .map(|s| s.parse().unwrap())
             .to_vec();
         // Truth: grip for 3 queries, then the latch window (flip, lock). The prediction flickers
         // into the window for one query early, with full confidence.
@@ -224,7 +219,5 @@ mod tests {
         assert_eq!(t, 1, "flip and lock are one window");
         assert_eq!(raw, 3, "in, out, in");
         assert_eq!(gated, 1);
-        assert_eq!(route_of("latch/lock"), Some(ContactWindow::Latch));
-        assert_eq!(route_of("success"), None);
     }
 }

@@ -14,6 +14,7 @@ use rerun::blueprint::{
 };
 use rerun::{RecordingStream, RecordingStreamBuilder};
 use std::path::{Path, PathBuf};
+use torl_hw::runner::ChunkNote;
 use torl_hw::types::ControlSource;
 use torl_sim::episode::{EpisodeObserver, EpisodeResult, StepRecord};
 use torl_sim::world::World;
@@ -386,15 +387,22 @@ impl RecordingObserver {
 
 impl RecordingObserver {
     /// Records a chunk boundary (see [`Recorder::log_chunk`]).
-    pub fn chunk(&mut self, c: &ChunkView) {
-        let r = self.recorder.log_chunk(c);
-        self.keep(r);
-    }
 }
 
 impl EpisodeObserver for RecordingObserver {
     fn begin(&mut self, episode: u64, world: &World) {
         let r = self.recorder.begin_episode(episode, world);
+        self.keep(r);
+    }
+    fn chunk(&mut self, episode: u64, note: &ChunkNote, step: u64, t_s: f64) {
+        let r = self.recorder.log_chunk(&ChunkView {
+            episode,
+            step,
+            t_s,
+            routed: note.routed,
+            q_task: note.q_task,
+            q_ic: note.q_ic,
+        });
         self.keep(r);
     }
     fn step(&mut self, record: &StepRecord, world: &World) {

@@ -23,7 +23,7 @@ use torl_hw::robot::Robot;
 use torl_hw::types::{Action, ControlSource, Observation};
 use torl_sim::rig_episode::RigEnd;
 use torl_sim::scene::{SceneConfig, default_scene_path};
-use torl_sim::task::{ContactWindow, Task};
+use torl_sim::task::{ContactWindow, Stage, Task};
 use torl_sim::world::{StartPoses, WorldState};
 
 /// A human who holds the arm for `len` polls, starting at the `from`-th poll inside the window.
@@ -61,8 +61,13 @@ impl WindowRouter for Watched {
         self.inner.observe(obs);
     }
 
-    fn route(&mut self, obs: &Observation, belief: &WorldState) -> anyhow::Result<bool> {
-        let r = self.inner.route(obs, belief)?;
+    fn route(
+        &mut self,
+        obs: &Observation,
+        belief: &WorldState,
+        stage: Option<Stage>,
+    ) -> anyhow::Result<bool> {
+        let r = self.inner.route(obs, belief, stage)?;
         self.routed.store(r, Ordering::SeqCst);
         Ok(r)
     }

@@ -16,7 +16,9 @@ pub mod kinematics;
 pub mod mock;
 pub mod piper;
 pub mod robot;
+pub mod runner;
 pub mod safety;
+pub mod stage;
 pub mod tactile_udp;
 pub mod types;
 

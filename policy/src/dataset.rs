@@ -20,6 +20,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use torl_hw::stage::Stage;
 use thiserror::Error;
 
 /// The format version this code reads and writes.
@@ -326,6 +327,14 @@ pub struct Dataset {
     pub manifest: Manifest,
     /// Per episode, its rows flattened (`steps × ROW_WIDTH`).
     pub episodes: Vec<Vec<f32>>,
+}
+
+impl Manifest {
+    /// The stage vocabulary parsed, in its order: the stage each entry names, or `None` for an
+    /// outcome label (an episode's last row). The one place a dataset's labels are parsed.
+    pub fn stage_labels(&self) -> Vec<Option<Stage>> {
+        self.stages.iter().map(|s| Stage::parse(s)).collect()
+    }
 }
 
 impl Dataset {

@@ -19,6 +19,7 @@ pub mod backend;
 pub mod config_diff;
 pub mod dataset;
 pub mod flow;
+pub mod history;
 pub mod mlp;
 pub mod reference;
 pub mod stage;

@@ -35,36 +35,8 @@ pub enum ReferenceError {
 }
 
 /// The instruction of a query: which subtask to do (the stand-in for the VLM's language prompt).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Instruction {
-    /// Put the cup into the holder.
-    #[default]
-    Cup,
-    /// Flip and lock the latch.
-    Latch,
-    /// Grasp and place the egg.
-    Egg,
-}
-
-impl Instruction {
-    /// Every instruction, in one-hot order.
-    pub const ALL: [Instruction; 3] = [Instruction::Cup, Instruction::Latch, Instruction::Egg];
-
-    /// The instruction a stage label (`subtask/phase`) belongs to; `None` for an outcome label.
-    pub fn of_stage(label: &str) -> Option<Instruction> {
-        match label.split_once('/')?.0 {
-            "cup" => Some(Instruction::Cup),
-            "latch" => Some(Instruction::Latch),
-            "egg" => Some(Instruction::Egg),
-            _ => None,
-        }
-    }
-
-    /// Position in [`Instruction::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+/// It is the subtask type itself, so a stage label's subtask is its instruction.
+pub use torl_hw::stage::Subtask as Instruction;
 
 /// What a camera-free prefix sees besides proprioception: the objects' poses, the stand-in for
 /// the VLM's images, and the instruction, the stand-in for its language prompt. In sim the poses

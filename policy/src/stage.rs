@@ -28,6 +28,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+use torl_hw::stage::Stage;
 
 use crate::dataset::{Dataset, ROW_WIDTH, column};
 use crate::mlp::mlp_forward;
@@ -135,11 +136,6 @@ pub fn features(rows: &[f32], t: usize, cfg: &StageFeatureConfig) -> Vec<f32> {
     })
 }
 
-/// Whether a vocabulary entry is a stage (`subtask/phase`) rather than an outcome label.
-pub fn is_stage_label(label: &str) -> bool {
-    label.contains('/')
-}
-
 /// Every setting of the estimator and its training.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -226,7 +222,7 @@ pub struct StagePrediction {
 #[serde(deny_unknown_fields)]
 struct Saved {
     config: StageEstimatorConfig,
-    classes: Vec<String>,
+    classes: Vec<Stage>,
     mean: Vec<f32>,
     std: Vec<f32>,
 }
@@ -254,8 +250,8 @@ fn dims(cfg: &StageEstimatorConfig, classes: usize) -> Vec<usize> {
 }
 
 impl StageEstimator {
-    /// The stage labels, in class order.
-    pub fn classes(&self) -> &[String] {
+    /// The stages, in class order.
+    pub fn classes(&self) -> &[Stage] {
         &self.saved.classes
     }
 
@@ -466,15 +462,16 @@ pub fn train(
     device: &Device,
     on_epoch: &mut dyn FnMut(usize, &EpochStats),
 ) -> Result<(StageEstimator, TrainReport), StageError> {
-    let vocab = &data.manifest.stages;
-    let classes: Vec<String> = vocab
-        .iter()
-        .filter(|s| is_stage_label(s))
-        .cloned()
-        .collect();
+    let vocab = data.manifest.stage_labels();
+    let mut classes: Vec<Stage> = Vec::new();
+    for s in vocab.iter().flatten() {
+        if !classes.contains(s) {
+            classes.push(*s);
+        }
+    }
     let class_of: Vec<Option<usize>> = vocab
         .iter()
-        .map(|s| classes.iter().position(|c| c == s))
+        .map(|s| s.and_then(|s| classes.iter().position(|c| *c == s)))
         .collect();
     let n = data.episodes.len();
     let held = ((n as f64 * cfg.holdout_fraction).ceil() as usize).min(n.saturating_sub(1));
@@ -645,8 +642,8 @@ mod tests {
     fn toy(dir: &Path, episodes: usize) -> Dataset {
         let _ = fs::remove_dir_all(dir);
         let mut w = DatasetWriter::create(dir, episodes).unwrap();
-        let a = w.stage_index("toy/left");
-        let b = w.stage_index("toy/right");
+        let a = w.stage_index("latch/flip");
+        let b = w.stage_index("latch/lock");
         let done = w.stage_index("success");
         let q = cols("q_rad").start;
         let s = cols("stage").start;
@@ -688,7 +685,10 @@ mod tests {
         let mut seen = 0;
         let (est, report) = train(&data, &cfg, &device, &mut |_, _| seen += 1).unwrap();
         assert_eq!(seen, 30);
-        assert_eq!(est.classes(), ["toy/left", "toy/right"]);
+        assert_eq!(
+            est.classes(),
+            ["latch/flip".parse().unwrap(), "latch/lock".parse().unwrap()]
+        );
         assert_eq!(report.heldout_episodes, 1);
         assert_eq!(report.heldout_steps, 59, "the outcome row is not a stage");
         assert!(report.heldout_accuracy > 0.95, "{report:?}");

@@ -1,16 +1,19 @@
 //! One episode of the scripted expert in the latch-box world: reset to the episode's start poses, drive
-//! the arm through the `Robot` trait chunk by chunk, label every control step with its ground-truth stage,
-//! and end with exactly one outcome.
+//! the arm through the `Robot` trait chunk by chunk (the one loop of `torl_hw::runner`, composed of
+//! the simulator's parts in [`crate::parts`]), label every control step with its ground-truth stage,
+//! and end with exactly one outcome. Also the step record and result every simulated episode writes.
 
-use crate::belief::NominalBelief;
 use crate::coverage::CoverageNoise;
-use crate::expert::{Expert, ExpertConfig, PlanCursor};
+use crate::expert::{Expert, ExpertConfig};
 use crate::operator::SimOperator;
-use crate::robot::{CONTROL_PERIOD_S, SimError, SimRobot};
-use crate::task::{Outcome, Phase, Progress, Stage, Task, TaskMonitor};
+pub use crate::parts::PlanFrom;
+use crate::parts::{ExpertSource, Operator, Recorded, TaskEnd, start_episode};
+use crate::robot::{SimError, SimRobot};
+use crate::task::{Outcome, Task};
 use crate::world::{ObjectState, StartPoses, World, WorldState};
 use serde::{Deserialize, Serialize};
-use torl_hw::robot::{Lifecycle, Robot, RobotError};
+use torl_hw::robot::{Robot, RobotError};
+use torl_hw::runner::{ChunkNote, Human, Nobody, Parts, Perturb, RunError, run_episode};
 use torl_hw::types::{Action, ControlSource, LimitEvent, Observation, Pose};
 
 /// Errors running an episode.
@@ -22,6 +25,9 @@ pub enum EpisodeError {
     /// The robot refused a call.
     #[error(transparent)]
     Robot(#[from] RobotError),
+    /// The episode loop stopped.
+    #[error(transparent)]
+    Run(#[from] RunError),
 }
 
 /// What one control step looked like (one trace line).
@@ -132,6 +138,9 @@ pub struct EpisodeResult {
 pub trait EpisodeObserver {
     /// Called once after the reset, before the first step.
     fn begin(&mut self, episode: u64, world: &World);
+    /// Called at a chunk boundary with what the loop shows of it (route, critic values), at
+    /// control step `step` and time `t_s`.
+    fn chunk(&mut self, _episode: u64, _note: &ChunkNote, _step: u64, _t_s: f64) {}
     /// Called after every control step.
     fn step(&mut self, record: &StepRecord, world: &World);
     /// Called once with the result.
@@ -182,18 +191,6 @@ pub fn run_observed_episode(
     )
 }
 
-/// What the expert plans from.
-#[derive(Debug)]
-pub enum PlanFrom<'a> {
-    /// The true physical state every chunk: the privileged expert.
-    TrueState,
-    /// A kinematic belief built on the *nominal* scene: movable objects as perceived at the start,
-    /// then moving only with the gripper; fixtures, friction and stiffness as the unshifted scene
-    /// file says. The expert also plans with that scene. This is the scripted reference, imperfect
-    /// under shift.
-    Belief(&'a mut NominalBelief),
-}
-
 /// Who acts in an episode besides the planner.
 #[derive(Debug)]
 pub enum Assist<'a> {
@@ -206,8 +203,9 @@ pub enum Assist<'a> {
 }
 
 /// Runs one expert episode of `task` from `starts`, planned from `plan_from`, with `assist`
-/// acting alongside; stage labels and the outcome always come from the true physical state, and
-/// every step is labelled policy or human.
+/// acting alongside: the one episode loop (`torl_hw::runner`) with the expert as its chunk
+/// source and the task monitor as its end. Stage labels and the outcome always come from the true
+/// physical state, and every step is labelled policy or human.
 #[allow(clippy::too_many_arguments)]
 pub fn run_planned_episode(
     robot: &mut SimRobot,
@@ -215,16 +213,11 @@ pub fn run_planned_episode(
     expert: &ExpertConfig,
     episode: u64,
     starts: StartPoses,
-    mut plan_from: PlanFrom<'_>,
-    mut assist: Assist<'_>,
+    plan_from: PlanFrom<'_>,
+    assist: Assist<'_>,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, EpisodeError> {
-    robot.reset(starts)?;
-    if robot.lifecycle() == Lifecycle::Unconfigured {
-        robot.configure()?;
-    }
-    robot.activate()?;
-    observer.begin(episode, robot.world());
+    start_episode(robot, starts)?;
     let scene = robot.world().scene().clone();
     let base = robot.world().handles().arm.base_pose;
     let tcp = Pose::from_isometry(&robot.world().tcp_pose());
@@ -233,118 +226,43 @@ pub fn run_planned_episode(
         PlanFrom::TrueState => scene.clone(),
         PlanFrom::Belief(b) => b.scene().clone(),
     };
-    let mut planner = PlanCursor::new(Expert::new(
+    let plan = Expert::new(
         expert.clone(),
         &plan_scene,
         task,
         &tcp,
         robot.world().gripper_opening_m(),
-    ));
-    let mut monitor = TaskMonitor::new(task);
-    let limit_s = task.time_limit_s(&scene);
-    let mut step = 0u64;
-    let mut last_gripper = scene.gripper.initial_opening_m;
-    if let PlanFrom::Belief(b) = &mut plan_from {
-        b.update(&robot.read()?);
+    );
+    let mut source = ExpertSource::new(plan, base, plan_from, robot.world().state());
+    let mut end = TaskEnd::new(task, &scene);
+    let (mut nobody, mut operator, mut perturb): (_, Option<Operator<'_>>, Option<&mut dyn Perturb>) =
+        (Nobody, None, None);
+    match assist {
+        Assist::Nobody => {}
+        Assist::Operator(op) => operator = Some(Operator::new(op, &scene)),
+        Assist::Coverage(noise) => perturb = Some(noise),
     }
-    let mut last_stage = Stage {
-        subtask: monitor.subtask(),
-        phase: Phase::Approach,
+    let human: &mut dyn Human<SimRobot> = match operator.as_mut() {
+        Some(op) => op,
+        None => &mut nobody,
     };
-    let outcome = loop {
-        let human = match &mut assist {
-            Assist::Operator(op) => {
-                let tcp_now = Pose::from_isometry(&robot.world().tcp_pose());
-                op.step(&robot.world().state(), monitor.subtask(), &tcp_now, &scene)
-            }
-            Assist::Nobody | Assist::Coverage(_) => None,
-        };
-        let (action, source) = match human {
-            // The rest of a chunk planned before the take-over is stale.
-            Some(a) => {
-                planner.interrupt();
-                (a, ControlSource::Human)
-            }
-            // Once the plan has run out, hold until the outcome settles.
-            None => {
-                let a = planner
-                    .next(|| match &plan_from {
-                        PlanFrom::TrueState => robot.world().state(),
-                        PlanFrom::Belief(b) => b.state().clone(),
-                    })
-                    .unwrap_or(Action::hold(last_gripper));
-                (a, ControlSource::Policy)
-            }
-        };
-        let label = action;
-        let action = match (&mut assist, source) {
-            (Assist::Coverage(noise), ControlSource::Policy) => {
-                noise.perturb(&label, last_stage.phase)
-            }
-            _ => label,
-        };
-        let applied = robot.write(&action)?;
-        last_gripper = action.gripper_m;
-        robot.advance(CONTROL_PERIOD_S)?;
-        step += 1;
-        let s = robot.world().state();
-        let engaged = matches!(&assist, Assist::Operator(op) if op.engaged());
-        let progress = match monitor.update(&s, &scene) {
-            Progress::Running(_) if s.t_s >= limit_s => {
-                Progress::Done(monitor.final_outcome(&s, &scene))
-            }
-            // While the operator deals with it, a failure it can still undo is not final.
-            Progress::Done(o)
-                if engaged && o != Outcome::Success && !o.is_irreversible() && s.t_s < limit_s =>
-            {
-                Progress::Running(last_stage)
-            }
-            p => p,
-        };
-        if let Progress::Running(stage) = progress {
-            last_stage = stage;
-        }
-        let obs = robot.read()?;
-        if let PlanFrom::Belief(b) = &mut plan_from {
-            b.update(&obs);
-        }
-        let stage = match progress {
-            Progress::Running(stage) => stage.to_string(),
-            Progress::Done(o) => o.label(),
-        };
-        let mut record = StepRecord::new(
-            episode,
-            step,
-            stage,
-            obs,
-            &action,
-            source,
-            applied.limits.clone(),
-            &s,
-        );
-        record.label = label.to_array();
-        observer.step(&record, robot.world());
-        if let Progress::Done(o) = progress {
-            break o;
-        }
-        if action != label {
-            // A perturbed step: the rest of the chunk was planned from where the arm no longer is.
-            planner.interrupt();
-        }
-        if source == ControlSource::Human || !applied.unmodified() || action != label {
-            // Re-anchor the plan to where the arm was actually sent.
-            planner.sync(&Pose::from_isometry(
-                &(base * applied.ee_target.to_isometry()),
-            ));
-        }
-    };
+    let run = run_episode(
+        robot,
+        Parts {
+            source: &mut source,
+            human,
+            perturb,
+            end: &mut end,
+            observer: &mut Recorded { episode, observer },
+        },
+    )?;
     robot.deactivate()?;
     let s = robot.world().state();
     let result = EpisodeResult {
         episode,
-        outcome,
+        outcome: run.outcome,
         duration_s: s.t_s,
-        steps: step,
+        steps: run.steps,
         starts,
         egg_peak_force_n: s.egg_peak_force_n,
     };

@@ -611,6 +611,11 @@ impl PlanCursor {
         self.expert.position_m
     }
 
+    /// Steps per planned chunk.
+    pub fn chunk_len(&self) -> usize {
+        self.expert.config().chunk_len
+    }
+
     /// The control period the plan is stepped at, s.
     pub fn control_period_s(&self) -> f64 {
         self.expert.config().control_period_s

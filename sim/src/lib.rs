@@ -24,6 +24,7 @@ pub mod coverage;
 pub mod episode;
 pub mod expert;
 pub mod operator;
+pub mod parts;
 pub mod reference;
 pub mod rig_episode;
 pub mod robot;

@@ -1,34 +1,30 @@
 //! One episode through any [`Robot`] with the expert planning on the [`NominalBelief`]: the rig's
 //! policy path. It runs unchanged on the simulator, so the path can be tested with physics.
 //!
-//! The loop is the one `episode::run_observed_episode` uses: K-step chunks, one `write` and one
-//! `advance` per control step, and the plan re-anchored when limits changed an action. It knows
-//! nothing about the world, though. No physical outcome or stage label can come from it. The
-//! episode ends when the plan has run out or the time limit is reached. A human may take over at
-//! any step through [`HumanInput`]; those steps are labelled [`ControlSource::Human`].
+//! It is the one episode loop (`torl_hw::runner`) with the expert as chunk source on the belief,
+//! a human through [`HumanInput`] (those steps are labelled [`ControlSource::Human`]) and the rig's
+//! end: the plan has run out or the time limit is reached. It knows nothing about the world, so
+//! no physical outcome or stage label can come from it.
+//!
+//! [`ControlSource::Human`]: torl_hw::types::ControlSource::Human
 
 use crate::belief::NominalBelief;
 use crate::episode::StepRecord;
-use crate::expert::{Expert, ExpertConfig, PlanCursor};
+use crate::expert::{Expert, ExpertConfig};
+use crate::parts::{ExpertSource, PlanFrom};
 use crate::task::Task;
-use nalgebra::Isometry3;
+use crate::world::WorldState;
 use serde::{Deserialize, Serialize};
-use torl_hw::intervention::{HumanControl, HumanInput};
-use torl_hw::robot::{Robot, RobotError};
-use torl_hw::types::{Action, ControlSource, Pose};
+use torl_hw::intervention::HumanInput;
+use torl_hw::robot::Robot;
+pub use torl_hw::runner::RigEnd;
+use torl_hw::runner::{
+    Human, Input, Nobody, OnStep, Parts, PlanOrTimeLimit, RunError, StepInfo, run_episode,
+};
+use torl_hw::types::Pose;
 
 /// Stage label on steps of a backend that cannot observe stages.
 pub const UNLABELLED_STAGE: &str = "unlabelled";
-
-/// How a belief episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RigEnd {
-    /// The expert's plan ran to its end.
-    PlanComplete,
-    /// The time limit was reached first.
-    TimeLimit,
-}
 
 /// The result of one belief episode; success is for the operator (or the sim) to judge.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -67,94 +63,79 @@ pub fn run_belief_episode(
     robot: &mut dyn Robot,
     belief: &mut NominalBelief,
     spec: &RigEpisodeSpec,
-    mut human: Option<&mut dyn HumanInput>,
+    human: Option<&mut dyn HumanInput>,
     on_step: &mut dyn FnMut(&StepRecord),
-) -> Result<RigEpisodeResult, RobotError> {
+) -> Result<RigEpisodeResult, RunError> {
     let t0 = robot.now_s();
     let obs = robot.read()?;
     let base = *belief.base_pose();
     belief.update(&obs);
     let tcp_world = Pose::from_isometry(&(base * obs.ee_pose.to_isometry()));
-    let scene = belief.scene().clone();
-    let mut planner = PlanCursor::new(Expert::new(
+    let plan = Expert::new(
         spec.expert.clone(),
-        &scene,
+        &belief.scene().clone(),
         spec.task,
         &tcp_world,
         obs.gripper_m,
-    ));
-    let mut commanded: Isometry3<f64> = obs.ee_pose.to_isometry();
-    let mut last_gripper = obs.gripper_m;
-    let (mut step, mut human_steps, mut limited_steps) = (0u64, 0u64, 0u64);
-    let end = loop {
-        let control = match human.as_deref_mut() {
-            Some(h) => h.poll(&commanded),
-            None => HumanControl::Policy,
-        };
-        let (action, source) = match control {
-            HumanControl::Policy => match planner.next(|| belief.state().clone()) {
-                Some(a) => (a, ControlSource::Policy),
-                None => break RigEnd::PlanComplete,
-            },
-            // The rest of a chunk planned before the take-over is stale: drop it, replan after.
-            HumanControl::Human(a) => {
-                planner.interrupt();
-                (a, ControlSource::Human)
-            }
-            HumanControl::HumanHold => {
-                planner.interrupt();
-                (Action::hold(last_gripper), ControlSource::Human)
-            }
-        };
-        let applied = robot.write(&action)?;
-        robot.advance(spec.control_period_s)?;
-        step += 1;
-        last_gripper = action.gripper_m;
-        commanded = applied.ee_target.to_isometry();
-        let obs = robot.read()?;
-        let s = belief.update(&obs).clone();
-        if !applied.unmodified() {
-            limited_steps += 1;
+    );
+    let initial = belief.state().clone();
+    let mut source = ExpertSource::new(plan, base, PlanFrom::Belief(belief), initial);
+    let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
+    let (mut nobody, mut input);
+    let human: &mut dyn Human<dyn Robot> = match human {
+        Some(h) => {
+            input = Input(h);
+            &mut input
         }
-        if source == ControlSource::Human {
-            human_steps += 1;
-        }
-        on_step(&StepRecord {
-            episode: spec.episode,
-            step,
-            t_s: obs.t_s - t0,
-            stage: UNLABELLED_STAGE.into(),
-            q_rad: obs.q_rad,
-            gripper_m: obs.gripper_m,
-            ee_pose: obs.ee_pose,
-            action: action.to_array(),
-            label: action.to_array(),
-            source,
-            limits: applied.limits.clone(),
-            cup: s.cup,
-            egg: s.egg,
-            egg_broken: false,
-            latch_angle_rad: s.latch_angle_rad,
-            latch_locked: s.latch_locked,
-            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
-            wrench: obs.tactile.as_ref().map(|t| t.wrench),
-            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
-            taxels_n: Vec::new(),
-        });
-        if obs.t_s - t0 >= spec.time_limit_s {
-            break RigEnd::TimeLimit;
-        }
-        if source == ControlSource::Human || !applied.unmodified() {
-            // Re-anchor the plan to where the arm was actually sent.
-            planner.sync(&Pose::from_isometry(&(base * commanded)));
+        None => {
+            nobody = Nobody;
+            &mut nobody
         }
     };
+    let episode = spec.episode;
+    let mut observer = OnStep(
+        |_: &dyn Robot, s: &WorldState, step: &StepInfo<'_, RigEnd>| {
+            let obs = step.obs;
+            on_step(&StepRecord {
+                episode,
+                step: step.step,
+                t_s: obs.t_s - t0,
+                stage: UNLABELLED_STAGE.into(),
+                q_rad: obs.q_rad,
+                gripper_m: obs.gripper_m,
+                ee_pose: obs.ee_pose,
+                action: step.action.to_array(),
+                label: step.action.to_array(),
+                source: step.source,
+                limits: step.applied.limits.clone(),
+                cup: s.cup,
+                egg: s.egg,
+                egg_broken: false,
+                latch_angle_rad: s.latch_angle_rad,
+                latch_locked: s.latch_locked,
+                pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+                wrench: obs.tactile.as_ref().map(|t| t.wrench),
+                tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+                taxels_n: Vec::new(),
+            });
+        },
+    );
+    let run = run_episode(
+        robot,
+        Parts {
+            source: &mut source,
+            human,
+            perturb: None,
+            end: &mut end,
+            observer: &mut observer,
+        },
+    )?;
     Ok(RigEpisodeResult {
         episode: spec.episode,
-        end,
-        duration_s: robot.now_s() - t0,
-        steps: step,
-        human_steps,
-        limited_steps,
+        end: run.outcome,
+        duration_s: run.duration_s,
+        steps: run.steps,
+        human_steps: run.human_steps,
+        limited_steps: run.limited_steps,
     })
 }

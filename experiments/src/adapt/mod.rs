@@ -25,10 +25,11 @@ pub mod config;
 pub mod diagnostics;
 pub mod episode;
 pub mod rig;
+pub mod route;
 pub mod scripted;
+pub mod window;
 
 use crate::rundir::RunDir;
-use crate::train_stage::route_of;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
@@ -319,12 +320,16 @@ fn learned_router(cfg: &AdaptConfig) -> Result<Option<(StageEstimator, GateConfi
     if !est
         .classes()
         .iter()
-        .any(|c| route_of(c) == Some(ContactWindow::Latch))
+        .any(|c| c.contact_window() == Some(ContactWindow::Latch))
     {
         bail!(
             "the stage estimator in {} knows no stage of the latch window (it knows {}); train it on `torl collect --task latch` or full-task demonstrations",
             r.model.display(),
-            est.classes().join(", ")
+            est.classes()
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     Ok(Some((est, r.gate.clone())))

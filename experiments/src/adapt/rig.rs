@@ -25,9 +25,8 @@
 
 use super::checkpoint;
 use super::config::{AdaptConfig, Router};
-use super::episode::{
-    RecentWrenches, WrenchTrace, learned_route, query_context, window_chunk, wrench_of,
-};
+pub use super::route::{BeliefRouter, EstimatorRouter, WindowRouter};
+use super::window::{WindowCore, WindowDrive};
 use super::scripted::{self, Scripted};
 use super::{AdaptState, EpisodeSummary, Start, learned_router, wilson_interval};
 use crate::rig::{Rig, RigSetup, open_rig};
@@ -53,7 +52,8 @@ use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
 use torl_rl::routing::{GateConfig, RouteGate};
-use torl_sim::rig_episode::RigEnd;
+use torl_hw::runner::{self, Chunk, ChunkRun, ChunkSource, Flow, Human, Input, Nobody, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo, Unobserved};
+use torl_hw::stage::Stage;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
 use torl_sim::task::{ContactWindow, Progress, Task, TaskMonitor};
@@ -153,75 +153,6 @@ impl Judge for OperatorConsole {
 // ---------------------------------------------------------------------------------------------
 // Routing and the actor on the rig
 // ---------------------------------------------------------------------------------------------
-
-/// Decides, at each query, whether the refiner drives the next chunk.
-pub trait WindowRouter {
-    /// Folds in the observation after a control step.
-    fn observe(&mut self, obs: &Observation);
-    /// Whether the chunk starting at `obs` (the reference believing `belief`) goes to the refiner.
-    fn route(&mut self, obs: &Observation, belief: &WorldState) -> Result<bool>;
-}
-
-/// The stage estimator through the route gate (the rig's router).
-pub struct EstimatorRouter<'a> {
-    estimator: &'a StageEstimator,
-    gate: RouteGate<ContactWindow>,
-    recent: RecentWrenches,
-    window: ContactWindow,
-}
-
-impl<'a> EstimatorRouter<'a> {
-    /// Routes `window` with `estimator` through a fresh gate.
-    pub fn new(estimator: &'a StageEstimator, gate: &GateConfig, window: ContactWindow) -> Self {
-        EstimatorRouter {
-            estimator,
-            gate: RouteGate::new(gate.clone()),
-            recent: RecentWrenches::new(&estimator.config().features),
-            window,
-        }
-    }
-}
-
-impl WindowRouter for EstimatorRouter<'_> {
-    fn observe(&mut self, obs: &Observation) {
-        self.recent.push(wrench_of(obs));
-    }
-
-    fn route(&mut self, obs: &Observation, belief: &WorldState) -> Result<bool> {
-        let r = learned_route(self.estimator, &mut self.gate, obs, &self.recent, belief)?;
-        Ok(r == Some(self.window))
-    }
-}
-
-/// The stage of the reference's own belief (a task monitor run on it): the scripted reference's
-/// plan progress on the nominal model, which is all the rig knows without an estimator.
-pub struct BeliefRouter {
-    monitor: TaskMonitor,
-    scene: SceneConfig,
-    window: ContactWindow,
-}
-
-impl BeliefRouter {
-    /// Routes `window` of the Latch task on the nominal `scene`.
-    pub fn new(scene: &SceneConfig, window: ContactWindow) -> Self {
-        BeliefRouter {
-            monitor: TaskMonitor::new(Task::Latch),
-            scene: scene.clone(),
-            window,
-        }
-    }
-}
-
-impl WindowRouter for BeliefRouter {
-    fn observe(&mut self, _obs: &Observation) {}
-
-    fn route(&mut self, _obs: &Observation, belief: &WorldState) -> Result<bool> {
-        Ok(match self.monitor.update(belief, &self.scene) {
-            Progress::Running(stage) => stage.contact_window() == Some(self.window),
-            Progress::Done(_) => false,
-        })
-    }
-}
 
 /// The router of a rig run: the estimator (with its gate) or the belief.
 enum RigRouting {
@@ -324,157 +255,158 @@ pub struct RigEpisodeSpec<'a> {
     pub time_limit_s: f64,
 }
 
-/// Runs one episode on an Active `robot`: at each chunk boundary the reference is queried, the
-/// router decides, and inside the window the actor's chunk (with noise when collecting) runs
-/// instead of the reference's. Ends when the reference's plan has run out or at the time limit.
+/// The rig's adaptation chunk source: the window core, routed by a [`WindowRouter`] on what the
+/// rig sees, the newest actor snapshot picked up at every boundary. Nothing is left to plan once
+/// the scripted reference's plan has run out.
+struct RigAdapt<'a, 'r, 's> {
+    core: WindowCore<'a>,
+    reference: &'r mut Scripted,
+    router: &'r mut dyn WindowRouter,
+    actor: &'r mut ActorSlot<'s>,
+    noise: Option<(&'r mut ChaCha8Rng, f64)>,
+    slowest_boundary_s: f64,
+}
+
+impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
+    type View = ();
+
+    fn view(&self) -> &() {
+        &()
+    }
+
+    fn begin(&mut self, _robot: &(dyn Robot + 'x), obs: &Observation) -> Result<(), PartError> {
+        self.core.observe(obs);
+        self.router.observe(obs);
+        Ok(())
+    }
+
+    fn plan(
+        &mut self,
+        _robot: &(dyn Robot + 'x),
+        obs: &Observation,
+        _stage: Option<Stage>,
+    ) -> Result<Option<Chunk>, PartError> {
+        if self.core.queries > 0 && self.reference.plan_complete() {
+            return Ok(None);
+        }
+        let boundary = Instant::now();
+        self.actor.refresh();
+        let routed = self.router.route(obs, self.reference.belief(), None)?;
+        let drive = WindowDrive {
+            actor: self.actor.current.as_ref().map(|(a, _)| a),
+            noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
+            notes: None,
+        };
+        let chunk = self
+            .core
+            .plan(&mut *self.reference, obs, routed, routed, drive)?;
+        self.slowest_boundary_s = self
+            .slowest_boundary_s
+            .max(boundary.elapsed().as_secs_f64());
+        Ok(Some(chunk))
+    }
+
+    fn after_step(
+        &mut self,
+        _robot: &(dyn Robot + 'x),
+        step: &StepInfo<'_, RigEnd>,
+    ) -> Result<Flow, PartError> {
+        self.core.observe(step.obs);
+        self.router.observe(step.obs);
+        self.reference.observe(step.obs);
+        Ok(Flow::Continue)
+    }
+
+    fn chunk_done(
+        &mut self,
+        _robot: &(dyn Robot + 'x),
+        run: &ChunkRun<'_>,
+    ) -> Result<(), PartError> {
+        Ok(self.core.chunk_done(&mut *self.reference, run)?)
+    }
+
+    fn finish(
+        &mut self,
+        _robot: &(dyn Robot + 'x),
+        last: &Observation,
+        _end: &RigEnd,
+    ) -> Result<(), PartError> {
+        Ok(self.core.finish(&mut *self.reference, last, None)?)
+    }
+}
+
+/// Runs one episode on an Active `robot`: the one episode loop with the rig's adaptation source,
+/// the human at the leader arm when collecting, and the rig's end (the reference's plan has run
+/// out, or the time limit).
 pub fn run_rig_episode(
     robot: &mut dyn Robot,
     reference: &mut Scripted,
     router: &mut dyn WindowRouter,
     actor: &mut ActorSlot<'_>,
     spec: &RigEpisodeSpec<'_>,
-    mut mode: RigMode<'_>,
+    mode: RigMode<'_>,
 ) -> Result<RigEpisodeLog> {
     let cfg = spec.config;
-    let (k, scale, layout) = (
-        cfg.refiner.targets.chunk_len,
-        &cfg.action_scale,
-        &cfg.layout,
-    );
-    let period = robot.spec().control_period_s;
     let base = *reference.base_pose();
-    let mut trace = WrenchTrace::new(layout.history_len, cfg.wrench_history_window_s, period);
-    let t0 = robot.now_s();
-    let mut obs = robot.read().context("reading the first observation")?;
-    trace.push(wrench_of(&obs));
-    router.observe(&obs);
-    let mut log = RigEpisodeLog {
-        episode: spec.episode,
-        end: RigEnd::PlanComplete,
-        duration_s: 0.0,
-        steps: 0,
-        human_steps: 0,
-        interventions: 0,
-        window_chunks: 0,
-        queries: 0,
+    let period_s = robot.spec().control_period_s;
+    let (human, mut noise) = match mode {
+        RigMode::Collect {
+            human,
+            noise,
+            noise_std,
+        } => (human, Some((noise, noise_std))),
+        RigMode::Evaluate => (None, None),
+    };
+    let mut source = RigAdapt {
+        core: WindowCore::new(
+            &cfg.layout,
+            &cfg.action_scale,
+            cfg.refiner.targets.chunk_len,
+            spec.episode,
+            base,
+            cfg.wrench_history_window_s,
+            period_s,
+        ),
+        reference,
+        router,
+        actor,
+        noise: noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
         slowest_boundary_s: 0.0,
-        chunks: Vec::new(),
     };
-    let mut open: Option<ChunkTransition> = None;
-    let mut commanded = obs.ee_pose.to_isometry();
-    let (mut last_gripper, mut was_human) = (obs.gripper_m, false);
-    let end = loop {
-        let boundary = Instant::now();
-        actor.refresh();
-        let q = query_context(reference, &obs, &trace, layout, scale, k)?;
-        let routed = router.route(&obs, reference.belief())?;
-        log.queries += 1;
-        if routed && let Some(mut t) = open.take() {
-            t.next_context = q.context.clone();
-            log.chunks.push(t);
+    let mut end = PlanOrTimeLimit::new(robot.now_s(), spec.time_limit_s);
+    let (mut nobody, mut input);
+    let human: &mut dyn Human<dyn Robot> = match human {
+        Some(h) => {
+            input = Input(h);
+            &mut input
         }
-        let (planned, by) = if routed {
-            log.window_chunks += 1;
-            let noise = match &mut mode {
-                RigMode::Collect {
-                    noise, noise_std, ..
-                } => Some((&mut **noise, *noise_std)),
-                RigMode::Evaluate => None,
-            };
-            window_chunk(actor.current.as_ref().map(|(a, _)| a), &q, scale, noise)?
-        } else {
-            (q.a_ref.clone(), Executed::Reference)
-        };
-        log.slowest_boundary_s = log.slowest_boundary_s.max(boundary.elapsed().as_secs_f64());
-        let mut executed = Vec::with_capacity(k);
-        let mut sources = Vec::with_capacity(k);
-        let (mut human_in_chunk, mut reference_steps) = (false, 0usize);
-        let mut deviated = by == Executed::Other;
-        let mut stop = None;
-        for a_plan in planned.iter().take(k) {
-            let control = match &mut mode {
-                RigMode::Collect { human: Some(h), .. } => h.poll(&commanded),
-                _ => HumanControl::Policy,
-            };
-            let (action, source) = match control {
-                HumanControl::Human(a) => (a, ControlSource::Human),
-                HumanControl::HumanHold => (Action::hold(last_gripper), ControlSource::Human),
-                // The rest of a chunk the human cut into was planned from a pose they have left.
-                HumanControl::Policy if human_in_chunk => {
-                    (Action::hold(last_gripper), ControlSource::Policy)
-                }
-                HumanControl::Policy => {
-                    reference_steps += 1;
-                    (Action::from_array(*a_plan), ControlSource::Policy)
-                }
-            };
-            let human = source == ControlSource::Human;
-            human_in_chunk |= human;
-            log.interventions += usize::from(human && !was_human);
-            was_human = human;
-            let applied = robot.write(&action).context("writing an action")?;
-            deviated |= !applied.unmodified() || human;
-            commanded = applied.ee_target.to_isometry();
-            last_gripper = action.gripper_m;
-            robot.advance(period).context("advancing the robot")?;
-            log.steps += 1;
-            log.human_steps += u64::from(human);
-            executed.push(action.to_array());
-            sources.push(source);
-            obs = robot.read().context("reading an observation")?;
-            trace.push(wrench_of(&obs));
-            router.observe(&obs);
-            reference.observe(&obs);
-            if obs.t_s - t0 >= spec.time_limit_s {
-                stop = Some(RigEnd::TimeLimit);
-                break;
-            }
-        }
-        let by = if deviated { Executed::Other } else { by };
-        reference.executed(
-            reference_steps,
-            by,
-            &Pose::from_isometry(&(base * commanded)),
-        );
-        if routed {
-            while executed.len() < k {
-                executed.push(Action::hold(last_gripper).to_array());
-                sources.push(ControlSource::Policy);
-            }
-            if let Some(t) = open.take() {
-                log.chunks.push(t);
-            }
-            open = Some(ChunkTransition {
-                episode: spec.episode,
-                chunk: log.window_chunks - 1,
-                context: q.context,
-                reference: q.a_ref,
-                executed,
-                proprio: q.proprio,
-                wrench: q.wrench,
-                wrench_history: q.history,
-                predicted_wrench: q.w_ref,
-                rewards: vec![0.0; k],
-                terminated: false,
-                truncated: false,
-                next_context: Vec::new(),
-                sources,
-            });
-        }
-        match stop {
-            Some(e) => break e,
-            None if reference.plan_complete() => break RigEnd::PlanComplete,
-            None => {}
+        None => {
+            nobody = Nobody;
+            &mut nobody
         }
     };
-    if let Some(mut t) = open {
-        // Where the episode stopped: a truncated chunk bootstraps from it.
-        t.next_context = query_context(reference, &obs, &trace, layout, scale, k)?.context;
-        log.chunks.push(t);
-    }
-    log.end = end;
-    log.duration_s = robot.now_s() - t0;
-    Ok(log)
+    let run = runner::run_episode(
+        robot,
+        Parts {
+            source: &mut source,
+            human,
+            perturb: None,
+            end: &mut end,
+            observer: &mut Unobserved,
+        },
+    )?;
+    Ok(RigEpisodeLog {
+        episode: spec.episode,
+        end: run.outcome,
+        duration_s: run.duration_s,
+        steps: run.steps,
+        human_steps: run.human_steps,
+        interventions: run.interventions as usize,
+        window_chunks: source.core.window_chunks,
+        queries: source.core.queries,
+        slowest_boundary_s: source.slowest_boundary_s,
+        chunks: std::mem::take(&mut source.core.chunks),
+    })
 }
 
 /// Applies the operator's verdict to an episode's last stored chunk: reward 1 at its last step on

@@ -91,9 +91,9 @@ pub fn instructions(data: &Dataset, episode: usize) -> Vec<Instruction> {
     let stage = cols("stage").start;
     let vocab: Vec<Option<Instruction>> = data
         .manifest
-        .stages
-        .iter()
-        .map(|s| Instruction::of_stage(s))
+        .stage_labels()
+        .into_iter()
+        .map(|s| s.map(|s| s.subtask))
         .collect();
     let rows = &data.episodes[episode];
     let labels: Vec<Option<Instruction>> = rows

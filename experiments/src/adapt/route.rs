@@ -1,0 +1,172 @@
+//! Where an adaptation episode's routes come from: one [`WindowRouter`] trait, decided at each
+//! chunk boundary, with three implementations — the true stage ([`OracleRouter`], sim only, for
+//! diagnosis), the stage estimator through the route gate ([`EstimatorRouter`], sim and rig), and
+//! the stage of the scripted reference's own belief ([`BeliefRouter`], the rig without an
+//! estimator).
+
+use super::window::wrench_of;
+use anyhow::{Context, Result, bail};
+use std::collections::VecDeque;
+use torl_hw::types::{Observation, WRENCH_DIM};
+use torl_policy::stage::{FeatureParts, StageEstimator, StageFeatureConfig, features_from};
+use torl_rl::routing::{GateConfig, RouteGate};
+use torl_sim::scene::SceneConfig;
+use torl_sim::task::{ContactWindow, Progress, Stage, Task, TaskMonitor};
+use torl_sim::world::{ObjectState, WorldState};
+
+/// Decides, at each query, whether the refiner drives the next chunk.
+pub trait WindowRouter {
+    /// Folds in the observation after a control step (and the first one).
+    fn observe(&mut self, obs: &Observation);
+    /// Whether the chunk starting at `obs` goes to the window's refiner. `objects` is what the loop
+    /// knows of the objects (the true state in sim, the reference's belief on the rig); `stage` is
+    /// the true stage where there is one.
+    fn route(
+        &mut self,
+        obs: &Observation,
+        objects: &WorldState,
+        stage: Option<Stage>,
+    ) -> Result<bool>;
+}
+
+/// The true stage's contact window (the simulator's diagnosis route).
+pub struct OracleRouter {
+    window: ContactWindow,
+}
+
+impl OracleRouter {
+    /// Routes `window` where the true stage is in it.
+    pub fn new(window: ContactWindow) -> Self {
+        OracleRouter { window }
+    }
+}
+
+impl WindowRouter for OracleRouter {
+    fn observe(&mut self, _obs: &Observation) {}
+
+    fn route(&mut self, _: &Observation, _: &WorldState, stage: Option<Stage>) -> Result<bool> {
+        let Some(stage) = stage else {
+            bail!("the oracle router needs the true stage, which this backend does not have");
+        };
+        Ok(stage.contact_window() == Some(self.window))
+    }
+}
+
+/// Per-step wrenches, enough for the stage estimator's history.
+pub(super) struct RecentWrenches {
+    samples: VecDeque<[f64; WRENCH_DIM]>,
+    stride: usize,
+    len: usize,
+}
+
+impl RecentWrenches {
+    pub(super) fn new(cfg: &StageFeatureConfig) -> Self {
+        RecentWrenches {
+            samples: VecDeque::new(),
+            stride: cfg.history_stride_steps,
+            len: cfg.history_len,
+        }
+    }
+
+    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
+        self.samples.push_back(w);
+        while self.samples.len() > self.len * self.stride + 1 {
+            self.samples.pop_front();
+        }
+    }
+
+    /// `k · stride` steps back for k = 1..=J, newest first; the oldest kept sample before that.
+    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
+        let last = self.samples.len().saturating_sub(1);
+        (1..=self.len)
+            .map(|k| {
+                let i = last.saturating_sub(k * self.stride);
+                self.samples.get(i).copied().unwrap_or([0.0; WRENCH_DIM])
+            })
+            .collect()
+    }
+}
+
+/// The stage estimator through the route gate.
+pub struct EstimatorRouter<'a> {
+    estimator: &'a StageEstimator,
+    gate: RouteGate<ContactWindow>,
+    recent: RecentWrenches,
+    window: ContactWindow,
+}
+
+impl<'a> EstimatorRouter<'a> {
+    /// Routes `window` with `estimator` through a fresh gate.
+    pub fn new(estimator: &'a StageEstimator, gate: &GateConfig, window: ContactWindow) -> Self {
+        EstimatorRouter {
+            estimator,
+            gate: RouteGate::new(gate.clone()),
+            recent: RecentWrenches::new(&estimator.config().features),
+            window,
+        }
+    }
+}
+
+impl WindowRouter for EstimatorRouter<'_> {
+    fn observe(&mut self, obs: &Observation) {
+        self.recent.push(wrench_of(obs));
+    }
+
+    fn route(&mut self, obs: &Observation, objects: &WorldState, _: Option<Stage>) -> Result<bool> {
+        let q = obs.q_rad;
+        let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], obs.gripper_m];
+        let pose = |o: &ObjectState| {
+            let (p, r) = (o.position_m, o.quaternion_xyzw);
+            [p[0], p[1], p[2], r[0], r[1], r[2], r[3]]
+        };
+        let f = features_from(&FeatureParts {
+            proprio: &proprio,
+            wrench: &wrench_of(obs),
+            history: &self.recent.history(),
+            cup_pose: &pose(&objects.cup),
+            egg_pose: &pose(&objects.egg),
+            latch_angle_rad: objects.latch_angle_rad,
+        });
+        let p = self
+            .estimator
+            .predict(&f)
+            .context("running the stage estimator")?;
+        let window = self
+            .estimator
+            .classes()
+            .get(p.class)
+            .and_then(|s| s.contact_window());
+        let route = self.gate.update(window, f64::from(p.confidence));
+        Ok(route == Some(self.window))
+    }
+}
+
+/// The stage of the reference's own belief (a task monitor run on it): the scripted reference's
+/// plan progress on the nominal model, which is all the rig knows without an estimator.
+pub struct BeliefRouter {
+    monitor: TaskMonitor,
+    scene: SceneConfig,
+    window: ContactWindow,
+}
+
+impl BeliefRouter {
+    /// Routes `window` of the Latch task on the nominal `scene`.
+    pub fn new(scene: &SceneConfig, window: ContactWindow) -> Self {
+        BeliefRouter {
+            monitor: TaskMonitor::new(Task::Latch),
+            scene: scene.clone(),
+            window,
+        }
+    }
+}
+
+impl WindowRouter for BeliefRouter {
+    fn observe(&mut self, _obs: &Observation) {}
+
+    fn route(&mut self, _: &Observation, belief: &WorldState, _: Option<Stage>) -> Result<bool> {
+        Ok(match self.monitor.update(belief, &self.scene) {
+            Progress::Running(stage) => stage.contact_window() == Some(self.window),
+            Progress::Done(_) => false,
+        })
+    }
+}

@@ -1,0 +1,378 @@
+//! What an adaptation episode does at its chunk boundaries, in sim and on the rig alike (paper
+//! §3.2): query the reference for `A_ref` and `Ŵ_ref`, build the refinement context, run the
+//! refiner's chunk instead of the reference's when the route says the chunk is inside the contact
+//! window, tell the reference what ran, and assemble the window's chunk transitions.
+//!
+//! [`WindowCore`] holds that logic once; the sim's and the rig's chunk sources
+//! (`episode::SimAdapt`, `rig::RigAdapt`) only add where routes and actors come from.
+//!
+//! # The replay's view of an episode
+//! Only chunks that start inside the contact window are stored. Steps outside the window run the
+//! reference unchanged and are collapsed: a stored chunk's successor is the next stored chunk of the
+//! same episode, and the last stored chunk carries the episode's sparse reward (1 on success, at its
+//! last step) and its terminal flag. An episode cut by the time limit is truncated, not terminal.
+//! A chunk cut short by the episode's end is padded with holds to K steps.
+
+use anyhow::{Context, Result};
+use nalgebra::Isometry3;
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+use torl_hw::runner::{Chunk, ChunkNote, ChunkRun};
+use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
+use torl_policy::{Executed, ReferencePolicy};
+use torl_rl::context::{ActionScale, ContextLayout, ContextParts};
+use torl_rl::refiner::{ActorSnapshot, IcMode, Refiner};
+use torl_rl::replay::ChunkTransition;
+use torl_sim::seed::standard_normal;
+
+/// The measured wrench over the recent past: one sample per control step, the history token's
+/// samples `J` evenly spaced over its window, oldest first.
+pub(super) struct WrenchTrace {
+    samples: VecDeque<[f64; WRENCH_DIM]>,
+    len: usize,
+    stride: usize,
+}
+
+impl WrenchTrace {
+    /// A trace for `history_len` samples over `window_s`, pushed every `period_s`.
+    pub(super) fn new(history_len: usize, window_s: f64, period_s: f64) -> Self {
+        let stride = ((window_s / history_len as f64) / period_s)
+            .round()
+            .max(1.0) as usize;
+        WrenchTrace {
+            samples: VecDeque::new(),
+            len: history_len,
+            stride,
+        }
+    }
+
+    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
+        self.samples.push_back(w);
+        while self.samples.len() > self.len * self.stride {
+            self.samples.pop_front();
+        }
+    }
+
+    /// J samples, oldest first; before the trace is full the oldest sample repeats.
+    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
+        let n = self.samples.len();
+        (0..self.len)
+            .rev()
+            .map(|k| {
+                let back = (k + 1) * self.stride;
+                match n.checked_sub(back) {
+                    Some(i) => self.samples[i],
+                    None => self.samples.front().copied().unwrap_or([0.0; WRENCH_DIM]),
+                }
+            })
+            .collect()
+    }
+}
+
+/// The sensed fingertip wrench of `obs` (zero before the first tactile sample).
+pub(super) fn wrench_of(obs: &Observation) -> [f64; WRENCH_DIM] {
+    obs.tactile
+        .as_ref()
+        .map(|t| t.wrench)
+        .unwrap_or([0.0; WRENCH_DIM])
+}
+
+fn proprio(obs: &Observation) -> Vec<f64> {
+    let mut p = obs.q_rad.to_vec();
+    p.push(obs.gripper_m);
+    p
+}
+
+/// One chunk boundary's query and context.
+pub(super) struct Query {
+    pub(super) context: Vec<f32>,
+    pub(super) a_ref: Vec<[f64; ACTION_DIM]>,
+    pub(super) w_ref: Vec<[f64; WRENCH_DIM]>,
+    pub(super) history: Vec<[f64; WRENCH_DIM]>,
+    pub(super) wrench: [f64; WRENCH_DIM],
+    pub(super) proprio: Vec<f64>,
+}
+
+/// Queries `reference` at `obs` and builds the refinement context of the first `k` steps.
+pub(super) fn query_context(
+    reference: &mut dyn ReferencePolicy,
+    obs: &Observation,
+    trace: &WrenchTrace,
+    layout: &ContextLayout,
+    scale: &ActionScale,
+    k: usize,
+) -> Result<Query> {
+    let history = trace.history();
+    let r = reference
+        .query(obs, &history)
+        .context("querying the reference")?;
+    let a_ref: Vec<[f64; ACTION_DIM]> = r.actions.iter().take(k).copied().collect();
+    let w_ref: Vec<[f64; WRENCH_DIM]> = r.wrench.iter().take(k).copied().collect();
+    let wrench = wrench_of(obs);
+    let proprio = proprio(obs);
+    let context = layout
+        .build(
+            &ContextParts {
+                z: &r.z,
+                proprio: &proprio,
+                wrench: &wrench,
+                history: &history,
+                predicted: &w_ref,
+                reference: &a_ref,
+            },
+            scale,
+        )
+        .context("building the refinement context")?;
+    Ok(Query {
+        context,
+        a_ref,
+        w_ref,
+        history,
+        wrench,
+        proprio,
+    })
+}
+
+/// The chunk that runs in the window: the actor's (the reference's before warm-up), with
+/// exploration noise of `noise`'s std when collecting, clamped to the normalised range; and who
+/// produced it.
+pub(super) fn window_chunk(
+    actor: Option<&ActorSnapshot>,
+    q: &Query,
+    scale: &ActionScale,
+    noise: Option<(&mut ChaCha8Rng, f64)>,
+) -> Result<(Vec<[f64; ACTION_DIM]>, Executed)> {
+    let mut by = Executed::Reference;
+    let mut flat = match actor {
+        Some(a) => {
+            by = Executed::Other;
+            a.act(&q.context).context("running the actor")?
+        }
+        None => scale.normalise_chunk(&q.a_ref),
+    };
+    if let Some((rng, std)) = noise
+        && std > 0.0
+    {
+        by = Executed::Other;
+        for v in &mut flat {
+            *v = (*v + std as f32 * standard_normal(rng) as f32).clamp(-1.0, 1.0);
+        }
+    }
+    let planned = match by {
+        Executed::Other => scale.denormalise_chunk(&flat),
+        Executed::Reference => q.a_ref.clone(),
+    };
+    Ok((planned, by))
+}
+
+/// Who drives inside the contact window at a boundary, and how.
+pub(super) struct WindowDrive<'a> {
+    /// The actor (None: the reference's chunk, before warm-up and for `ref-only`).
+    pub(super) actor: Option<&'a ActorSnapshot>,
+    /// Exploration noise when collecting: the stream and its std on the normalised chunk.
+    pub(super) noise: Option<(&'a mut ChaCha8Rng, f64)>,
+    /// `Some` when observers are shown the boundary, with the critics that value a routed chunk
+    /// (`Some(None)`: the route alone).
+    pub(super) notes: Option<Option<&'a Refiner>>,
+}
+
+/// The boundary logic and the episode's transitions; see the module docs.
+pub(super) struct WindowCore<'a> {
+    layout: &'a ContextLayout,
+    scale: &'a ActionScale,
+    k: usize,
+    episode: u64,
+    base: Isometry3<f64>,
+    trace: WrenchTrace,
+    /// The current chunk's query, who produced it, and whether it was routed.
+    current: Option<(Query, Executed, bool)>,
+    open: Option<ChunkTransition>,
+    /// The stored chunks so far (the last one is still open until the episode ends).
+    pub(super) chunks: Vec<ChunkTransition>,
+    /// Queries.
+    pub(super) queries: u64,
+    /// Queries routed to the window.
+    pub(super) window_chunks: u64,
+    /// Queries whose route differs from the true stage's (sim, learned router).
+    pub(super) route_mismatches: u64,
+}
+
+impl<'a> WindowCore<'a> {
+    /// The core of episode `episode`: `k`-step chunks in `layout`'s context, the arm base at
+    /// `base` (world frame), the wrench history of `history_window_s` at `period_s` steps.
+    pub(super) fn new(
+        layout: &'a ContextLayout,
+        scale: &'a ActionScale,
+        k: usize,
+        episode: u64,
+        base: Isometry3<f64>,
+        history_window_s: f64,
+        period_s: f64,
+    ) -> Self {
+        WindowCore {
+            trace: WrenchTrace::new(layout.history_len, history_window_s, period_s),
+            layout,
+            scale,
+            k,
+            episode,
+            base,
+            current: None,
+            open: None,
+            chunks: Vec::new(),
+            queries: 0,
+            window_chunks: 0,
+            route_mismatches: 0,
+        }
+    }
+
+    /// Folds in an observation (the first, and the one after every step).
+    pub(super) fn observe(&mut self, obs: &Observation) {
+        self.trace.push(wrench_of(obs));
+    }
+
+    /// The boundary at `obs`: query, then the window's chunk when `routed` (`oracle`: whether the
+    /// true stage would have routed it; equal to `routed` where there is no truth).
+    pub(super) fn plan(
+        &mut self,
+        reference: &mut dyn ReferencePolicy,
+        obs: &Observation,
+        routed: bool,
+        oracle: bool,
+        drive: WindowDrive<'_>,
+    ) -> Result<Chunk> {
+        let q = query_context(reference, obs, &self.trace, self.layout, self.scale, self.k)?;
+        self.queries += 1;
+        self.route_mismatches += u64::from(routed != oracle);
+        // The previous stored chunk's successor is this one (collapsed across non-window steps).
+        if routed && let Some(mut t) = self.open.take() {
+            t.next_context = q.context.clone();
+            self.chunks.push(t);
+        }
+        let (planned, by) = if routed {
+            self.window_chunks += 1;
+            window_chunk(drive.actor, &q, self.scale, drive.noise)?
+        } else {
+            (q.a_ref.clone(), Executed::Reference)
+        };
+        let note = match drive.notes {
+            Some(critics) => Some(self.note(critics, &q, &planned, routed)?),
+            None => None,
+        };
+        self.current = Some((q, by, routed));
+        Ok(Chunk {
+            actions: planned.iter().take(self.k).map(|a| Action::from_array(*a)).collect(),
+            note,
+        })
+    }
+
+    /// The boundary as observers see it: the route and the critics' values of a routed chunk.
+    fn note(
+        &self,
+        critics: Option<&Refiner>,
+        q: &Query,
+        planned: &[[f64; ACTION_DIM]],
+        routed: bool,
+    ) -> Result<ChunkNote> {
+        let (mut q_task, mut q_ic) = (None, None);
+        if let (Some(critics), true) = (critics, routed) {
+            let a = self.scale.normalise_chunk(planned);
+            q_task = critics.q_task(&q.context, &a)?.first().copied();
+            if critics.config().ic == IcMode::On {
+                q_ic = critics.q_ic(&q.context, &a)?.first().copied();
+            }
+        }
+        Ok(ChunkNote {
+            routed,
+            q_task,
+            q_ic,
+        })
+    }
+
+    /// The chunk has ended: the reference is told what ran, and a routed chunk becomes the open
+    /// transition (the previous open one is stored).
+    pub(super) fn chunk_done(
+        &mut self,
+        reference: &mut dyn ReferencePolicy,
+        run: &ChunkRun<'_>,
+    ) -> Result<()> {
+        let Some((q, by, routed)) = self.current.take() else {
+            return Ok(());
+        };
+        let deviated = by == Executed::Other
+            || run
+                .steps
+                .iter()
+                .any(|s| !s.unmodified || s.source == ControlSource::Human);
+        let reference_steps = run.steps.iter().filter(|s| s.ran_planned).count();
+        if let Some(last) = run.steps.last() {
+            let commanded = Pose::from_isometry(&(self.base * last.ee_target));
+            let by = if deviated { Executed::Other } else { by };
+            reference.executed(reference_steps, by, &commanded);
+        }
+        if !routed {
+            return Ok(());
+        }
+        let last_gripper = run.steps.last().map_or(0.0, |s| s.action.gripper_m);
+        let mut executed: Vec<[f64; ACTION_DIM]> =
+            run.steps.iter().map(|s| s.action.to_array()).collect();
+        let mut sources: Vec<ControlSource> = run.steps.iter().map(|s| s.source).collect();
+        while executed.len() < self.k {
+            executed.push(Action::hold(last_gripper).to_array());
+            sources.push(ControlSource::Policy);
+        }
+        if let Some(t) = self.open.take() {
+            self.chunks.push(t);
+        }
+        self.open = Some(ChunkTransition {
+            episode: self.episode,
+            chunk: self.window_chunks - 1,
+            context: q.context,
+            reference: q.a_ref,
+            executed,
+            proprio: q.proprio,
+            wrench: q.wrench,
+            wrench_history: q.history,
+            predicted_wrench: q.w_ref,
+            rewards: vec![0.0; self.k],
+            terminated: false,
+            truncated: false,
+            next_context: Vec::new(),
+            sources,
+        });
+        Ok(())
+    }
+
+    /// The episode has ended at `last`: the open transition gets the context where it stopped (a
+    /// truncated chunk bootstraps from it) and, when `seal` is given, its reward and flags
+    /// (`(success, truncated)`); on the rig the operator's verdict seals it later.
+    pub(super) fn finish(
+        &mut self,
+        reference: &mut dyn ReferencePolicy,
+        last: &Observation,
+        seal: Option<(bool, bool)>,
+    ) -> Result<()> {
+        let Some(mut t) = self.open.take() else {
+            return Ok(());
+        };
+        if let Some((success, truncated)) = seal {
+            if let Some(r) = t.rewards.last_mut()
+                && success
+            {
+                *r = 1.0;
+            }
+            t.terminated = !truncated;
+            t.truncated = truncated;
+        }
+        t.next_context = query_context(
+            reference,
+            last,
+            &self.trace,
+            self.layout,
+            self.scale,
+            self.k,
+        )?
+        .context;
+        self.chunks.push(t);
+        Ok(())
+    }
+}
