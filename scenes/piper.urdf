@@ -3,7 +3,7 @@
   AgileX Piper arm with its stock two-finger gripper, for the simulator and the kinematics in torl-hw.
 
   Joints follow the vendor's "URDF-new" (Piper_ros src/robot_description/piper_description/urdf/
-  piper_description.urdf, see shared/piper-facts.md section 3.3) exactly: origins, axes, limits, efforts and
+  piper_description.urdf, see docs/piper.md §3.3) exactly: origins, axes, limits, efforts and
   velocities. With these joints the link6 frame equals the SDK modified-DH flange frame (dh_is_offset = 1);
   torl-hw's test `urdf_fk_matches_sdk_dh_table` checks that.
 

@@ -395,7 +395,7 @@ fn weighted_error(s: &IkSolution, cfg: &IkConfig) -> f64 {
 }
 
 /// SDK modified-DH rows `(α_{i−1} rad, a_{i−1} mm, d_i mm, θoff_i deg)`, `dh_is_offset = 1`
-/// (`piper_sdk/kinematics/piper_fk.py`, shared/piper-facts.md §3.2).
+/// (`piper_sdk/kinematics/piper_fk.py`, docs/piper.md §3.2).
 const PIPER_DH: [(f64, f64, f64, f64); 6] = [
     (0.0, 0.0, 123.0, 0.0),
     (-FRAC_PI_2, 0.0, 0.0, -172.22),

@@ -51,7 +51,7 @@ fn counts(value: f64, scale: f64) -> i64 {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Golden bytes (shared/piper-facts.md §2.3, produced by piper_sdk 0.6.2)
+// Golden bytes (docs/piper.md §2.3, produced by piper_sdk 0.6.2)
 // ---------------------------------------------------------------------------------------------
 
 #[test]

@@ -2,7 +2,7 @@
 //!
 //! The Piper speaks classic CAN at 1 Mbit/s with 11-bit standard IDs. Every frame has DLC 8,
 //! big-endian multi-byte fields, two's-complement signed values and zero-filled unused bytes
-//! (shared/piper-facts.md §1–§2). The driver, the arm emulator and offline log tools must agree on
+//! (docs/piper.md §1–§2). The driver, the arm emulator and offline log tools must agree on
 //! these layouts byte for byte, so they live here once, with no I/O, no clock and no state, and the
 //! tests pin them to the vendor SDK's bytes (§2.3).
 //!
@@ -276,7 +276,7 @@ pub enum MotorSelect {
     /// One joint, 1..=6.
     Joint(u8),
     /// All joints: code 7, as the SDK interface and demos send it (the message docs call 7 the
-    /// gripper and 0xFF "all"; shared/piper-facts.md §2.1 leaves this open).
+    /// gripper and 0xFF "all"; docs/piper.md §2.1 leaves this open).
     All,
 }
 
@@ -414,7 +414,7 @@ pub enum CommandFrame {
 /// An arm → host feedback frame, decoded by [`decode`] into SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Feedback {
-    /// 0x2A1: arm status. Codes are raw bytes (shared/piper-facts.md §2.2 lists their meanings).
+    /// 0x2A1: arm status. Codes are raw bytes (docs/piper.md §2.2 lists their meanings).
     ArmStatus {
         /// B0: 0 standby, 1 CAN command, 2 teach, …
         ctrl_mode: u8,

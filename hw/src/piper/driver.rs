@@ -1,7 +1,7 @@
 //! The Piper driver: [`PiperRobot`] implements [`Robot`] over any [`CanBus`], with the host-side
 //! safety the arm does not provide itself.
 //!
-//! The arm documents no command watchdog (shared/piper-facts.md §4), so the host keeps one. A
+//! The arm documents no command watchdog (docs/piper.md §4), so the host keeps one. A
 //! control thread owns the bus and runs at a fixed rate (200 Hz, as the vendor demos and ROS node
 //! do). Each tick it reads all feedback that arrived, checks the arm's health, and streams the
 //! joint targets. The 20 Hz `write` calls solve IK through the shared [`CartesianCommander`] and
@@ -15,7 +15,7 @@
 //! - **Arm error state**: a non-normal 0x2A1 status or a joint comms error bit → quick stop.
 //! - **Command watchdog**: no new goal for `watchdog_hold_s` → hold the last target; for
 //!   `watchdog_stop_s` → quick stop.
-//! - **Limits**: every target is clamped to the joint limits of piper-facts §3.1 and to a
+//! - **Limits**: every target is clamped to the joint limits of docs/piper.md §3.1 and to a
 //!   per-tick joint step; the gripper effort is capped.
 //!
 //! A quick stop is sticky: writes fail until the next `activate`. `deactivate` parks the arm on its
@@ -41,7 +41,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// Joint limits of the Piper as the SDK and firmware document them (piper-facts §3.1), rad. J2's
+/// Joint limits of the Piper as the SDK and firmware document them (docs/piper.md §3.1), rad. J2's
 /// upper limit is the vendor's 3.14, not π.
 #[allow(clippy::approx_constant)]
 pub const PIPER_JOINT_LIMITS_RAD: [(f64, f64); ARM_DOF] = [
@@ -359,7 +359,7 @@ fn health_fault(fb: &ArmFeedback, now: Instant, feedback_timeout_s: f64) -> Opti
     None
 }
 
-/// The 0x2A1 B1 status code's meaning (piper-facts §2.2).
+/// The 0x2A1 B1 status code's meaning (docs/piper.md §2.2).
 pub fn arm_status_name(code: u8) -> String {
     let name = match code {
         0x00 => "normal",

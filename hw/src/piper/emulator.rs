@@ -4,7 +4,7 @@
 //! The driver must be tested against the arm's protocol behaviour (enable handshake, modes, joint
 //! streaming, limit errors, quick stop and reset, feedback rates, silence and frame loss) long before
 //! and long after anyone stands next to a real arm. This module reproduces that behaviour from
-//! shared/piper-facts.md §2 and §4 as far as the sources document it:
+//! docs/piper.md §2 and §4 as far as the sources document it:
 //!
 //! - [`PiperEmulator`] is a pure, clock-free state machine: the caller passes time in, so every test
 //!   is deterministic. [`PiperEmulator::handle`] reads one host frame (through
@@ -38,7 +38,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 // ---------------------------------------------------------------------------------------------
-// Protocol codes the emulator uses (shared/piper-facts.md §2)
+// Protocol codes the emulator uses (docs/piper.md §2)
 // ---------------------------------------------------------------------------------------------
 
 /// 0x2A1 B1: normal.
@@ -100,7 +100,7 @@ pub struct EmulatorConfig {
     /// Period of the fast feedback frames (0x2A1–0x2A8, 0x251–0x256), s. Default 0.005 (200 Hz).
     pub fast_feedback_period_s: f64,
     /// Period of the slow feedback frames (0x261–0x266), s. Default 0.025 (40 Hz).
-    /// shared/piper-facts.md §4 gives only ~3040 frames/s in total and no per-ID periods; 14 frames
+    /// docs/piper.md §4.1 gives only ~3040 frames/s in total and no per-ID periods; 14 frames
     /// at 200 Hz plus 6 at 40 Hz = 3040 is the guess used here.
     pub slow_feedback_period_s: f64,
     /// Time from an enable command (0x471) until the joint's enable bit reads back and the joint
@@ -111,7 +111,7 @@ pub struct EmulatorConfig {
     /// Seed of the frame-drop RNG ([`Faults::drop_probability`]). Default 0.
     pub seed: u64,
     /// Joint limits `(lower, upper)`, rad; a target outside them is refused with status 0x04.
-    /// Default shared/piper-facts.md §3.1: J1 ±2.6179, J2 0…3.14, J3 −2.967…0, J4 ±1.745,
+    /// Default docs/piper.md §3.1: J1 ±2.6179, J2 0…3.14, J3 −2.967…0, J4 ±1.745,
     /// J5 ±1.22, J6 ±2.09439.
     pub joint_limits_rad: [(f64, f64); JOINT_COUNT],
     /// Largest gripper opening, m; stroke targets are clamped to `0..=gripper_max_m`. Default 0.07.
@@ -246,7 +246,7 @@ impl Schedule {
 
 /// The emulated Piper: a clock-free state machine driven by host frames and explicit time.
 ///
-/// Behaviour (shared/piper-facts.md §2, §4): it starts in standby (ctrl mode 0), status normal,
+/// Behaviour (docs/piper.md §2, §4): it starts in standby (ctrl mode 0), status normal,
 /// all motors disabled, each joint holding its initial position as target.
 ///
 /// - 0x471 enable (motor 7 or 0xFF = all six joints, 1..=6 one joint) sets the enable bit after
@@ -985,7 +985,7 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        // Zero-pose flange: the SDK DH table, within 0.2 mm of piper-facts §3.5's
+        // Zero-pose flange: the SDK DH table, within 0.2 mm of docs/piper.md §3.5's
         // (56.142, 0, 213.193) mm.
         match (decode(&out[1]), decode(&out[2])) {
             (Feedback::EndPose12 { x_m, y_m }, Feedback::EndPose34 { z_m, .. }) => {

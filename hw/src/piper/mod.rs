@@ -2,7 +2,7 @@
 //!
 //! The Piper driver, the arm emulator and the candump log tools all need the same byte layouts;
 //! [`codec`] is that one pure translation (typed commands and feedback in SI units ↔ 8-byte frames),
-//! pinned by tests to the vendor SDK's bytes (shared/piper-facts.md §2).
+//! pinned by tests to the vendor SDK's bytes (docs/piper.md §2.3).
 
 pub mod bus;
 pub mod codec;
