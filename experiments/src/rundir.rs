@@ -1,4 +1,4 @@
-//! Run directories (DESIGN §7): `config.json` first, then metrics and `results.json`, every file written
+//! Run directories (docs/design.md §7.1): `config.json` first, then metrics and `results.json`, every file written
 //! atomically (temp file + rename) so an interrupted run never leaves a half-written artifact.
 
 use anyhow::{Context, Result, bail};

@@ -59,7 +59,7 @@ impl Pose {
     }
 }
 
-/// One control-step action (DESIGN §3): end-effector deltas in the base frame plus an absolute gripper
+/// One control-step action (docs/design.md §3.2): end-effector deltas in the base frame plus an absolute gripper
 /// opening target. The host turns it into joint targets through IK, for the sim and the rig alike.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Action {

@@ -1,4 +1,4 @@
-//! The reference-policy interface (DESIGN §6): at each chunk boundary the reference is queried for
+//! The reference-policy interface (docs/design.md §6.1): at each chunk boundary the reference is queried for
 //! an H-step action chunk `A_ref`, the fingertip wrench it expects over those steps `Ŵ_ref`, and its
 //! compact token `z`. Between queries the loop tells it what actually ran, so a reference that
 //! keeps a plan (the scripted one) can re-anchor after a refiner's or a human's steps.

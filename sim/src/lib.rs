@@ -2,7 +2,7 @@
 //! predicates and outcome labels from physical state, ground-truth stages, the privileged scripted expert,
 //! and [`robot::SimRobot`], the simulator behind the shared `torl_hw::Robot` trait.
 //!
-//! # Modelling choices (where DESIGN.md leaves room)
+//! # Modelling choices (where docs/design.md leaves room)
 //! - **The arm stands on a pedestal** (`arm.base_height_m`, 0.2 m above the table). With J5 limited to
 //!   ±70°, a downward-pointing gripper needs the forearm to point below horizontal, which at table height
 //!   leaves almost no workspace; on the pedestal every start region and holder is reachable top-down.

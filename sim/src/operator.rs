@@ -1,4 +1,4 @@
-//! The simulated human operator of online collection (paper §3.2, DESIGN §6). It watches the
+//! The simulated human operator of online collection (paper §3.2, docs/design.md §6.4). It watches the
 //! privileged state, takes over near failure or unsafe contact after a reaction delay, drives the
 //! expert's correction from the current pose (no jump), and hands back.
 //!

@@ -1,4 +1,4 @@
-//! The scripted reference (DESIGN §6): the expert's plan computed from *nominal* conditions, queried
+//! The scripted reference (docs/design.md §6.1): the expert's plan computed from *nominal* conditions, queried
 //! at each chunk boundary for an H-step action chunk and the wrench it expects over those steps.
 //!
 //! It plans on a [`NominalBelief`] of the unshifted scene: objects where they were perceived at the

@@ -219,7 +219,7 @@ pub struct EggConfig {
     pub seat_balls: usize,
 }
 
-/// Success/failure thresholds of the task predicates (DESIGN §4).
+/// Success/failure thresholds of the task predicates (docs/design.md §4.5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CriteriaConfig {

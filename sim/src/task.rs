@@ -1,4 +1,4 @@
-//! Tasks, ground-truth stages and outcome labels (DESIGN §4), all computed from the simulated physical
+//! Tasks, ground-truth stages and outcome labels (docs/design.md §4), all computed from the simulated physical
 //! state (poses, hinge angle, contacts, the egg's break flag) — never from what a script meant to do.
 
 use crate::scene::SceneConfig;
@@ -60,7 +60,7 @@ pub enum Subtask {
     Egg,
 }
 
-/// Phase within a subtask (DESIGN §4 stage lists).
+/// Phase within a subtask (docs/design.md §4.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {

@@ -1,4 +1,4 @@
-//! Every failure outcome of DESIGN §4 that the world models is reachable by a named expert perturbation or
+//! Every failure outcome of docs/design.md §4.4 that the world models is reachable by a named expert perturbation or
 //! scene shift (the ones pinned in their own files — excess grip, rim hang-up, holder miss, rebound, drop —
 //! are not repeated here). Each case is one short episode from the start poses of episode 0 of seed 1, so
 //! `torl run --task T --episodes 1 --seed 1 --perturb P --perturb-amount A [--shift S]` reproduces it.

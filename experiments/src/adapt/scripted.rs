@@ -1,4 +1,4 @@
-//! The scripted reference of `torl-sim` behind the `torl-policy` trait (DESIGN §6: the simulator's
+//! The scripted reference of `torl-sim` behind the `torl-policy` trait (docs/design.md §6.1: the simulator's
 //! planner is adapted here, so `torl-policy` never depends on `torl-sim`).
 
 use super::config::AdaptConfig;

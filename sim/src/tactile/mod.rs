@@ -1,4 +1,4 @@
-//! Virtual 6 × 8 tactile pads on both fingertips (DESIGN §5). Each physics step's solver contacts on a pad
+//! Virtual 6 × 8 tactile pads on both fingertips (docs/design.md §5). Each physics step's solver contacts on a pad
 //! collider (point, normal impulse and friction impulse ÷ dt) are expressed in the pad frame, spread onto
 //! the taxel grid ([`model`]) and read through a sensor with its own rate, noise, drift, gain error and
 //! saturation ([`sensor`]). The fingertip wrench is the sum of taxel forces and their moments about the pad
@@ -120,7 +120,7 @@ impl Pads {
 /// Solver contacts on `pad` as forces on the pad, in the pad frame. Normal: impulse ÷ dt along the manifold
 /// normal (the per-step total). Friction: pairs with a multibody link use per-point Coulomb friction, whose
 /// last-substep impulse is `warmstart_tangent_world`; × substeps ÷ dt gives the step's force (exact in steady
-/// state, approximate during impacts — shared/notes/rapier-contact.md §2).
+/// state, approximate during impacts — docs/contact-sim.md §2).
 pub fn read_contacts(
     physics: &PhysicsWorld,
     pad: ColliderHandle,

@@ -19,7 +19,7 @@ pub const SPAWN_GAP_M: f64 = 0.0005;
 /// Radius of the latch hinge post, m.
 const POST_RADIUS_M: f32 = 0.012;
 /// Angular damping of the egg, 1/s: a ball held between two point contacts has no torsional friction
-/// and would spin freely (shared/notes/rapier-contact.md pitfall 8).
+/// and would spin freely (docs/contact-sim.md pitfall 8).
 const EGG_ANGULAR_DAMPING: f32 = 2.0;
 
 fn fixture_groups() -> InteractionGroups {

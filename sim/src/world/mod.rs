@@ -255,7 +255,7 @@ impl World {
         p.dt = scene.physics.dt_s as f32;
         p.num_solver_iterations = scene.physics.substeps;
         // Fresh contact geometry every step: recycling freezes normals and points (phantom rim contacts,
-        // stale tactile data; shared/notes/rapier-contact.md pitfall 2).
+        // stale tactile data; docs/contact-sim.md pitfall 2).
         p.contact_recycling = false;
         // Millimetre-scale tasks (3 mm holder clearance): rapier's default 1 mm of tolerated penetration
         // per contact is too coarse.

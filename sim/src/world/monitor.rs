@@ -1,6 +1,6 @@
 //! Windowed contact-force monitors. Per-step contact force peaks scale as 1/dt (rigid contacts absorb an
 //! impact in one or two steps), so break and unsafe-contact rules threshold the force averaged over a
-//! fixed window instead (shared/notes/rapier-contact.md §4).
+//! fixed window instead (docs/contact-sim.md §4).
 
 /// Mean of the last `len` samples, kept in a ring buffer.
 #[derive(Debug, Clone)]
