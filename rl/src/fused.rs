@@ -2,7 +2,7 @@
 //!
 //! burn's `Adam` makes about a dozen whole-tensor passes per parameter (each a fresh buffer), and
 //! the target EMA three. Over 1.5 M parameters per critic step those memory-bound passes were a
-//! visible share of the update next to the gemm kernels (`/work/shared/notes/learner-speed.md`).
+//! visible share of the update next to the gemm kernels (`docs/learner-speed.md`).
 //! Here each is one loop over the raw `f32` buffers.
 //!
 //! The arithmetic is burn's, operation for operation and in the same order (`f32`, no fused

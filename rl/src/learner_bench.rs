@@ -1,6 +1,6 @@
 //! Speed of the exact learner update ([`Refiner::update`]) on fixed random inputs.
 //!
-//! For figures comparable with `/work/shared/notes/learner-speed.md` and with the PyTorch twin
+//! For figures comparable with `docs/learner-speed.md` and with the PyTorch twin
 //! `scripts/learner_update.py`, run it on one thread: `RAYON_NUM_THREADS=1 torl bench learner`.
 //!
 //! The build profile matters: the dev profile of this workspace builds every dependency at
