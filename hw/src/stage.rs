@@ -1,4 +1,4 @@
-//! Ground-truth stage labels as types (docs/design.md §4): the subtask, its phase, and the contact
+//! Ground-truth stage labels as types (docs/design.md §4.2): the subtask, its phase, and the contact
 //! windows that get a stage-specific refiner. They live in the lowest crate so that the simulator
 //! (which computes them from the physical state), the datasets and the stage estimator (which learn
 //! them), the router and the rig share one type: a label is parsed once, where it enters as text
@@ -21,7 +21,7 @@ pub enum Subtask {
     Egg,
 }
 
-/// Phase within a subtask (docs/design.md §4 stage lists).
+/// Phase within a subtask (docs/design.md §4.2 stage lists).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {

@@ -1,4 +1,4 @@
-//! Tasks, ground-truth stages and outcome labels (DESIGN §4), all computed from the simulated physical
+//! Tasks, ground-truth stages and outcome labels (docs/design.md §4), all computed from the simulated physical
 //! state (poses, hinge angle, contacts, the egg's break flag) — never from what a script meant to do.
 
 use crate::scene::SceneConfig;
