@@ -385,10 +385,6 @@ impl RecordingObserver {
     }
 }
 
-impl RecordingObserver {
-    /// Records a chunk boundary (see [`Recorder::log_chunk`]).
-}
-
 impl EpisodeObserver for RecordingObserver {
     fn begin(&mut self, episode: u64, world: &World) {
         let r = self.recorder.begin_episode(episode, world);

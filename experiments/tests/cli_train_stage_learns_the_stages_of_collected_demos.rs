@@ -60,7 +60,7 @@ fn train_stage_learns_the_stages_of_collected_demos() {
     assert!(switches["gated"].as_f64().unwrap() <= switches["raw"].as_f64().unwrap());
     assert!(out.join("curve.png").is_file());
     let est = StageEstimator::load(&out.join("model"), &torl_rl::Device::flex()).unwrap();
-    assert!(est.classes().iter().any(|c| c == "cup/insert"));
+    assert!(est.classes().iter().any(|c| c.to_string() == "cup/insert"));
 
     // An estimator of cup stages cannot route the latch window.
     let adapt_tiny = root.join("tiny.toml");

@@ -1,4 +1,4 @@
-//! The one chunk-level episode loop (docs/design.md §8). Every episode torl runs — the scripted
+//! The one chunk-level episode loop (docs/design.md §1.1). Every episode torl runs — the scripted
 //! expert, the scripted and learned references, online adaptation in sim and on the rig — is this
 //! loop over a [`Robot`], composed of small parts:
 //!
@@ -447,17 +447,5 @@ impl<R: ?Sized> EpisodeEnd<R> for PlanOrTimeLimit {
 
     fn plan_exhausted(&mut self) -> Option<RigEnd> {
         Some(RigEnd::PlanComplete)
-    }
-}
-
-/// A per-step closure as an observer.
-pub struct OnStep<F>(pub F);
-
-impl<R: ?Sized, V: ?Sized, O, F> Observer<R, V, O> for OnStep<F>
-where
-    F: FnMut(&R, &V, &StepInfo<'_, O>),
-{
-    fn step(&mut self, robot: &R, view: &V, step: &StepInfo<'_, O>) {
-        (self.0)(robot, view, step);
     }
 }

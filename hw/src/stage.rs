@@ -22,7 +22,7 @@ pub enum Subtask {
 }
 
 /// Phase within a subtask (docs/design.md §4.2 stage lists).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Moving toward the object.

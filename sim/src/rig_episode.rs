@@ -19,7 +19,7 @@ use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 pub use torl_hw::runner::RigEnd;
 use torl_hw::runner::{
-    Human, Input, Nobody, OnStep, Parts, PlanOrTimeLimit, RunError, StepInfo, run_episode,
+    Human, Input, Nobody, Observer, Parts, PlanOrTimeLimit, RunError, StepInfo, run_episode,
 };
 use torl_hw::types::Pose;
 
@@ -58,6 +58,41 @@ pub struct RigEpisodeSpec {
     pub control_period_s: f64,
 }
 
+/// Every step as a [`StepRecord`] of what the belief holds (no stage: the rig cannot see one).
+struct BeliefTrace<'f> {
+    episode: u64,
+    t0_s: f64,
+    on_step: &'f mut dyn FnMut(&StepRecord),
+}
+
+impl<R: ?Sized> Observer<R, WorldState, RigEnd> for BeliefTrace<'_> {
+    fn step(&mut self, _robot: &R, s: &WorldState, step: &StepInfo<'_, RigEnd>) {
+        let obs = step.obs;
+        (self.on_step)(&StepRecord {
+            episode: self.episode,
+            step: step.step,
+            t_s: obs.t_s - self.t0_s,
+            stage: UNLABELLED_STAGE.into(),
+            q_rad: obs.q_rad,
+            gripper_m: obs.gripper_m,
+            ee_pose: obs.ee_pose,
+            action: step.action.to_array(),
+            label: step.action.to_array(),
+            source: step.source,
+            limits: step.applied.limits.clone(),
+            cup: s.cup,
+            egg: s.egg,
+            egg_broken: false,
+            latch_angle_rad: s.latch_angle_rad,
+            latch_locked: s.latch_locked,
+            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
+            wrench: obs.tactile.as_ref().map(|t| t.wrench),
+            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+            taxels_n: Vec::new(),
+        });
+    }
+}
+
 /// Runs one episode on an Active `robot`; the caller activates and deactivates it.
 pub fn run_belief_episode(
     robot: &mut dyn Robot,
@@ -82,7 +117,7 @@ pub fn run_belief_episode(
     let mut source = ExpertSource::new(plan, base, PlanFrom::Belief(belief), initial);
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
     let (mut nobody, mut input);
-    let human: &mut dyn Human<dyn Robot> = match human {
+    let human: &mut dyn Human<dyn Robot + '_> = match human {
         Some(h) => {
             input = Input(h);
             &mut input
@@ -92,34 +127,11 @@ pub fn run_belief_episode(
             &mut nobody
         }
     };
-    let episode = spec.episode;
-    let mut observer = OnStep(
-        |_: &dyn Robot, s: &WorldState, step: &StepInfo<'_, RigEnd>| {
-            let obs = step.obs;
-            on_step(&StepRecord {
-                episode,
-                step: step.step,
-                t_s: obs.t_s - t0,
-                stage: UNLABELLED_STAGE.into(),
-                q_rad: obs.q_rad,
-                gripper_m: obs.gripper_m,
-                ee_pose: obs.ee_pose,
-                action: step.action.to_array(),
-                label: step.action.to_array(),
-                source: step.source,
-                limits: step.applied.limits.clone(),
-                cup: s.cup,
-                egg: s.egg,
-                egg_broken: false,
-                latch_angle_rad: s.latch_angle_rad,
-                latch_locked: s.latch_locked,
-                pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
-                wrench: obs.tactile.as_ref().map(|t| t.wrench),
-                tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
-                taxels_n: Vec::new(),
-            });
-        },
-    );
+    let mut observer = BeliefTrace {
+        episode: spec.episode,
+        t0_s: t0,
+        on_step,
+    };
     let run = run_episode(
         robot,
         Parts {

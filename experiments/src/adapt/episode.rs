@@ -21,6 +21,7 @@ use torl_hw::runner::{
 use torl_hw::types::Observation;
 use torl_policy::ReferencePolicy;
 use torl_policy::stage::StageEstimator;
+use torl_rl::context::ContextLayout;
 use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::ChunkTransition;
 use torl_rl::routing::GateConfig;

@@ -40,24 +40,24 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Instant;
 use torl_hw::intervention::{
-    HumanControl, HumanInput, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch,
+    HumanInput, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch,
     switch_command,
 };
 use torl_hw::robot::Robot;
-use torl_hw::types::{Action, ControlSource, Observation, Pose};
+use torl_hw::types::Observation;
 use torl_policy::stage::StageEstimator;
-use torl_policy::{Executed, ReferencePolicy};
+use torl_policy::ReferencePolicy;
 use torl_rl::Device;
 use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
-use torl_rl::routing::{GateConfig, RouteGate};
+use torl_rl::routing::GateConfig;
 use torl_hw::runner::{self, Chunk, ChunkRun, ChunkSource, Flow, Human, Input, Nobody, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo, Unobserved};
 use torl_hw::stage::Stage;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
-use torl_sim::task::{ContactWindow, Progress, Task, TaskMonitor};
-use torl_sim::world::{StartPoses, WorldState};
+use torl_sim::task::{ContactWindow, Task};
+use torl_sim::world::StartPoses;
 
 // ---------------------------------------------------------------------------------------------
 // The operator's verdicts
@@ -375,7 +375,7 @@ pub fn run_rig_episode(
     };
     let mut end = PlanOrTimeLimit::new(robot.now_s(), spec.time_limit_s);
     let (mut nobody, mut input);
-    let human: &mut dyn Human<dyn Robot> = match human {
+    let human: &mut dyn Human<dyn Robot + '_> = match human {
         Some(h) => {
             input = Input(h);
             &mut input
@@ -885,7 +885,7 @@ pub fn time_limit_s(scene: &SceneConfig, cap_s: Option<f64>) -> f64 {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use torl_hw::types::ACTION_DIM;
+    use torl_hw::types::{ACTION_DIM, ControlSource};
 
     fn chunk() -> ChunkTransition {
         ChunkTransition {
