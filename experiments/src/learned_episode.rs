@@ -5,12 +5,10 @@
 //! stage labels come from the simulated physical state, as for every policy.
 
 use anyhow::{Context, Result};
-use std::collections::VecDeque;
 use torl_hw::robot::Robot;
-use torl_hw::runner::{
-    Chunk, ChunkSource, Flow, Nobody, PartError, Parts, StepInfo, run_episode,
-};
+use torl_hw::runner::{Chunk, ChunkSource, Flow, Nobody, PartError, Parts, StepInfo, run_episode};
 use torl_hw::types::{Action, Observation, WRENCH_DIM};
+use torl_policy::history::WrenchHistory;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::{Perception, ReferencePolicy};
 use torl_sim::episode::{EpisodeObserver, EpisodeResult};
@@ -30,39 +28,11 @@ pub fn perception(s: &WorldState, subtask: Subtask) -> Perception {
     }
 }
 
-/// The measured wrench per control step, enough for the model's history.
-struct History {
-    samples: VecDeque<[f64; WRENCH_DIM]>,
-    len: usize,
-    stride: usize,
-}
-
-impl History {
-    fn push(&mut self, w: [f64; WRENCH_DIM]) {
-        self.samples.push_back(w);
-        while self.samples.len() > self.len * self.stride + 1 {
-            self.samples.pop_front();
-        }
-    }
-
-    /// `k · stride` steps back for k = J..=1 (oldest first); the oldest kept sample before that.
-    fn window(&self) -> Vec<[f64; WRENCH_DIM]> {
-        let last = self.samples.len().saturating_sub(1);
-        (1..=self.len)
-            .rev()
-            .map(|k| {
-                let i = last.saturating_sub(k * self.stride);
-                self.samples.get(i).copied().unwrap_or([0.0; WRENCH_DIM])
-            })
-            .collect()
-    }
-}
-
 /// The learned reference as a chunk source: at every boundary the model is queried and the first
 /// `chunk_len` of its H actions run.
 struct Learned<'m> {
     model: &'m mut WrenchRef,
-    history: History,
+    history: WrenchHistory,
     chunk_len: usize,
     subtask: Subtask,
 }
@@ -91,7 +61,7 @@ impl ChunkSource<SimRobot, Outcome> for Learned<'_> {
         }
         self.model
             .perceive(&perception(&robot.world().state(), self.subtask));
-        let chunk = self.model.query(obs, &self.history.window())?;
+        let chunk = self.model.query(obs, &self.history.samples())?;
         Ok(Some(Chunk {
             actions: chunk
                 .actions
@@ -129,12 +99,7 @@ pub fn run_learned_episode(
 ) -> Result<EpisodeResult> {
     start_episode(robot, starts).context("starting the episode")?;
     let scene = robot.world().scene().clone();
-    let c = model.config();
-    let history = History {
-        samples: VecDeque::new(),
-        len: c.history_len,
-        stride: c.history_stride_steps,
-    };
+    let history = WrenchHistory::new(model.config().history());
     let mut source = Learned {
         model,
         history,
@@ -164,29 +129,4 @@ pub fn run_learned_episode(
     };
     observer.end(&result);
     Ok(result)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_history_window_is_oldest_first_at_the_stride_and_clamps_at_the_start() {
-        let mut h = History {
-            samples: VecDeque::new(),
-            len: 3,
-            stride: 2,
-        };
-        for t in 0..5 {
-            h.push([t as f64; WRENCH_DIM]);
-        }
-        // Newest is 4: samples 6, 4 and 2 steps back → clamped 0, 0, 2.
-        let w: Vec<f64> = h.window().iter().map(|s| s[0]).collect();
-        assert_eq!(w, vec![0.0, 0.0, 2.0]);
-        for t in 5..20 {
-            h.push([t as f64; WRENCH_DIM]);
-        }
-        let w: Vec<f64> = h.window().iter().map(|s| s[0]).collect();
-        assert_eq!(w, vec![13.0, 15.0, 17.0]);
-    }
 }

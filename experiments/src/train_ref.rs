@@ -187,10 +187,7 @@ fn wrench_row(rows: &[f32], t: usize) -> [f64; 12] {
 /// (oldest first).
 fn inputs(data: &Dataset, e: usize, t: usize, c: &WrenchRefConfig) -> Inputs {
     let rows = rows(data, e);
-    let history = (1..=c.history_len)
-        .rev()
-        .map(|k| wrench_row(rows, t.saturating_sub(k * c.history_stride_steps)))
-        .collect();
+    let history = c.history().of_recorded(t, |i| wrench_row(rows, i));
     let instruction = instructions(data, e)[t];
     (
         prefix_of(rows, t, instruction),

@@ -167,12 +167,8 @@ pub trait ChunkSource<R: ?Sized, O> {
 /// Who may take over a step.
 pub trait Human<R: ?Sized> {
     /// Who controls the next step; `commanded` is the last TCP target sent (base frame).
-    fn poll(
-        &mut self,
-        robot: &R,
-        commanded: &Isometry3<f64>,
-        stage: Option<Stage>,
-    ) -> HumanControl;
+    fn poll(&mut self, robot: &R, commanded: &Isometry3<f64>, stage: Option<Stage>)
+    -> HumanControl;
 
     /// The human is dealing with a failure they may still undo (the end waits for them).
     fn engaged(&self) -> bool {
@@ -214,8 +210,12 @@ pub trait EpisodeEnd<R: ?Sized> {
     fn stage(&self) -> Option<Stage>;
 
     /// After a step: its stage, or the end. `human_engaged` is [`Human::engaged`] after the step.
-    fn check(&mut self, robot: &R, obs: &Observation, human_engaged: bool)
-    -> Progress<Self::Outcome>;
+    fn check(
+        &mut self,
+        robot: &R,
+        obs: &Observation,
+        human_engaged: bool,
+    ) -> Progress<Self::Outcome>;
 
     /// The source has nothing left to plan: `None` holds the arm for a step and asks again,
     /// `Some` ends the episode before the next step.
@@ -326,16 +326,12 @@ where
         for planned in &actions {
             let (label, by, ran_planned) = match human.poll(robot, &commanded, end.stage()) {
                 HumanControl::Human(a) => (a, ControlSource::Human, false),
-                HumanControl::HumanHold => (
-                    Action::hold(last_gripper),
-                    ControlSource::Human,
-                    false,
-                ),
-                HumanControl::Policy if human_in_chunk => (
-                    Action::hold(last_gripper),
-                    ControlSource::Policy,
-                    false,
-                ),
+                HumanControl::HumanHold => {
+                    (Action::hold(last_gripper), ControlSource::Human, false)
+                }
+                HumanControl::Policy if human_in_chunk => {
+                    (Action::hold(last_gripper), ControlSource::Policy, false)
+                }
                 HumanControl::Policy => (*planned, ControlSource::Policy, !holding),
             };
             let is_human = by == ControlSource::Human;
@@ -392,7 +388,9 @@ where
             break 'episode o;
         }
     };
-    source.finish(robot, &obs, &outcome).map_err(RunError::Part)?;
+    source
+        .finish(robot, &obs, &outcome)
+        .map_err(RunError::Part)?;
     Ok(EpisodeRun {
         outcome,
         steps,

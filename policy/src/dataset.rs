@@ -20,8 +20,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use torl_hw::stage::Stage;
 use thiserror::Error;
+use torl_hw::stage::Stage;
 
 /// The format version this code reads and writes.
 pub const FORMAT_VERSION: u32 = 1;

@@ -49,6 +49,19 @@ impl HistorySpec {
     }
 }
 
+/// The wrench input of a query: the current wrench, then every history sample minus it, in f32
+/// (the dataset's precision), so a recorded row and a live query of the same states give the
+/// same bytes.
+pub fn centred(current: &[f64; WRENCH_DIM], history: &[[f64; WRENCH_DIM]]) -> Vec<f32> {
+    let now: Vec<f32> = current.iter().map(|v| *v as f32).collect();
+    let mut out = Vec::with_capacity(WRENCH_DIM * (1 + history.len()));
+    out.extend_from_slice(&now);
+    for past in history {
+        out.extend(past.iter().zip(&now).map(|(p, c)| *p as f32 - c));
+    }
+    out
+}
+
 /// A live wrench history: push the measured wrench after every control step (and the first).
 #[derive(Debug, Clone, PartialEq)]
 pub struct WrenchHistory {
@@ -145,7 +158,11 @@ mod tests {
         let mut live = WrenchHistory::new(spec);
         for (t, x) in episode.iter().enumerate() {
             live.push(*x);
-            assert_eq!(live.samples(), spec.of_recorded(t, |i| episode[i]), "step {t}");
+            assert_eq!(
+                live.samples(),
+                spec.of_recorded(t, |i| episode[i]),
+                "step {t}"
+            );
         }
     }
 }

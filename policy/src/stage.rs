@@ -31,6 +31,7 @@ use thiserror::Error;
 use torl_hw::stage::Stage;
 
 use crate::dataset::{Dataset, ROW_WIDTH, column};
+use crate::history::{HistorySpec, centred};
 use crate::mlp::mlp_forward;
 
 /// What the features hold.
@@ -45,14 +46,23 @@ pub struct StageFeatureConfig {
 
 impl Default for StageFeatureConfig {
     fn default() -> Self {
+        let h = HistorySpec::default();
         StageFeatureConfig {
-            history_len: 10,
-            history_stride_steps: 4,
+            history_len: h.len,
+            history_stride_steps: h.stride_steps,
         }
     }
 }
 
 impl StageFeatureConfig {
+    /// The wrench history the features hold.
+    pub fn history(&self) -> HistorySpec {
+        HistorySpec {
+            len: self.history_len,
+            stride_steps: self.history_stride_steps,
+        }
+    }
+
     /// Feature width: 7 proprio + 12 wrench + 12 J history + 15 object values.
     pub fn dim(&self) -> usize {
         7 + 12 + 12 * self.history_len + 15
@@ -71,8 +81,7 @@ pub struct FeatureParts<'a> {
     pub proprio: &'a [f64; 7],
     /// The current wrench.
     pub wrench: &'a [f64; 12],
-    /// The wrench `k · history_stride_steps` steps back for k = 1..=J, newest first (the first
-    /// sample of the episode where that is before its start).
+    /// The wrench history ([`crate::history`]: oldest first).
     pub history: &'a [[f64; 12]],
     /// Cup position (m) and quaternion `[x, y, z, w]`.
     pub cup_pose: &'a [f64; 7],
@@ -86,15 +95,7 @@ pub struct FeatureParts<'a> {
 pub fn features_from(p: &FeatureParts<'_>) -> Vec<f32> {
     let mut f: Vec<f32> = Vec::with_capacity(7 + 12 * (p.history.len() + 1) + 15);
     f.extend(p.proprio.iter().map(|v| *v as f32));
-    f.extend(p.wrench.iter().map(|v| *v as f32));
-    for past in p.history {
-        // Current-centred in f32, as the dataset stores them.
-        f.extend(
-            past.iter()
-                .zip(p.wrench)
-                .map(|(a, c)| *a as f32 - *c as f32),
-        );
-    }
+    f.extend(centred(p.wrench, p.history));
     f.extend(p.cup_pose.iter().map(|v| *v as f32));
     f.extend(p.egg_pose.iter().map(|v| *v as f32));
     f.push(p.latch_angle_rad as f32);
@@ -117,14 +118,7 @@ pub fn features(rows: &[f32], t: usize, cfg: &StageFeatureConfig) -> Vec<f32> {
     let q: [f64; 6] = take(now, "q_rad");
     let g: [f64; 1] = take(now, "gripper_m");
     let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], g[0]];
-    let history: Vec<[f64; 12]> = (1..=cfg.history_len)
-        .map(|k| {
-            take(
-                row(t.saturating_sub(k * cfg.history_stride_steps)),
-                "wrench",
-            )
-        })
-        .collect();
+    let history = cfg.history().of_recorded(t, |i| take(row(i), "wrench"));
     let latch: [f64; 1] = take(now, "latch_angle_rad");
     features_from(&FeatureParts {
         proprio: &proprio,
@@ -221,6 +215,9 @@ pub struct StagePrediction {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Saved {
+    /// [`FORMAT_VERSION`] of the writer (absent: before the history was oldest first).
+    #[serde(default)]
+    format_version: u32,
     config: StageEstimatorConfig,
     classes: Vec<Stage>,
     mean: Vec<f32>,
@@ -236,6 +233,9 @@ pub struct StageEstimator {
 }
 
 const META: &str = "stage_estimator.json";
+/// Version of the saved estimator. 2: the wrench history in the features is oldest first (the one
+/// rule of [`crate::history`]); estimators saved before it read the history newest first.
+const FORMAT_VERSION: u32 = 2;
 const WEIGHTS: &str = "stage_estimator.mpk";
 
 fn mlp(dims: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Vec<Linear> {
@@ -330,6 +330,15 @@ impl StageEstimator {
         let meta = dir.join(META);
         let text = fs::read_to_string(&meta).map_err(|e| file_err(&meta, e))?;
         let saved: Saved = serde_json::from_str(&text).map_err(|e| file_err(&meta, e))?;
+        if saved.format_version != FORMAT_VERSION {
+            return Err(file_err(
+                &meta,
+                format!(
+                    "saved in format {} (this build reads {FORMAT_VERSION}: the wrench history became oldest first); retrain it with `torl train-stage`",
+                    saved.format_version
+                ),
+            ));
+        }
         let width = saved.config.features.dim();
         if saved.mean.len() != width || saved.std.len() != width || saved.classes.is_empty() {
             return Err(file_err(
@@ -496,6 +505,7 @@ pub fn train(
     let mut opt: ModuleOptimizer = AdamConfig::new().init();
     let mut est = StageEstimator {
         saved: Saved {
+            format_version: FORMAT_VERSION,
             config: cfg.clone(),
             classes,
             mean,

@@ -42,7 +42,7 @@ impl Default for ContextLayout {
         ContextLayout {
             z_dim: 0,
             proprio_dim: 7,
-            history_len: 10,
+            history_len: torl_policy::history::HistorySpec::default().len,
             chunk_len: 10,
             wrench: WrenchContext::On,
         }

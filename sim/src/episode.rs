@@ -235,8 +235,11 @@ pub fn run_planned_episode(
     );
     let mut source = ExpertSource::new(plan, base, plan_from, robot.world().state());
     let mut end = TaskEnd::new(task, &scene);
-    let (mut nobody, mut operator, mut perturb): (_, Option<Operator<'_>>, Option<&mut dyn Perturb>) =
-        (Nobody, None, None);
+    let (mut nobody, mut operator, mut perturb): (
+        _,
+        Option<Operator<'_>>,
+        Option<&mut dyn Perturb>,
+    ) = (Nobody, None, None);
     match assist {
         Assist::Nobody => {}
         Assist::Operator(op) => operator = Some(Operator::new(op, &scene)),

@@ -271,11 +271,7 @@ impl<O> ChunkSource<SimRobot, O> for ExpertSource<'_> {
         Ok(self.plan_with(|| robot.world().state()))
     }
 
-    fn after_step(
-        &mut self,
-        _robot: &SimRobot,
-        step: &StepInfo<'_, O>,
-    ) -> Result<Flow, PartError> {
+    fn after_step(&mut self, _robot: &SimRobot, step: &StepInfo<'_, O>) -> Result<Flow, PartError> {
         Ok(self.after_step_with(step))
     }
 }
@@ -300,7 +296,9 @@ impl<'r, O> ChunkSource<dyn Robot + 'r, O> for ExpertSource<'_> {
         _stage: Option<Stage>,
     ) -> Result<Option<Chunk>, PartError> {
         if matches!(self.plan_from, PlanFrom::TrueState) {
-            return Err("the expert cannot plan from the true state on a backend without one".into());
+            return Err(
+                "the expert cannot plan from the true state on a backend without one".into(),
+            );
         }
         let fallback = self.planned_from.clone();
         Ok(self.plan_with(|| fallback))

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use torl_policy::history::HistorySpec;
 use torl_rl::background::Schedule;
 use torl_rl::context::{ActionScale, ContextLayout, WrenchContext};
 use torl_rl::refiner::{IcMode, RefinerConfig};
@@ -135,8 +136,9 @@ pub struct AdaptConfig {
     pub layout: ContextLayout,
     /// Action normalisation.
     pub action_scale: ActionScale,
-    /// Wrench history window, s. Default 2.0 (J = 10 samples, one every 0.2 s).
-    pub wrench_history_window_s: f64,
+    /// Control steps between the refinement context's wrench-history samples (their number is
+    /// `layout.history_len`). Default 4 (J = 10 samples over 2 s at 20 Hz, paper §3.1).
+    pub wrench_history_stride_steps: usize,
     /// Learner updates per stored chunk (UTD). Default 5.
     pub utd: usize,
     /// Batch size. Default 256.
@@ -174,6 +176,14 @@ pub struct AdaptConfig {
 }
 
 impl AdaptConfig {
+    /// The refinement context's wrench history.
+    pub fn history(&self) -> HistorySpec {
+        HistorySpec {
+            len: self.layout.history_len,
+            stride_steps: self.wrench_history_stride_steps,
+        }
+    }
+
     /// The defaults for `variant` on `scene`.
     pub fn new(variant: Variant, scene: PathBuf) -> Self {
         AdaptConfig {
@@ -189,7 +199,7 @@ impl AdaptConfig {
             refiner: RefinerConfig::default(),
             layout: ContextLayout::default(),
             action_scale: ActionScale::default(),
-            wrench_history_window_s: 2.0,
+            wrench_history_stride_steps: HistorySpec::default().stride_steps,
             utd: 5,
             batch_size: 256,
             warmup_chunks: 300,
@@ -242,7 +252,6 @@ impl AdaptConfig {
             ("budget_min", self.budget_min),
             ("curve_every_min", self.curve_every_min),
             ("curve_window_min", self.curve_window_min),
-            ("wrench_history_window_s", self.wrench_history_window_s),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -257,6 +266,10 @@ impl AdaptConfig {
             ("snapshot_every", self.snapshot_every as usize),
             ("checkpoint_every", self.checkpoint_every as usize),
             ("refiner.targets.chunk_len", self.refiner.targets.chunk_len),
+            (
+                "wrench_history_stride_steps",
+                self.wrench_history_stride_steps,
+            ),
         ];
         for (field, v) in counts {
             if v == 0 {

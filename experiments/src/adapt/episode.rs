@@ -15,8 +15,8 @@ use crate::viz::RecordingObserver;
 use anyhow::{Context, Result};
 use rand_chacha::ChaCha8Rng;
 use torl_hw::runner::{
-    self, Chunk, ChunkRun, ChunkSource, Flow, Human, Nobody, Observer, PartError, Parts,
-    StepInfo, Unobserved,
+    self, Chunk, ChunkRun, ChunkSource, Flow, Human, Nobody, Observer, PartError, Parts, StepInfo,
+    Unobserved,
 };
 use torl_hw::types::Observation;
 use torl_policy::ReferencePolicy;
@@ -29,7 +29,6 @@ use torl_sim::SimRobot;
 use torl_sim::episode::{EpisodeObserver, EpisodeResult};
 use torl_sim::operator::SimOperator;
 use torl_sim::parts::{Operator, Recorded, TaskEnd, start_episode};
-use torl_sim::robot::CONTROL_PERIOD_S;
 use torl_sim::task::{ContactWindow, Outcome, Stage, Subtask, Task};
 use torl_sim::world::StartPoses;
 
@@ -259,8 +258,7 @@ pub fn run_episode(
             cfg.refiner.targets.chunk_len,
             spec.episode,
             robot.world().handles().arm.base_pose,
-            cfg.wrench_history_window_s,
-            CONTROL_PERIOD_S,
+            cfg.history(),
         ),
         reference,
         router: spec.routing.router(ContactWindow::Latch),

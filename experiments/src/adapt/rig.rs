@@ -26,8 +26,8 @@
 use super::checkpoint;
 use super::config::{AdaptConfig, Router};
 pub use super::route::{BeliefRouter, EstimatorRouter, WindowRouter};
-use super::window::{WindowCore, WindowDrive};
 use super::scripted::{self, Scripted};
+use super::window::{WindowCore, WindowDrive};
 use super::{AdaptState, EpisodeSummary, Start, learned_router, wilson_interval};
 use crate::rig::{Rig, RigSetup, open_rig};
 use crate::rundir::RunDir;
@@ -40,20 +40,22 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Instant;
 use torl_hw::intervention::{
-    HumanInput, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch,
-    switch_command,
+    HumanInput, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch, switch_command,
 };
 use torl_hw::robot::Robot;
+use torl_hw::runner::{
+    self, Chunk, ChunkRun, ChunkSource, Flow, Human, Input, Nobody, PartError, Parts,
+    PlanOrTimeLimit, RigEnd, StepInfo, Unobserved,
+};
+use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
-use torl_policy::stage::StageEstimator;
 use torl_policy::ReferencePolicy;
+use torl_policy::stage::StageEstimator;
 use torl_rl::Device;
 use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
 use torl_rl::routing::GateConfig;
-use torl_hw::runner::{self, Chunk, ChunkRun, ChunkSource, Flow, Human, Input, Nobody, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo, Unobserved};
-use torl_hw::stage::Stage;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
 use torl_sim::task::{ContactWindow, Task};
@@ -348,7 +350,6 @@ pub fn run_rig_episode(
 ) -> Result<RigEpisodeLog> {
     let cfg = spec.config;
     let base = *reference.base_pose();
-    let period_s = robot.spec().control_period_s;
     let (human, mut noise) = match mode {
         RigMode::Collect {
             human,
@@ -364,8 +365,7 @@ pub fn run_rig_episode(
             cfg.refiner.targets.chunk_len,
             spec.episode,
             base,
-            cfg.wrench_history_window_s,
-            period_s,
+            cfg.history(),
         ),
         reference,
         router,

@@ -6,9 +6,9 @@
 
 use super::window::wrench_of;
 use anyhow::{Context, Result, bail};
-use std::collections::VecDeque;
-use torl_hw::types::{Observation, WRENCH_DIM};
-use torl_policy::stage::{FeatureParts, StageEstimator, StageFeatureConfig, features_from};
+use torl_hw::types::Observation;
+use torl_policy::history::WrenchHistory;
+use torl_policy::stage::{FeatureParts, StageEstimator, features_from};
 use torl_rl::routing::{GateConfig, RouteGate};
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::{ContactWindow, Progress, Stage, Task, TaskMonitor};
@@ -52,46 +52,11 @@ impl WindowRouter for OracleRouter {
     }
 }
 
-/// Per-step wrenches, enough for the stage estimator's history.
-pub(super) struct RecentWrenches {
-    samples: VecDeque<[f64; WRENCH_DIM]>,
-    stride: usize,
-    len: usize,
-}
-
-impl RecentWrenches {
-    pub(super) fn new(cfg: &StageFeatureConfig) -> Self {
-        RecentWrenches {
-            samples: VecDeque::new(),
-            stride: cfg.history_stride_steps,
-            len: cfg.history_len,
-        }
-    }
-
-    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
-        self.samples.push_back(w);
-        while self.samples.len() > self.len * self.stride + 1 {
-            self.samples.pop_front();
-        }
-    }
-
-    /// `k · stride` steps back for k = 1..=J, newest first; the oldest kept sample before that.
-    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
-        let last = self.samples.len().saturating_sub(1);
-        (1..=self.len)
-            .map(|k| {
-                let i = last.saturating_sub(k * self.stride);
-                self.samples.get(i).copied().unwrap_or([0.0; WRENCH_DIM])
-            })
-            .collect()
-    }
-}
-
 /// The stage estimator through the route gate.
 pub struct EstimatorRouter<'a> {
     estimator: &'a StageEstimator,
     gate: RouteGate<ContactWindow>,
-    recent: RecentWrenches,
+    recent: WrenchHistory,
     window: ContactWindow,
 }
 
@@ -101,7 +66,7 @@ impl<'a> EstimatorRouter<'a> {
         EstimatorRouter {
             estimator,
             gate: RouteGate::new(gate.clone()),
-            recent: RecentWrenches::new(&estimator.config().features),
+            recent: WrenchHistory::new(estimator.config().features.history()),
             window,
         }
     }
@@ -122,7 +87,7 @@ impl WindowRouter for EstimatorRouter<'_> {
         let f = features_from(&FeatureParts {
             proprio: &proprio,
             wrench: &wrench_of(obs),
-            history: &self.recent.history(),
+            history: &self.recent.samples(),
             cup_pose: &pose(&objects.cup),
             egg_pose: &pose(&objects.egg),
             latch_angle_rad: objects.latch_angle_rad,

@@ -16,58 +16,14 @@
 use anyhow::{Context, Result};
 use nalgebra::Isometry3;
 use rand_chacha::ChaCha8Rng;
-use std::collections::VecDeque;
 use torl_hw::runner::{Chunk, ChunkNote, ChunkRun};
 use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
+use torl_policy::history::{HistorySpec, WrenchHistory};
 use torl_policy::{Executed, ReferencePolicy};
 use torl_rl::context::{ActionScale, ContextLayout, ContextParts};
 use torl_rl::refiner::{ActorSnapshot, IcMode, Refiner};
 use torl_rl::replay::ChunkTransition;
 use torl_sim::seed::standard_normal;
-
-/// The measured wrench over the recent past: one sample per control step, the history token's
-/// samples `J` evenly spaced over its window, oldest first.
-pub(super) struct WrenchTrace {
-    samples: VecDeque<[f64; WRENCH_DIM]>,
-    len: usize,
-    stride: usize,
-}
-
-impl WrenchTrace {
-    /// A trace for `history_len` samples over `window_s`, pushed every `period_s`.
-    pub(super) fn new(history_len: usize, window_s: f64, period_s: f64) -> Self {
-        let stride = ((window_s / history_len as f64) / period_s)
-            .round()
-            .max(1.0) as usize;
-        WrenchTrace {
-            samples: VecDeque::new(),
-            len: history_len,
-            stride,
-        }
-    }
-
-    pub(super) fn push(&mut self, w: [f64; WRENCH_DIM]) {
-        self.samples.push_back(w);
-        while self.samples.len() > self.len * self.stride {
-            self.samples.pop_front();
-        }
-    }
-
-    /// J samples, oldest first; before the trace is full the oldest sample repeats.
-    fn history(&self) -> Vec<[f64; WRENCH_DIM]> {
-        let n = self.samples.len();
-        (0..self.len)
-            .rev()
-            .map(|k| {
-                let back = (k + 1) * self.stride;
-                match n.checked_sub(back) {
-                    Some(i) => self.samples[i],
-                    None => self.samples.front().copied().unwrap_or([0.0; WRENCH_DIM]),
-                }
-            })
-            .collect()
-    }
-}
 
 /// The sensed fingertip wrench of `obs` (zero before the first tactile sample).
 pub(super) fn wrench_of(obs: &Observation) -> [f64; WRENCH_DIM] {
@@ -97,12 +53,12 @@ pub(super) struct Query {
 pub(super) fn query_context(
     reference: &mut dyn ReferencePolicy,
     obs: &Observation,
-    trace: &WrenchTrace,
+    trace: &WrenchHistory,
     layout: &ContextLayout,
     scale: &ActionScale,
     k: usize,
 ) -> Result<Query> {
-    let history = trace.history();
+    let history = trace.samples();
     let r = reference
         .query(obs, &history)
         .context("querying the reference")?;
@@ -183,7 +139,7 @@ pub(super) struct WindowCore<'a> {
     k: usize,
     episode: u64,
     base: Isometry3<f64>,
-    trace: WrenchTrace,
+    trace: WrenchHistory,
     /// The current chunk's query, who produced it, and whether it was routed.
     current: Option<(Query, Executed, bool)>,
     open: Option<ChunkTransition>,
@@ -198,19 +154,18 @@ pub(super) struct WindowCore<'a> {
 }
 
 impl<'a> WindowCore<'a> {
-    /// The core of episode `episode`: `k`-step chunks in `layout`'s context, the arm base at
-    /// `base` (world frame), the wrench history of `history_window_s` at `period_s` steps.
+    /// The core of episode `episode`: `k`-step chunks in `layout`'s context with the wrench
+    /// history `history`, the arm base at `base` (world frame).
     pub(super) fn new(
         layout: &'a ContextLayout,
         scale: &'a ActionScale,
         k: usize,
         episode: u64,
         base: Isometry3<f64>,
-        history_window_s: f64,
-        period_s: f64,
+        history: HistorySpec,
     ) -> Self {
         WindowCore {
-            trace: WrenchTrace::new(layout.history_len, history_window_s, period_s),
+            trace: WrenchHistory::new(history),
             layout,
             scale,
             k,
@@ -260,7 +215,11 @@ impl<'a> WindowCore<'a> {
         };
         self.current = Some((q, by, routed));
         Ok(Chunk {
-            actions: planned.iter().take(self.k).map(|a| Action::from_array(*a)).collect(),
+            actions: planned
+                .iter()
+                .take(self.k)
+                .map(|a| Action::from_array(*a))
+                .collect(),
             note,
         })
     }

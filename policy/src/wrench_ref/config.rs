@@ -1,6 +1,7 @@
 //! Every setting of the learned reference in one struct, saved beside its weights; the ablation
 //! switches of the paper's left Table 2 and the offline baselines of Table 1 as named variants.
 
+use crate::history::HistorySpec;
 use serde::{Deserialize, Serialize};
 
 /// How the wrench enters the model.
@@ -209,8 +210,8 @@ impl Default for WrenchRefConfig {
             variant: RefVariant::Full,
             switches: RefVariant::Full.switches(),
             horizon: 50,
-            history_len: 10,
-            history_stride_steps: 4,
+            history_len: HistorySpec::default().len,
+            history_stride_steps: HistorySpec::default().stride_steps,
             d_model: 64,
             d_action: 64,
             experts: 4,
@@ -229,6 +230,14 @@ impl Default for WrenchRefConfig {
 }
 
 impl WrenchRefConfig {
+    /// The wrench history the model reads.
+    pub fn history(&self) -> HistorySpec {
+        HistorySpec {
+            len: self.history_len,
+            stride_steps: self.history_stride_steps,
+        }
+    }
+
     /// The defaults for `variant`.
     pub fn for_variant(variant: RefVariant) -> Self {
         WrenchRefConfig {

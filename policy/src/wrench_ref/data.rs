@@ -11,8 +11,10 @@
 use super::config::WrenchRefConfig;
 use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
 use crate::dataset::{Dataset, ROW_WIDTH, column};
+use crate::history::centred;
 use crate::reference::{Instruction, Perception};
 use serde::{Deserialize, Serialize};
+use torl_hw::types::WRENCH_DIM;
 
 fn cols(name: &str) -> std::ops::Range<usize> {
     // This crate's own layout; a miss is a programming error the dataset tests catch.
@@ -117,14 +119,10 @@ pub fn instructions(data: &Dataset, episode: usize) -> Vec<Instruction> {
 /// first (samples before the episode's start repeat its first row).
 pub fn wrench_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     let w = cols("wrench");
-    let now = &row(rows, t)[w.clone()];
-    let mut out = Vec::with_capacity(wrench_input_dim(cfg));
-    out.extend_from_slice(now);
-    for k in (1..=cfg.history_len).rev() {
-        let past = &row(rows, t.saturating_sub(k * cfg.history_stride_steps))[w.clone()];
-        out.extend(past.iter().zip(now).map(|(p, c)| p - c));
-    }
-    out
+    let at = |i: usize| -> [f64; WRENCH_DIM] {
+        std::array::from_fn(|j| f64::from(row(rows, i)[w.start + j]))
+    };
+    centred(&at(t), &cfg.history().of_recorded(t, at))
 }
 
 /// The target of row `t`: H rows of `[action (7), wrench residual (12, with future-wrench

@@ -18,6 +18,7 @@ pub mod train;
 
 use crate::dataset::DatasetError;
 use crate::flow::euler_sample;
+use crate::history::centred;
 use crate::reference::{Executed, Perception, ReferenceChunk, ReferenceError, ReferencePolicy};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -168,10 +169,7 @@ impl WrenchRef {
         }
         let mut p = prefix.to_vec();
         self.stats.prefix.standardise(&mut p);
-        let mut w: Vec<f32> = current.iter().map(|v| *v as f32).collect();
-        for past in history {
-            w.extend(past.iter().zip(current).map(|(a, c)| (*a - *c) as f32));
-        }
+        let mut w = centred(current, history);
         self.stats.wrench.standardise(&mut w);
         let (h, y) = (cfg.horizon, joint_dim(&cfg.switches));
         let cond = self.net.condition(
