@@ -1,5 +1,6 @@
 //! `torl-hw`: the one hardware interface of torl and everything that crosses the sim/real boundary.
 //!
+//! - [`clock`]: time as an injected dependency (the system clock, a simulated one for tests).
 //! - [`robot::Robot`]: the lifecycle-gated trait that `torl_sim::SimRobot`, the Piper driver and
 //!   [`mock::MockRobot`] implement.
 //! - [`types`]: observations, the 7-D action, what was applied, control-source labels.
@@ -8,6 +9,7 @@
 //! - [`contract`]: the behaviour every backend must show.
 //! - [`piper`]: the AgileX Piper's CAN protocol (pure codec; the driver and emulator build on it).
 
+pub mod clock;
 pub mod commander;
 pub mod contract;
 pub mod description;
