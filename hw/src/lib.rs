@@ -8,6 +8,7 @@
 //! - [`description`] and [`kinematics`]: the Piper URDF, FK and damped-least-squares IK.
 //! - [`contract`]: the behaviour every backend must show.
 //! - [`piper`]: the AgileX Piper's CAN protocol (pure codec; the driver and emulator build on it).
+//! - [`seed`]: the named random streams every crate derives from one run seed.
 
 pub mod clock;
 pub mod commander;
@@ -19,6 +20,7 @@ pub mod mock;
 pub mod piper;
 pub mod robot;
 pub mod safety;
+pub mod seed;
 pub mod tactile_udp;
 pub mod types;
 
