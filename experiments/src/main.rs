@@ -8,10 +8,15 @@ use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
 use torl_experiments::{ablate, adapt, bench, collect, piper_bench, rig, run, train_stage, viz};
 use torl_sim::expert::ExpertConfig;
-use torl_sim::scene::{SceneConfig, default_scene_path};
+use torl_sim::scene::{SceneConfig, find_scene};
 use torl_sim::task::Task;
 
 /// Tactile-guided online RL testbed: the latch-box world, the Piper arm, the TORL-VLA method.
+///
+/// Scene files: without --scene, a command loads latch_box.toml from the first of the
+/// directories in $TORL_SCENES (a PATH-style list; when set, only those count), ./scenes/,
+/// <exe dir>/../share/torl/scenes/ and <exe dir>/scenes/, and otherwise the copy built into the
+/// binary (with its piper.urdf, path `<built-in>/...`). A scene's URDF is relative to the scene.
 #[derive(Debug, Parser)]
 #[command(name = "torl", version)]
 struct Cli {
@@ -83,7 +88,7 @@ struct RunSettings {
     /// Shift preset met online and in evaluation.
     #[arg(long, default_value = "worn_keeper")]
     shift: String,
-    /// Scene file (default: the built-in scenes/latch_box.toml).
+    /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
     /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
@@ -105,7 +110,7 @@ impl RunSettings {
         router: adapt::config::Router,
         stage_model: Option<PathBuf>,
     ) -> Result<adapt::config::AdaptConfig> {
-        let scene = self.scene.clone().unwrap_or_else(default_scene_path);
+        let scene = self.scene.clone().map_or_else(find_scene, Ok)?;
         let mut cfg = adapt::config::AdaptConfig::new(variant, scene);
         cfg.stage = self.stage;
         cfg.seed = seed;
@@ -222,7 +227,7 @@ struct CollectArgs {
     /// Run seed; starts and perturbations derive from it.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Scene file (default: the built-in scenes/latch_box.toml).
+    /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
     /// TOML overriding the coverage perturbations (`burst_probability`, `burst_steps`,
@@ -573,7 +578,7 @@ enum BenchWhat {
         /// Seed of the start poses.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Scene file (default: the built-in scenes/latch_box.toml).
+        /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
         #[arg(long)]
         scene: Option<PathBuf>,
         /// Print JSON (`steps_per_s`, `real_time_factor`, shares) instead of text.
@@ -625,7 +630,7 @@ struct RunArgs {
     /// Run seed; every random stream derives from it.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Scene file (default: the built-in scenes/latch_box.toml).
+    /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Apply a shift preset from the scene's [shifts] table (e.g. low_friction, stiff_latch).
@@ -675,7 +680,7 @@ fn task(t: TaskArg) -> Task {
 }
 
 fn load_scene(path: Option<PathBuf>, shift: Option<&str>) -> Result<(PathBuf, SceneConfig)> {
-    let path = path.unwrap_or_else(default_scene_path);
+    let path = path.map_or_else(find_scene, Ok)?;
     let scene = SceneConfig::load(&path, shift)?;
     Ok((path, scene))
 }
@@ -1078,7 +1083,7 @@ fn cmd_collect(a: CollectArgs) -> Result<()> {
     let cfg = collect::CollectConfig {
         seed: a.seed,
         episodes: a.episodes,
-        scene: a.scene.unwrap_or_else(default_scene_path),
+        scene: a.scene.map_or_else(find_scene, Ok)?,
         task: task(a.task),
         expert: ExpertConfig::default(),
         coverage,
@@ -1232,8 +1237,7 @@ fn cmd_ablate_ref(a: AblateRefArgs) -> Result<()> {
     torl_policy::dataset::Dataset::open_all(&a.dataset)?;
     let shift = (a.shift != "none").then_some(a.shift);
     if let Some(s) = &shift {
-        SceneConfig::load(&default_scene_path(), Some(s))
-            .with_context(|| format!("--shift {s}"))?;
+        SceneConfig::load(&find_scene()?, Some(s)).with_context(|| format!("--shift {s}"))?;
     }
     let datasets = a
         .dataset

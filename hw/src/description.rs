@@ -10,9 +10,11 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
-/// Path of the built-in Piper description, `scenes/piper.urdf` at the workspace root.
+/// Path of the built-in Piper description, `<built-in>/piper.urdf`: the copy of the workspace's
+/// `scenes/piper.urdf` compiled into the binary, which [`RobotDescription::from_urdf_file`] reads
+/// without touching the file system (see [`crate::assets`]).
 pub fn piper_urdf_path() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/piper.urdf"))
+    crate::assets::builtin_path("piper.urdf")
 }
 
 /// Why a robot description could not be read or a query on it failed.
@@ -194,9 +196,9 @@ impl JointDesc {
 }
 
 impl RobotDescription {
-    /// Reads and validates a URDF file.
+    /// Reads and validates a URDF file (a `<built-in>/NAME` path reads the built-in copy).
     pub fn from_urdf_file(path: &Path) -> Result<Self, DescriptionError> {
-        let xml = std::fs::read_to_string(path).map_err(|source| DescriptionError::Io {
+        let xml = crate::assets::read_to_string(path).map_err(|source| DescriptionError::Io {
             path: path.to_path_buf(),
             source,
         })?;

@@ -8,8 +8,10 @@
 //! - [`description`] and [`kinematics`]: the Piper URDF, FK and damped-least-squares IK.
 //! - [`contract`]: the behaviour every backend must show.
 //! - [`piper`]: the AgileX Piper's CAN protocol (pure codec; the driver and emulator build on it).
+//! - [`assets`]: where the scene files are found at run time, and the copies built in.
 //! - [`seed`]: the named random streams every crate derives from one run seed.
 
+pub mod assets;
 pub mod clock;
 pub mod commander;
 pub mod contract;

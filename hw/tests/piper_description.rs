@@ -16,7 +16,7 @@ fn piper() -> Result<RobotDescription, DescriptionError> {
 }
 
 fn piper_xml() -> Result<String, std::io::Error> {
-    std::fs::read_to_string(piper_urdf_path())
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/piper.urdf"))
 }
 
 /// The Piper URDF with every `from` replaced by `to` (`from` must occur).
@@ -360,5 +360,22 @@ fn joints_must_name_existing_links_and_form_a_tree() -> TestResult {
     assert_invalid(&two_parents, &["joint8", "link7"]);
     let cycle = edited("<parent link=\"base_link\"/>", "<parent link=\"link2\"/>")?;
     assert_invalid(&cycle, &["cycle"]);
+    Ok(())
+}
+
+#[test]
+fn the_built_in_description_is_the_workspace_file() -> TestResult {
+    assert_eq!(
+        piper_urdf_path(),
+        std::path::Path::new("<built-in>/piper.urdf")
+    );
+    let built_in = torl_hw::assets::read_to_string(&piper_urdf_path())?;
+    assert_eq!(built_in, piper_xml()?);
+    assert_eq!(
+        piper()?.joints.len(),
+        RobotDescription::from_urdf_str(&piper_xml()?, FILE)?
+            .joints
+            .len()
+    );
     Ok(())
 }

@@ -35,6 +35,9 @@ pub enum SceneError {
         /// What is wrong.
         detail: String,
     },
+    /// No scene file was found where the search looked.
+    #[error(transparent)]
+    NotFound(#[from] torl_hw::assets::NotFound),
     /// A `--shift` name that the scene does not define.
     #[error("scene file {path} has no shift preset `{name}` (available: {available})")]
     UnknownShift {
@@ -279,18 +282,28 @@ pub struct SceneConfig {
     pub base_dir: PathBuf,
 }
 
-/// The built-in default scene file.
+/// File name of the default scene.
+pub const DEFAULT_SCENE_FILE: &str = "latch_box.toml";
+
+/// The built-in default scene, `<built-in>/latch_box.toml`: the copy of the workspace's
+/// `scenes/latch_box.toml` compiled into the binary, whose `piper.urdf` is the built-in copy too
+/// (see [`torl_hw::assets`]). What tests load; the command line's default is [`find_scene`].
 pub fn default_scene_path() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenes/latch_box.toml"
-    ))
+    torl_hw::assets::builtin_path(DEFAULT_SCENE_FILE)
+}
+
+/// The default scene file as the command line finds it: `latch_box.toml` in the `TORL_SCENES`
+/// directories when that is set, else in `./scenes/`, `<exe dir>/../share/torl/scenes/`,
+/// `<exe dir>/scenes/`, else the built-in copy ([`torl_hw::assets`] has the details). An error
+/// names every place looked.
+pub fn find_scene() -> Result<PathBuf, SceneError> {
+    Ok(torl_hw::assets::find(DEFAULT_SCENE_FILE)?)
 }
 
 impl SceneConfig {
     /// Loads a scene file, optionally applies a shift preset, and validates every field.
     pub fn load(path: &Path, shift: Option<&str>) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        let text = torl_hw::assets::read_to_string(path).map_err(|source| SceneError::Io {
             path: path.into(),
             source,
         })?;
@@ -310,12 +323,12 @@ impl SceneConfig {
         Ok(scene)
     }
 
-    /// Loads the built-in default scene.
+    /// Loads the built-in default scene ([`default_scene_path`]).
     pub fn load_default() -> Result<Self, SceneError> {
         Self::load(&default_scene_path(), None)
     }
 
-    /// The URDF file the arm is built from.
+    /// The URDF file the arm is built from (relative paths are relative to the scene file).
     pub fn urdf_path(&self) -> PathBuf {
         self.base_dir.join(&self.arm.urdf)
     }
@@ -561,8 +574,25 @@ mod tests {
     #[test]
     fn default_scene_loads_and_validates() {
         let s = SceneConfig::load_default().unwrap();
-        assert!(s.urdf_path().exists());
+        assert!(torl_hw::description::RobotDescription::from_urdf_file(&s.urdf_path()).is_ok());
         assert!(!s.shift_names().is_empty());
+    }
+
+    #[test]
+    fn the_built_in_scene_is_the_workspace_file() {
+        let on_disk = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/latch_box.toml");
+        let from_disk = SceneConfig::load(Path::new(on_disk), None).unwrap();
+        let built_in = SceneConfig::load_default().unwrap();
+        assert_eq!(
+            SceneConfig {
+                base_dir: PathBuf::new(),
+                ..from_disk
+            },
+            SceneConfig {
+                base_dir: PathBuf::new(),
+                ..built_in
+            }
+        );
     }
 
     #[test]

@@ -5,9 +5,8 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use torl_hw::description::piper_urdf_path;
 use torl_sim::SimRobot;
-use torl_sim::scene::{SceneConfig, SceneError, default_scene_path};
+use torl_sim::scene::{SceneConfig, SceneError};
 use torl_sim::world::StartPoses;
 
 /// A fresh path in the temp dir, unique per process and call.
@@ -35,9 +34,14 @@ fn write_temp(stem: &str, ext: &str, text: &str) -> TempFile {
     TempFile(path)
 }
 
+/// The workspace's `scenes/` directory (test code may use the source tree; the binary may not).
+fn scenes_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes")
+}
+
 /// The default scene as a TOML table, its URDF made absolute (it is relative to the scene file).
 fn scene_table(urdf: &Path) -> toml::Table {
-    let mut t: toml::Table = std::fs::read_to_string(default_scene_path())
+    let mut t: toml::Table = std::fs::read_to_string(scenes_dir().join("latch_box.toml"))
         .unwrap()
         .parse()
         .unwrap();
@@ -46,7 +50,7 @@ fn scene_table(urdf: &Path) -> toml::Table {
 }
 
 fn piper_urdf() -> PathBuf {
-    piper_urdf_path().canonicalize().unwrap()
+    scenes_dir().join("piper.urdf").canonicalize().unwrap()
 }
 
 /// Writes `edit(table)` of the default scene to a temp file.
