@@ -830,7 +830,7 @@ fn load_piper_config(path: &std::path::Path) -> Result<torl_hw::piper::driver::P
 }
 
 fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {
-    let scene = SceneConfig::load_default()?;
+    let arm = torl_hw::rig::RigConfig::default();
     let setup = rig::RigSetup {
         link: link.link(),
         can_log: link.can_log.clone(),
@@ -838,7 +838,7 @@ fn cmd_piper_check(link: LinkArgs, json: bool) -> Result<()> {
         leader_can: None,
         driver: Default::default(),
     };
-    let r = rig::check(&setup, &scene)?;
+    let r = rig::check(&setup, &arm)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {

@@ -4,10 +4,12 @@
 //! The policy path is the one the simulator's belief episodes use
 //! ([`torl_sim::rig_episode::run_belief_episode`]). The expert plans on the nominal belief, writes
 //! 7-D actions through the `Robot` trait, and the driver's 200 Hz loop streams the IK joint targets
-//! under host-side safety. Before each episode the arm moves in joint space to the scene's start
-//! pose; after it, the driver parks the arm on its rest pose and quick-stops it. Nothing here can
-//! judge success on the rig, so the run directory records how each episode ended, the human steps
-//! and the loop timing, never a success label.
+//! under host-side safety. The rig's own settings (safety limits, start pose, URDF) are a
+//! [`RigConfig`]; `torl run` takes the scene's ([`SceneConfig::rig_config`]), `torl piper check`
+//! the defaults. Before each episode the arm moves in joint space to the start pose; after it,
+//! the driver parks the arm on its rest pose and quick-stops it. Nothing here can judge success
+//! on the rig, so the run directory records how each episode ended, the human steps and the loop
+//! timing, never a success label.
 
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
@@ -17,7 +19,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-use torl_hw::description::RobotDescription;
 use torl_hw::intervention::{
     KeyboardSwitch, LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch,
 };
@@ -26,6 +27,7 @@ use torl_hw::piper::bus::{BusError, CanBus, LoggingBus, ReplayBus};
 use torl_hw::piper::driver::{ArmReport, DriverStats, LoopTiming, PiperConfig, PiperRobot};
 use torl_hw::piper::emulated_piper;
 use torl_hw::piper::emulator::{EmulatorConfig, EmulatorHandle};
+use torl_hw::rig::RigConfig;
 use torl_hw::robot::Robot;
 use torl_hw::tactile_udp::{
     SyntheticGripConfig, TactileSender, TactileUdpConfig, UdpTactileSource,
@@ -115,17 +117,12 @@ pub struct RigResults {
 pub struct Rig {
     /// The driver.
     pub robot: PiperRobot,
+    /// The rig's settings it was opened with (the start pose of every episode).
+    pub arm: RigConfig,
     /// The emulator, when `--piper-emulator`.
     pub emulator: Option<EmulatorHandle>,
     // Kept alive for its thread: the emulated pads' UDP stream.
     _tactile_feed: Option<TactileFeed>,
-}
-
-fn kinematics(scene: &SceneConfig) -> Result<ArmKinematics> {
-    let path = scene.urdf_path();
-    let d = RobotDescription::from_urdf_file(&path)
-        .with_context(|| format!("cannot read the arm description {}", path.display()))?;
-    Ok(ArmKinematics::piper(&d)?)
 }
 
 fn wrap_log(bus: Box<dyn CanBus>, log: Option<&Path>) -> Result<Box<dyn CanBus>, BusError> {
@@ -136,9 +133,11 @@ fn wrap_log(bus: Box<dyn CanBus>, log: Option<&Path>) -> Result<Box<dyn CanBus>,
 }
 
 /// Opens the link (checking the log file first), and the tactile input; nothing is sent yet.
-pub fn open_rig(setup: &RigSetup, scene: &SceneConfig) -> Result<Rig> {
-    let kin = kinematics(scene)?;
-    let limits = scene.safety.clone();
+pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
+    let kin = arm
+        .kinematics()
+        .with_context(|| format!("cannot build the arm from {}", arm.urdf.display()))?;
+    let limits = arm.safety.clone();
     let log = setup.can_log.as_deref();
     let (robot, emulator) = match &setup.link {
         Link::Emulator => {
@@ -170,6 +169,7 @@ pub fn open_rig(setup: &RigSetup, scene: &SceneConfig) -> Result<Rig> {
     };
     let mut rig = Rig {
         robot,
+        arm: arm.clone(),
         emulator,
         _tactile_feed: None,
     };
@@ -244,8 +244,8 @@ impl Drop for TactileFeed {
 }
 
 /// `torl piper check`: connect, read firmware and state, move nothing.
-pub fn check(setup: &RigSetup, scene: &SceneConfig) -> Result<ArmReport> {
-    let mut rig = open_rig(setup, scene)?;
+pub fn check(setup: &RigSetup, arm: &RigConfig) -> Result<ArmReport> {
+    let mut rig = open_rig(setup, arm)?;
     rig.robot
         .configure()
         .context("cannot bring up the arm (nothing was moved)")?;
@@ -282,7 +282,7 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         )),
         None => None,
     };
-    let mut rig = open_rig(&config.rig, &config.scene)?;
+    let mut rig = open_rig(&config.rig, &config.scene.rig_config())?;
     let interrupted = rig.robot.stop_flag();
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&interrupted))
         .context("cannot install the Ctrl-C handler")?;
@@ -365,7 +365,7 @@ fn rig_episode(
     let robot = &mut rig.robot;
     robot.activate()?;
     robot
-        .move_to_joints(&config.scene.arm.q_initial_rad)
+        .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
     let mut belief = NominalBelief::new(
         &config.scene,

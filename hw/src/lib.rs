@@ -9,6 +9,8 @@
 //! - [`contract`]: the behaviour every backend must show.
 //! - [`piper`]: the AgileX Piper's CAN protocol (pure codec; the driver and emulator build on it).
 //! - [`assets`]: where the scene files are found at run time, and the copies built in.
+//! - [`rig`]: what the rig needs besides the driver (safety limits, start pose, URDF), without
+//!   the simulator.
 //! - [`seed`]: the named random streams every crate derives from one run seed.
 
 pub mod assets;
@@ -20,6 +22,7 @@ pub mod intervention;
 pub mod kinematics;
 pub mod mock;
 pub mod piper;
+pub mod rig;
 pub mod robot;
 pub mod safety;
 pub mod seed;

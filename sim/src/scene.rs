@@ -333,6 +333,16 @@ impl SceneConfig {
         self.base_dir.join(&self.arm.urdf)
     }
 
+    /// What the rig takes from this scene: its safety limits, its start pose
+    /// (`arm.q_initial_rad`) and its URDF.
+    pub fn rig_config(&self) -> torl_hw::rig::RigConfig {
+        torl_hw::rig::RigConfig {
+            safety: self.safety.clone(),
+            start_pose_rad: self.arm.q_initial_rad,
+            urdf: self.urdf_path(),
+        }
+    }
+
     /// Names of the shift presets.
     pub fn shift_names(&self) -> Vec<String> {
         self.shifts.keys().cloned().collect()
@@ -593,6 +603,12 @@ mod tests {
                 ..built_in
             }
         );
+    }
+
+    #[test]
+    fn the_built_in_scene_gives_the_rig_its_defaults() {
+        let rig = SceneConfig::load_default().unwrap().rig_config();
+        assert_eq!(rig, torl_hw::rig::RigConfig::default());
     }
 
     #[test]

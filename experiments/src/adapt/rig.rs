@@ -693,7 +693,7 @@ fn judged_episode(
     let robot = &mut rig.robot;
     robot.activate()?;
     robot
-        .move_to_joints(&nominal.arm.q_initial_rad)
+        .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
     let obs = robot.read()?;
     let mut reference = scripted::scripted(cfg, nominal, StartPoses::nominal(nominal), &obs)?;
@@ -746,7 +746,7 @@ pub fn rig_adapt(
             LearnerSlot::start(refiner_learner(cfg.refiner.init(&device), replay, cfg), cfg)?
         }
     };
-    let mut rig = open_rig(&setup.rig, &nominal)?;
+    let mut rig = open_rig(&setup.rig, &nominal.rig_config())?;
     let interrupted = rig.robot.stop_flag();
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&interrupted))
