@@ -9,7 +9,7 @@ use crate::adapt::config::Variant;
 use crate::adapt::{AdaptResults, CurvePoint};
 use crate::plot::{Chart, PALETTE, Series, save_charts};
 use crate::procs;
-use crate::rundir::{RunDir, write_atomic};
+use crate::rundir::{RunDir, start_of, write_atomic};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -62,7 +62,7 @@ fn step(job: &Job, cfg: &AblateConfig) -> procs::Job {
         job.dir.display().to_string(),
     ];
     args.extend(cfg.adapt_args.iter().cloned());
-    if job.dir.join("config.json").exists() {
+    if start_of(&job.dir).is_resume() {
         args.push("--resume".into());
     }
     procs::Job {

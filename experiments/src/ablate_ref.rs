@@ -10,7 +10,7 @@
 
 use crate::ablate::mean_ci;
 use crate::procs::{self, Step};
-use crate::rundir::{RunDir, write_atomic};
+use crate::rundir::{RunDir, start_of, write_atomic};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -81,7 +81,7 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
         .map(String::from),
     );
     args.extend(cfg.train_args.iter().cloned());
-    if train.join("config.json").exists() {
+    if start_of(&train).is_resume() {
         args.push("--resume".into());
     }
     let mut steps = vec![Step {

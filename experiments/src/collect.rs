@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use torl_hw::types::ControlSource;
 use torl_policy::dataset::{DatasetWriter, ROW_WIDTH, column};
+use torl_policy::start::Start;
 use torl_sim::SimRobot;
 use torl_sim::coverage::{CoverageConfig, CoverageNoise};
 use torl_sim::episode::{Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord};
@@ -42,15 +43,6 @@ pub struct CollectConfig {
     pub expert: ExpertConfig,
     /// Coverage perturbations.
     pub coverage: CoverageConfig,
-}
-
-/// How a collection starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Start {
-    /// A new dataset.
-    Fresh,
-    /// Continue the dataset in the run directory.
-    Resume,
 }
 
 /// Rows of one episode, built step by step.

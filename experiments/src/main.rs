@@ -5,7 +5,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
-use torl_experiments::rundir::RunDir;
+use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_experiments::{ablate, adapt, bench, collect, piper_bench, rig, run, train_stage, viz};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::{SceneConfig, default_scene_path};
@@ -952,16 +952,9 @@ fn cmd_adapt(a: AdaptArgs) -> Result<()> {
     let cfg = a
         .settings
         .adapt_config(a.variant, a.seed, a.router, a.stage_model)?;
-    let start = if a.resume {
-        adapt::Start::Resume
-    } else {
-        adapt::Start::Fresh
-    };
-    if let Some(out) = &a.out {
-        adapt::check_dir(out, start)?;
-    }
+    let start = Start::from_resume_flag(a.resume);
     let stem = format!("adapt-latch-{}", cfg.variant.name());
-    let dir = RunDir::create(a.out.as_deref(), &stem)?;
+    let dir = RunDir::start(a.out.as_deref(), &stem, start, Finished::Refuse)?;
     let sink = a.rrd.map(viz::Sink::File);
     let r = adapt::adapt(&cfg, &dir, start, sink.as_ref())?;
     println!(
@@ -1016,14 +1009,7 @@ fn cmd_adapt_piper(a: AdaptArgs) -> Result<()> {
             "the rig has no ground-truth stage to route on: use `--router learned --stage-model DIR` or `--router belief`"
         );
     }
-    let start = if a.resume {
-        adapt::Start::Resume
-    } else {
-        adapt::Start::Fresh
-    };
-    if let Some(out) = &a.out {
-        adapt::check_dir(out, start)?;
-    }
+    let start = Start::from_resume_flag(a.resume);
     let (_, scene) = load_scene(Some(cfg.scene.clone()), None)?;
     let setup = adapt::rig::RigAdaptSetup {
         rig: a.piper.setup()?,
@@ -1034,7 +1020,7 @@ fn cmd_adapt_piper(a: AdaptArgs) -> Result<()> {
         cfg.variant.name(),
         a.piper.backend_name()
     );
-    let dir = RunDir::create(a.out.as_deref(), &stem)?;
+    let dir = RunDir::start(a.out.as_deref(), &stem, start, Finished::Refuse)?;
     println!("run directory: {}", dir.path().display());
     let console = Box::new(std::io::BufReader::new(std::io::stdin()));
     let r = adapt::rig::rig_adapt(&cfg, &setup, &dir, start, console)?;
@@ -1083,12 +1069,9 @@ fn cmd_collect(a: CollectArgs) -> Result<()> {
         expert: ExpertConfig::default(),
         coverage,
     };
-    let start = if a.resume {
-        collect::Start::Resume
-    } else {
-        collect::Start::Fresh
-    };
-    let dir = RunDir::create(a.out.as_deref(), "collect")?;
+    let start = Start::from_resume_flag(a.resume);
+    // A complete dataset resumes to itself; `collect` refuses other settings.
+    let dir = RunDir::start(a.out.as_deref(), "collect", start, Finished::Continue)?;
     let s = collect::collect(&cfg, &dir, start)?;
     println!(
         "{} episodes ({} successes), {} steps, {} stages; dataset: {}",
@@ -1130,7 +1113,6 @@ fn cmd_train_stage(a: TrainStageArgs) -> Result<()> {
 
 fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
     use torl_policy::wrench_ref::config::WrenchRefConfig;
-    use torl_policy::wrench_ref::train::Start;
     let mut reference = WrenchRefConfig {
         seed: a.seed,
         ..WrenchRefConfig::for_variant(a.variant)
@@ -1161,22 +1143,14 @@ fn cmd_train_ref(a: TrainRefArgs) -> Result<()> {
         latency_queries: 50,
         device: a.device,
     };
-    let start = if a.resume {
-        Start::Resume
-    } else {
-        Start::Fresh
-    };
-    let dir = match (&a.out, start) {
-        (Some(out), Start::Resume) => RunDir::reopen(out)?,
-        (Some(out), Start::Fresh) if out.join("config.json").exists() => anyhow::bail!(
-            "{} already holds a training run: add --resume to continue it, or pick another --out",
-            out.display()
-        ),
-        (out, _) => RunDir::create(
-            out.as_deref(),
-            &format!("ref-{}", cfg.reference.variant.name()),
-        )?,
-    };
+    let start = Start::from_resume_flag(a.resume);
+    // Resuming a finished run trains on to a longer schedule.
+    let dir = RunDir::start(
+        a.out.as_deref(),
+        &format!("ref-{}", cfg.reference.variant.name()),
+        start,
+        Finished::Continue,
+    )?;
     let r = torl_experiments::train_ref::train_ref(&cfg, &dir, start)?;
     if let Some(e) = &r.final_epoch {
         println!(

@@ -18,11 +18,12 @@ use std::path::PathBuf;
 use std::time::Instant;
 use torl_policy::backend::Backend;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
+use torl_policy::start::Start;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::wrench_ref::config::WrenchRefConfig;
 use torl_policy::wrench_ref::data::{instructions, prefix_of};
 use torl_policy::wrench_ref::net::PREFIX_DIM;
-use torl_policy::wrench_ref::train::{EpochStats, Start, TrainReport, train};
+use torl_policy::wrench_ref::train::{EpochStats, TrainReport, train};
 use torl_rl::Device;
 
 /// Everything `train-ref` depends on (`config.json`).

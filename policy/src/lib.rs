@@ -14,6 +14,7 @@
 //!   switches and baselines, training on a dataset, checkpoints, and the [`ReferencePolicy`] it
 //!   implements.
 //! - [`config_diff`]: the first differing field of two saved configurations.
+//! - [`start`]: [`start::Start`], fresh or resumed, shared by every resumable run.
 
 pub mod backend;
 pub mod config_diff;
@@ -22,6 +23,7 @@ pub mod flow;
 pub mod mlp;
 pub mod reference;
 pub mod stage;
+pub mod start;
 pub mod wrench_ref;
 
 pub use reference::{

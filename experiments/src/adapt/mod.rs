@@ -40,6 +40,7 @@ use std::time::Instant;
 use torl_hw::robot::Robot;
 use torl_policy::ReferencePolicy;
 use torl_policy::stage::StageEstimator;
+use torl_policy::start::Start;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_rl::Device;
 use torl_rl::refiner::{ActorSnapshot, Batch, Refiner};
@@ -442,15 +443,6 @@ fn evaluate(
     Ok(e)
 }
 
-/// How a run starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Start {
-    /// A fresh run.
-    Fresh,
-    /// Continue from the run directory's checkpoint.
-    Resume,
-}
-
 fn bar(budget_min: f64) -> ProgressBar {
     let bar = ProgressBar::new((budget_min * 10.0).round() as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {msg}  {elapsed} (eta {eta})") {
@@ -769,18 +761,4 @@ fn curve_png(path: &std::path::Path, r: &AdaptResults) -> Result<()> {
         },
     ];
     save_charts(path, &charts, 640, 420)
-}
-
-/// Refuses a finished run directory for a fresh start and a missing checkpoint for a resume.
-pub fn check_dir(dir: &std::path::Path, start: Start) -> Result<()> {
-    match start {
-        Start::Fresh if dir.join("config.json").exists() => bail!(
-            "{} already holds a run (config.json); pass --resume to continue it or choose another --out",
-            dir.display()
-        ),
-        Start::Resume if !dir.join("config.json").exists() => {
-            bail!("{} holds no run to resume (no config.json)", dir.display())
-        }
-        _ => Ok(()),
-    }
 }

@@ -17,6 +17,7 @@ use super::{WrenchRef, WrenchRefError, file_err, load_config, standard_normal};
 use crate::dataset::Dataset;
 use crate::flow::{interpolate, target_velocity};
 use crate::reference::Instruction;
+use crate::start::Start;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -80,15 +81,6 @@ pub struct Progress {
     pub batches: usize,
     /// Running mean loss of the epoch.
     pub loss: f32,
-}
-
-/// Whether a run starts fresh or from its checkpoint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Start {
-    /// From initialised weights.
-    Fresh,
-    /// From the checkpoint in the run's directory (refused if its configuration differs).
-    Resume,
 }
 
 const CKPT: &str = "checkpoint";
