@@ -15,7 +15,7 @@ use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::{
     Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
 };
-use torl_sim::expert::{ExpertConfig, Perturbation};
+use torl_sim::expert::ExpertConfig;
 use torl_sim::robot::SimRobot;
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::{Outcome, Task};
@@ -411,40 +411,9 @@ pub fn summary_text(r: &RunResults) -> String {
     s
 }
 
-/// Parses a `--perturb` value (see `torl run --help`); `amount` sizes the ones that take a size.
-pub fn perturbation(name: &str, amount: Option<f64>) -> Result<Perturbation> {
-    Ok(match name {
-        "none" => Perturbation::None,
-        "over-squeeze" => Perturbation::OverSqueeze,
-        "lateral-offset" => Perturbation::LateralOffset(amount.unwrap_or(0.006)),
-        "shallow-press" => Perturbation::ShallowPress(amount.unwrap_or(0.7)),
-        "open-mid-air" => Perturbation::OpenMidAir,
-        "grasp-offset" => Perturbation::GraspOffset(amount.unwrap_or(0.02)),
-        "press-down" => Perturbation::PressDown(amount.unwrap_or(0.03)),
-        other => anyhow::bail!(
-            "unknown --perturb `{other}` (none, over-squeeze, lateral-offset, shallow-press, open-mid-air, \
-             grasp-offset, press-down)"
-        ),
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn perturbation_names_parse_with_defaults_and_amounts() {
-        assert_eq!(perturbation("none", None).unwrap(), Perturbation::None);
-        assert_eq!(
-            perturbation("lateral-offset", None).unwrap(),
-            Perturbation::LateralOffset(0.006)
-        );
-        assert_eq!(
-            perturbation("shallow-press", Some(0.3)).unwrap(),
-            Perturbation::ShallowPress(0.3)
-        );
-        assert!(perturbation("wobble", None).is_err());
-    }
 
     #[test]
     fn summary_counts_every_label_and_the_mean_time() {

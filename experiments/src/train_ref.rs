@@ -20,11 +20,12 @@ use torl_policy::backend::Backend;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
 use torl_policy::start::Start;
 use torl_policy::wrench_ref::WrenchRef;
-use torl_policy::wrench_ref::config::WrenchRefConfig;
+use torl_policy::wrench_ref::config::{RefVariant, WrenchRefConfig};
 use torl_policy::wrench_ref::data::{instructions, prefix_of};
 use torl_policy::wrench_ref::net::PREFIX_DIM;
 use torl_policy::wrench_ref::train::{EpochStats, TrainReport, train};
 use torl_rl::Device;
+use torl_sim::scene::merge_toml;
 
 /// Everything `train-ref` depends on (`config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -117,6 +118,37 @@ pub struct ActionQuality {
     pub gripper_mae_mm: f64,
     /// Largest predicted translation step, mm.
     pub largest_step_mm: f64,
+}
+
+/// The model settings of one training run: `variant`'s defaults with `seed`, then the fields of
+/// `overrides` (any subset of [`WrenchRefConfig`]; nested tables for nested settings; an unknown
+/// field is an error naming it), then `epochs` when given; checked. What `torl train-ref` trains
+/// and what `torl ablate-ref` writes for each of its runs.
+pub fn reference_config(
+    variant: RefVariant,
+    seed: u64,
+    overrides: &toml::Table,
+    epochs: Option<usize>,
+) -> Result<WrenchRefConfig> {
+    let mut reference = WrenchRefConfig {
+        seed,
+        ..WrenchRefConfig::for_variant(variant)
+    };
+    if !overrides.is_empty() {
+        let mut base = toml::Table::try_from(&reference).context("cannot tabulate the settings")?;
+        merge_toml(&mut base, overrides, "")
+            .map_err(|f| anyhow::anyhow!("unknown setting `{f}`"))?;
+        reference = toml::Value::Table(base)
+            .try_into()
+            .context("bad reference settings")?;
+    }
+    if let Some(e) = epochs {
+        reference.epochs = e;
+    }
+    reference
+        .validate()
+        .map_err(|e| anyhow::anyhow!("reference settings: {e}"))?;
+    Ok(reference)
 }
 
 /// Trains and measures `cfg` in `dir`.

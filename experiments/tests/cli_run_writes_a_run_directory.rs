@@ -160,8 +160,10 @@ fn unknown_shift_and_perturbation_are_refused() {
         .args(["run", "--perturb", "wobble"])
         .output()
         .unwrap();
-    assert_eq!(r.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("wobble"));
+    // A bad value of an option is a usage error: clap's exit code, with the accepted values.
+    assert_eq!(r.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(e.contains("wobble") && e.contains("over-squeeze"), "{e}");
 }
 
 #[test]

@@ -14,7 +14,7 @@ use torl_sim::reference::ReferenceConfig;
 use torl_sim::scene::merge_toml;
 
 /// The online-adaptation variants of the paper's right Table 2.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// The method: wrench context and the intervention-censored critic.
@@ -73,15 +73,27 @@ impl Variant {
 }
 
 /// The contact window being adapted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum StageArg {
+pub enum Window {
     /// Latch engagement and locking (flip + lock), 4/4-layer refiner.
     Latch,
 }
 
+impl Window {
+    /// Every window this testbed refines.
+    pub const ALL: [Window; 1] = [Window::Latch];
+
+    /// The name used on the command line and in run directories.
+    pub fn name(self) -> &'static str {
+        match self {
+            Window::Latch => "latch",
+        }
+    }
+}
+
 /// Where routes come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Router {
     /// The ground-truth stage of the simulated physical state (no gate: it is never unsure).
@@ -91,6 +103,20 @@ pub enum Router {
     /// Rig only: the stage the scripted reference's own belief is in (its plan's progress on the
     /// nominal model), with no gate.
     Belief,
+}
+
+impl Router {
+    /// Every route source.
+    pub const ALL: [Router; 3] = [Router::Oracle, Router::Learned, Router::Belief];
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Router::Oracle => "oracle",
+            Router::Learned => "learned",
+            Router::Belief => "belief",
+        }
+    }
 }
 
 /// The learned router's settings.
@@ -109,7 +135,7 @@ pub struct LearnedRouter {
 #[serde(deny_unknown_fields)]
 pub struct AdaptConfig {
     /// The contact window. Default latch.
-    pub stage: StageArg,
+    pub stage: Window,
     /// The variant.
     pub variant: Variant,
     /// Run seed; every random stream derives from it. Default 1.
@@ -177,7 +203,7 @@ impl AdaptConfig {
     /// The defaults for `variant` on `scene`.
     pub fn new(variant: Variant, scene: PathBuf) -> Self {
         AdaptConfig {
-            stage: StageArg::Latch,
+            stage: Window::Latch,
             variant,
             seed: 1,
             budget_min: 40.3,

@@ -1,0 +1,142 @@
+//! `torl ablate-ref`: the reference ablation and offline baselines as `train-ref` and `run`
+//! children.
+
+use super::jobs_or_cores;
+use super::values::{choice, from_name};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use torl_experiments::ablate_ref;
+use torl_experiments::rundir::RunDir;
+use torl_policy::wrench_ref::config::RefVariant;
+use torl_sim::scene::{SceneConfig, default_scene_path};
+use torl_sim::task::Task;
+
+/// `--seeds-of`'s `variant=N`.
+fn parse_variant_seeds(s: &str) -> Result<(RefVariant, u64), String> {
+    let (v, n) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected variant=N"))?;
+    let n: u64 = n
+        .parse()
+        .map_err(|_| format!("`{s}`: {n} is not a number of seeds"))?;
+    if n == 0 {
+        return Err(format!("`{s}`: at least one seed"));
+    }
+    Ok((from_name(v).map_err(|e| format!("`{s}`: {e}"))?, n))
+}
+
+/// `torl ablate-ref` options.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset directory (from `torl collect`); repeat it to train on several at once (e.g.
+    /// full-task demos and per-subtask ones), merged with their held-out fractions kept.
+    #[arg(long, required = true)]
+    dataset: Vec<PathBuf>,
+    /// Comma-separated variants (default: the four ablations, the full model and the three
+    /// baselines).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_parser = choice::<RefVariant>(),
+        default_value = "full,no-wht,no-fwp,no-moe,no-bypass,pi05,ta-vla,force-vla"
+    )]
+    variants: Vec<RefVariant>,
+    /// Training seeds per variant (1..=N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Comma-separated `variant=N` pairs giving some variants another number of seeds than
+    /// --seeds (e.g. `full=3,no-moe=3` with `--seeds 1`).
+    #[arg(long, value_delimiter = ',', value_parser = parse_variant_seeds)]
+    seeds_of: Vec<(RefVariant, u64)>,
+    /// Actions of each query run before the next one (K of H), passed to every `run`.
+    #[arg(long, default_value_t = 10)]
+    steps_per_query: usize,
+    /// Scale of the flow's starting noise, passed to every `run`.
+    #[arg(long, default_value_t = 1.0)]
+    flow_noise_scale: f32,
+    /// Comma-separated tasks evaluated.
+    #[arg(
+        long,
+        value_parser = choice::<Task>(),
+        value_delimiter = ',',
+        default_value = "cup,latch,egg"
+    )]
+    tasks: Vec<Task>,
+    /// Trials per task (the same start poses for every variant).
+    #[arg(long, default_value_t = 30)]
+    trials: u64,
+    /// Seed of the evaluation start poses.
+    #[arg(long, default_value_t = 1000)]
+    eval_seed: u64,
+    /// Shift preset of the evaluation ("none" for the nominal scene).
+    #[arg(long, default_value = "worn_keeper")]
+    shift: String,
+    /// Passes over the training episodes (default: the model config's).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// TOML overriding model settings, passed to every `train-ref`.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Processes at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Output directory (default: a fresh runs/ablate-ref-N).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Runs `torl ablate-ref`.
+pub fn run(a: Args) -> Result<()> {
+    if a.variants.is_empty() || a.tasks.is_empty() || a.seeds == 0 || a.trials == 0 {
+        anyhow::bail!("--variants, --tasks, --seeds and --trials must each name at least one");
+    }
+    if let Some((v, _)) = a.seeds_of.iter().find(|(v, _)| !a.variants.contains(v)) {
+        anyhow::bail!("--seeds-of names {}, which --variants leaves out", v.name());
+    }
+    if a.steps_per_query == 0 {
+        anyhow::bail!("--steps-per-query must be at least 1");
+    }
+    if a.tasks.contains(&Task::Full) {
+        anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
+    }
+    torl_policy::dataset::Dataset::open_all(&a.dataset)?;
+    let shift = (a.shift != "none").then_some(a.shift);
+    if let Some(s) = &shift {
+        SceneConfig::load(&default_scene_path(), Some(s))
+            .with_context(|| format!("--shift {s}"))?;
+    }
+    let datasets = a
+        .dataset
+        .iter()
+        .map(std::path::absolute)
+        .collect::<std::io::Result<Vec<_>>>()?;
+    let mut train_args = Vec::new();
+    if let Some(e) = a.epochs {
+        train_args.extend(["--epochs".to_string(), e.to_string()]);
+    }
+    if let Some(c) = &a.config {
+        train_args.extend([
+            "--config".to_string(),
+            std::path::absolute(c)?.display().to_string(),
+        ]);
+    }
+    let cfg = ablate_ref::AblateRefConfig {
+        datasets,
+        variants: a.variants,
+        seeds: a.seeds,
+        seeds_of: a.seeds_of,
+        steps_per_query: a.steps_per_query,
+        flow_noise_scale: a.flow_noise_scale,
+        tasks: a.tasks,
+        trials: a.trials,
+        eval_seed: a.eval_seed,
+        shift,
+        jobs: jobs_or_cores(a.jobs),
+        train_args,
+    };
+    let dir = RunDir::create(a.out.as_deref(), "ablate-ref")?;
+    println!("output: {}", dir.path().display());
+    let agg = ablate_ref::ablate_ref(&cfg, &dir)?;
+    print!("{}", ablate_ref::markdown(&agg, cfg.shift.as_deref()));
+    Ok(())
+}

@@ -1,0 +1,168 @@
+//! The `torl` command line: the top-level [`Cli`], one module per subcommand (its options, their
+//! checks, the call into the library and what it prints), the shared option groups
+//! ([`piper::PiperArgs`], [`adapt::RunSettings`]) and the one parser of every domain enum
+//! ([`values`]).
+
+pub mod ablate;
+pub mod ablate_ref;
+pub mod adapt;
+pub mod bench;
+pub mod collect;
+pub mod piper;
+pub mod run;
+pub mod train_ref;
+pub mod train_stage;
+pub mod values;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use torl_sim::scene::{SceneConfig, default_scene_path};
+
+/// Tactile-guided online RL testbed: the latch-box world, the Piper arm, the TORL-VLA method.
+#[derive(Debug, Parser)]
+#[command(name = "torl", version)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run episodes of a policy on a task and write a run directory (config.json, episodes.jsonl/.csv,
+    /// results.json).
+    Run(Box<run::Args>),
+    /// Piper bring-up tools.
+    Piper {
+        #[command(subcommand)]
+        what: piper::What,
+    },
+    /// Online refinement of one contact window under a shift (paper §3.2): collect with the
+    /// simulated operator, learn with the intervention-censored critic, evaluate autonomously.
+    /// Writes config.json, checkpoint/, episodes.jsonl, curve.csv and results.json.
+    Adapt(Box<adapt::Args>),
+    /// Run online-adaptation variants × seeds as parallel `torl adapt` processes, then write the
+    /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
+    /// command skips finished runs and resumes unfinished ones.
+    Ablate(Box<ablate::Args>),
+    /// Record expert demonstrations for the learned reference and the stage estimator: full-task
+    /// episodes from randomised starts with coverage perturbations the expert corrects. Writes
+    /// config.json, dataset.json and episodes/ (one binary file per episode); --resume continues
+    /// a killed collection.
+    Collect(Box<collect::Args>),
+    /// Train the stage estimator on a `torl collect` dataset and measure it on held-out
+    /// episodes: per-step accuracy (per stage), mismatches next to stage changes, route switches
+    /// per episode with and without the route gate. Writes config.json, model/, curve.png and
+    /// results.json.
+    TrainStage(Box<train_stage::Args>),
+    /// Train the learned wrench-aware reference (paper §3.1: wrench-history token, late fusion,
+    /// soft MoE, zero-initialised bypass, joint action-wrench flow matching) on a `torl collect`
+    /// dataset, or one of its ablations / baselines; then measure the held-out losses, the query
+    /// latency and the future-wrench prediction. Writes config.json, checkpoint/ (every epoch;
+    /// --resume), model/, curve.png, wrench.png and results.json.
+    TrainRef(Box<train_ref::Args>),
+    /// The reference ablation (paper Table 2 left) and offline baselines (Table 1): every variant
+    /// × training seed trained with `train-ref`, then run on each task for the same trials under
+    /// the same shift; writes ablation.md (successes out of the trials, mean ± 95% CI over seeds)
+    /// and ablation.json. Re-running resumes.
+    AblateRef(Box<ablate_ref::Args>),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: bench::What,
+    },
+}
+
+impl Cli {
+    /// Runs the subcommand.
+    pub fn run(self) -> Result<()> {
+        match self.command {
+            Command::Run(a) => run::run(*a),
+            Command::Piper { what } => piper::run(what),
+            Command::Adapt(a) => adapt::run(*a),
+            Command::Ablate(a) => ablate::run(*a),
+            Command::Collect(a) => collect::run(*a),
+            Command::TrainStage(a) => train_stage::run(*a),
+            Command::TrainRef(a) => train_ref::run(*a),
+            Command::AblateRef(a) => ablate_ref::run(*a),
+            Command::Bench { what } => bench::run(what),
+        }
+    }
+}
+
+/// The scene file (the built-in one by default), loaded with `shift` applied.
+fn load_scene(path: Option<PathBuf>, shift: Option<&str>) -> Result<(PathBuf, SceneConfig)> {
+    let path = path.unwrap_or_else(default_scene_path);
+    let scene = SceneConfig::load(&path, shift)?;
+    Ok((path, scene))
+}
+
+/// Settings from a TOML file (unknown fields refused by the type), or the defaults without one;
+/// errors name the file.
+fn settings_or_default<T: Default + serde::de::DeserializeOwned>(
+    path: Option<&Path>,
+    what: &str,
+) -> Result<T> {
+    let Some(p) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}: bad {what} settings", p.display()))
+}
+
+/// A TOML file as a table (for settings merged over defaults); errors name the file.
+fn read_toml_table(path: &Path) -> Result<toml::Table> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}: not valid TOML", path.display()))
+}
+
+/// Refuses a `--max-episode-s` that is not a positive number of seconds.
+fn check_max_episode_s(m: Option<f64>) -> Result<()> {
+    if let Some(m) = m
+        && !(m.is_finite() && m > 0.0)
+    {
+        anyhow::bail!("--max-episode-s {m} must be a positive number of seconds");
+    }
+    Ok(())
+}
+
+/// `--jobs`, or the number of cores.
+fn jobs_or_cores(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_consistent_and_every_option_is_explained() {
+        Cli::command().debug_assert();
+        fn walk(cmd: &clap::Command, path: &str) {
+            for a in cmd.get_arguments() {
+                let id = a.get_id().as_str();
+                if id == "help" || id == "version" || a.is_positional() {
+                    continue;
+                }
+                assert!(
+                    a.get_help().is_some() || a.get_long_help().is_some(),
+                    "`{path} --{id}` has no help"
+                );
+            }
+            for sub in cmd.get_subcommands() {
+                assert!(
+                    sub.get_about().is_some(),
+                    "`{path} {}` has no help",
+                    sub.get_name()
+                );
+                walk(sub, &format!("{path} {}", sub.get_name()));
+            }
+        }
+        walk(&Cli::command(), "torl");
+    }
+}
