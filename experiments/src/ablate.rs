@@ -2,10 +2,13 @@
 //! learner thread each, up to `--jobs` at once), then the aggregate: mean final success with a 95%
 //! t-interval over seeds, the diagnostics, a markdown table and PNG adaptation curves.
 //!
-//! Each run lives in `<out>/<variant>-s<seed>/` with its own log. Re-running the same command
-//! skips finished runs and resumes unfinished ones from their checkpoints.
+//! Each run lives in `<out>/<variant>-s<seed>/` with its own log. Its complete resolved
+//! configuration is written there first ([`RUN_CONFIG`]) and the child runs as `torl adapt
+//! --config FILE --out DIR [--resume]`, so no setting travels as a re-serialised flag.
+//! Re-running the same command skips finished runs and resumes unfinished ones from their
+//! checkpoints (the child refuses a resume whose settings differ from its `config.json`).
 
-use crate::adapt::config::Variant;
+use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::{AdaptResults, CurvePoint};
 use crate::plot::{Chart, PALETTE, Series, save_charts};
 use crate::procs;
@@ -15,17 +18,21 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// What to run.
+/// The file in each run's directory holding its complete configuration, as `torl adapt
+/// --config` reads it.
+pub const RUN_CONFIG: &str = "adapt.toml";
+
+/// What to run (`ablate_config.json`; each run's settings are in its [`RUN_CONFIG`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AblateConfig {
+    /// The contact window every run refines.
+    pub window: Window,
     /// The variants.
     pub variants: Vec<Variant>,
     /// Seeds 1..=seeds.
     pub seeds: u64,
     /// Parallel processes.
     pub jobs: usize,
-    /// Arguments passed to every `torl adapt` (budget, trials, scene, shift, config file).
-    pub adapt_args: Vec<String>,
 }
 
 /// One run of the grid.
@@ -50,18 +57,15 @@ fn jobs(cfg: &AblateConfig, out: &Path) -> Vec<Job> {
     v
 }
 
-/// The `torl adapt` step of `job` (resumed where it has a config).
-fn step(job: &Job, cfg: &AblateConfig) -> procs::Job {
+/// The `torl adapt` step of `job`: its configuration file, resumed where the run has started.
+fn step(job: &Job) -> procs::Job {
     let mut args: Vec<String> = vec![
         "adapt".into(),
-        "--variant".into(),
-        job.variant.name().into(),
-        "--seed".into(),
-        job.seed.to_string(),
+        "--config".into(),
+        job.dir.join(RUN_CONFIG).display().to_string(),
         "--out".into(),
         job.dir.display().to_string(),
     ];
-    args.extend(cfg.adapt_args.iter().cloned());
     if start_of(&job.dir).is_resume() {
         args.push("--resume".into());
     }
@@ -75,16 +79,58 @@ fn step(job: &Job, cfg: &AblateConfig) -> procs::Job {
     }
 }
 
-/// Runs the grid (skipping finished runs) and aggregates it into `dir`.
-pub fn ablate(cfg: &AblateConfig, dir: &RunDir) -> Result<Aggregate> {
+/// Writes the configuration of every unfinished run of the grid into its directory: `settings`
+/// gives the resolved configuration of a variant and seed (all of them are resolved, so a bad
+/// setting fails before any run starts). A finished run keeps the file it ran with.
+fn write_run_configs(
+    cfg: &AblateConfig,
+    all: &[Job],
+    settings: &dyn Fn(Variant, u64) -> Result<AdaptConfig>,
+) -> Result<()> {
+    let mut texts = Vec::new();
+    for job in all {
+        let c = settings(job.variant, job.seed)?;
+        if (c.variant, c.seed, c.stage) != (job.variant, job.seed, cfg.window) {
+            bail!(
+                "the settings of {} name another run (variant {}, seed {}, stage {}): a --config that sets `variant`, `seed` or `stage` does not belong in an ablation",
+                job.dir.display(),
+                c.variant.name(),
+                c.seed,
+                c.stage.name()
+            );
+        }
+        texts.push(
+            c.to_toml()
+                .map_err(|e| anyhow::anyhow!("cannot write the settings: {e}"))?,
+        );
+    }
+    for (job, text) in all.iter().zip(texts) {
+        if job.dir.join("results.json").exists() {
+            continue;
+        }
+        std::fs::create_dir_all(&job.dir)
+            .with_context(|| format!("cannot create {}", job.dir.display()))?;
+        write_atomic(&job.dir.join(RUN_CONFIG), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Runs the grid (skipping finished runs) and aggregates it into `dir`; `settings` resolves the
+/// configuration of each run (variant, seed).
+pub fn ablate(
+    cfg: &AblateConfig,
+    dir: &RunDir,
+    settings: &dyn Fn(Variant, u64) -> Result<AdaptConfig>,
+) -> Result<Aggregate> {
     dir.write_json("ablate_config.json", cfg)?;
     let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let all = jobs(cfg, dir.path());
+    write_run_configs(cfg, &all, settings)?;
     let bar = ProgressBar::new(all.len() as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} runs  {msg}  {elapsed}") {
         bar.set_style(style);
     }
-    let steps: Vec<procs::Job> = all.iter().map(|j| step(j, cfg)).collect();
+    let steps: Vec<procs::Job> = all.iter().map(step).collect();
     let failed = procs::run_jobs(&exe, &steps, cfg.jobs, &bar)?;
     bar.finish_and_clear();
     if !failed.is_empty() {
@@ -304,8 +350,54 @@ fn curves_png(path: &Path, a: &Aggregate) -> Result<()> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_run_gets_its_settings_file_and_resumes_once_started() {
+        let out = std::env::temp_dir().join(format!("torl-ablate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let cfg = AblateConfig {
+            window: Window::Latch,
+            variants: vec![Variant::Full, Variant::Rlt],
+            seeds: 2,
+            jobs: 1,
+        };
+        let settings = |v: Variant, seed: u64| -> Result<AdaptConfig> {
+            let mut c = AdaptConfig::new(v, "/scenes/s.toml".into());
+            c.seed = seed;
+            c.budget_min = 3.5;
+            c.resolve().map_err(anyhow::Error::msg)
+        };
+        let all = jobs(&cfg, &out);
+        assert_eq!(all.len(), 4);
+        write_run_configs(&cfg, &all, &settings).unwrap();
+        let rlt2 = all
+            .iter()
+            .find(|j| j.variant == Variant::Rlt && j.seed == 2)
+            .unwrap();
+        let text = std::fs::read_to_string(rlt2.dir.join(RUN_CONFIG)).unwrap();
+        let read = AdaptConfig::new(Variant::Full, "x".into())
+            .with_overrides(&text)
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(read, settings(Variant::Rlt, 2).unwrap());
+        let s = step(rlt2);
+        assert_eq!(s.name, "rlt-s2");
+        assert_eq!(s.steps[0].args[..2], ["adapt", "--config"]);
+        assert!(s.steps[0].args[2].ends_with("rlt-s2/adapt.toml"));
+        assert!(!s.steps[0].args.contains(&"--resume".to_string()));
+        std::fs::write(rlt2.dir.join("config.json"), "{}").unwrap();
+        assert!(step(rlt2).steps[0].args.contains(&"--resume".to_string()));
+        // A setting that renames the run is refused before anything runs.
+        let renamed =
+            |v: Variant, seed: u64| settings(v, seed).map(|c| AdaptConfig { seed: 9, ..c });
+        let e = write_run_configs(&cfg, &all, &renamed).unwrap_err();
+        assert!(e.to_string().contains("seed 9"), "{e}");
+        let _ = std::fs::remove_dir_all(&out);
+    }
 
     #[test]
     fn intervals_use_student_t_over_seeds() {

@@ -5,12 +5,15 @@
 //! out of the trials per task, mean and 95% t-interval over seeds, into `ablation.md` and
 //! `ablation.json`.
 //!
-//! Runs live in `<out>/<variant>-s<seed>/{train,cup,latch,egg}/`. Re-running the same command
-//! skips what is finished and resumes a training run from its checkpoint.
+//! Runs live in `<out>/<variant>-s<seed>/{train,cup,latch,egg}/`. Each training run's complete
+//! model settings are written into `train/` first ([`TRAIN_CONFIG`]) and the child runs as `torl
+//! train-ref --dataset ... --config FILE --out DIR [--resume]`. Re-running the same command skips
+//! what is finished and resumes a training run from its checkpoint.
 
 use crate::ablate::mean_ci;
 use crate::procs::{self, Step};
 use crate::rundir::{RunDir, start_of, write_atomic};
+use crate::train_ref::reference_config;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -44,9 +47,17 @@ pub struct AblateRefConfig {
     pub shift: Option<String>,
     /// Parallel processes.
     pub jobs: usize,
-    /// Arguments passed to every `train-ref` (epochs, config file).
-    pub train_args: Vec<String>,
+    /// Passes over the training episodes (None: the model settings').
+    #[serde(default)]
+    pub epochs: Option<usize>,
+    /// Model settings overriding every variant's defaults (a subset of `WrenchRefConfig`).
+    #[serde(default)]
+    pub reference_overrides: toml::Table,
 }
+
+/// The file in each training run's directory holding its complete model settings, as `torl
+/// train-ref --config` reads them.
+pub const TRAIN_CONFIG: &str = "reference.toml";
 
 impl AblateRefConfig {
     /// Training seeds of `v`.
@@ -71,16 +82,13 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
     }
     args.extend(
         [
-            "--variant",
-            v.name(),
-            "--seed",
-            &seed.to_string(),
+            "--config",
+            &train.join(TRAIN_CONFIG).display().to_string(),
             "--out",
             &train.display().to_string(),
         ]
         .map(String::from),
     );
-    args.extend(cfg.train_args.iter().cloned());
     if start_of(&train).is_resume() {
         args.push("--resume".into());
     }
@@ -242,10 +250,22 @@ pub fn ablate_ref(cfg: &AblateRefConfig, dir: &RunDir) -> Result<RefAggregate> {
         .map(|v| cfg.seeds_of(*v))
         .max()
         .unwrap_or(0);
+    let mut settings = Vec::new();
     for seed in 1..=most {
         for &v in cfg.variants.iter().filter(|v| cfg.seeds_of(**v) >= seed) {
-            std::fs::create_dir_all(run_dir(dir.path(), v, seed))?;
+            // Every run's settings are checked before any run starts.
+            let reference = reference_config(v, seed, &cfg.reference_overrides, cfg.epochs)
+                .with_context(|| format!("the model settings of {}-s{seed}", v.name()))?;
+            let text = toml::to_string(&reference).context("cannot write the model settings")?;
+            settings.push((run_dir(dir.path(), v, seed).join("train"), text));
             jobs.push(job(cfg, dir.path(), v, seed));
+        }
+    }
+    for (train, text) in &settings {
+        std::fs::create_dir_all(train)
+            .with_context(|| format!("cannot create {}", train.display()))?;
+        if !train.join("results.json").exists() {
+            write_atomic(&train.join(TRAIN_CONFIG), text.as_bytes())?;
         }
     }
     let bar = ProgressBar::new(jobs.len() as u64);
@@ -285,7 +305,8 @@ mod tests {
             eval_seed: 1000,
             shift: Some("worn_keeper".into()),
             jobs: 2,
-            train_args: vec!["--epochs".into(), "4".into()],
+            epochs: Some(4),
+            reference_overrides: toml::Table::new(),
         }
     }
 
@@ -298,8 +319,13 @@ mod tests {
         assert_eq!(j.steps.len(), 3);
         let train = &j.steps[0].args;
         assert_eq!(train[0], "train-ref");
-        assert!(train.windows(2).any(|w| w == ["--variant", "no-moe"]));
-        assert!(train.windows(2).any(|w| w == ["--epochs", "4"]));
+        assert!(train.windows(2).any(|w| w == ["--dataset", "/data"]));
+        let file = out.join("no-moe-s2").join("train").join(TRAIN_CONFIG);
+        assert!(
+            train
+                .windows(2)
+                .any(|w| w[0] == "--config" && w[1] == file.display().to_string())
+        );
         assert!(!train.contains(&"--resume".to_string()));
         for (step, task) in j.steps[1..].iter().zip(["latch", "egg"]) {
             assert!(step.args.windows(2).any(|w| w == ["--task", task]));
@@ -325,6 +351,27 @@ mod tests {
         std::fs::write(train_dir.join("config.json"), "{}").unwrap();
         let j = job(&cfg(), &out, RefVariant::NoMoe, 2);
         assert!(j.steps[0].args.contains(&"--resume".to_string()));
+    }
+
+    #[test]
+    fn every_training_run_gets_its_complete_model_settings() {
+        let mut over = toml::Table::new();
+        over.insert("d_model".into(), toml::Value::Integer(16));
+        let r = reference_config(RefVariant::NoMoe, 2, &over, Some(4)).unwrap();
+        assert_eq!(
+            (r.variant, r.seed, r.epochs, r.d_model),
+            (RefVariant::NoMoe, 2, 4, 16)
+        );
+        // What train-ref reads back from the file is the same configuration.
+        let text = toml::to_string(&r).unwrap();
+        let back: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(
+            reference_config(RefVariant::Full, 1, &back, None).unwrap(),
+            r
+        );
+        over.insert("d_modle".into(), toml::Value::Integer(16));
+        let e = reference_config(RefVariant::Full, 1, &over, None).unwrap_err();
+        assert!(format!("{e:#}").contains("d_modle"), "{e:#}");
     }
 
     #[test]

@@ -235,14 +235,33 @@ impl AdaptConfig {
     }
 
     /// Overrides fields from a TOML file holding any subset of this struct (nested tables for the
-    /// nested settings); an unknown field or a value of the wrong type is an error naming it.
+    /// nested settings); an unknown field or a value of the wrong type is an error naming it. A
+    /// complete configuration (what `torl ablate` writes for each of its runs) is the subset
+    /// holding every field, the optional ones included.
     pub fn with_overrides(self, text: &str) -> Result<Self, String> {
-        let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
+        // The optional settings left unset are absent from `base`; take them whole (their own
+        // types refuse unknown fields).
+        for field in Self::OPTIONAL {
+            if !base.contains_key(field)
+                && let Some(v) = over.remove(field)
+            {
+                base.insert(field.into(), v);
+            }
+        }
         merge_toml(&mut base, &over, "").map_err(|field| format!("unknown field `{field}`"))?;
         toml::Value::Table(base)
             .try_into()
             .map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    /// The fields that may be absent (`None` is not written).
+    const OPTIONAL: [&'static str; 2] = ["learned_router", "reference_model"];
+
+    /// This configuration as TOML that [`AdaptConfig::with_overrides`] reads back to it.
+    pub fn to_toml(&self) -> Result<String, String> {
+        toml::to_string(self).map_err(|e| e.to_string())
     }
 
     /// The learner's schedule (the same one the rig's background learner follows).
@@ -336,6 +355,31 @@ mod tests {
         assert!(e.contains("refiner.hiden"), "{e}");
         let e = base.with_overrides("utd = \"five\"\n").unwrap_err();
         assert!(e.contains("utd"), "{e}");
+    }
+
+    #[test]
+    fn a_complete_configuration_reads_back_whole() {
+        let mut c = AdaptConfig::new(Variant::NoIc, "/scenes/a.toml".into());
+        c.seed = 7;
+        c.router = Router::Learned;
+        c.learned_router = Some(LearnedRouter {
+            model: "/runs/stage-1/model".into(),
+            gate: GateConfig::default(),
+        });
+        c.reference_model = Some("/runs/ref-1/model".into());
+        c.layout.z_dim = 16;
+        let c = c.resolve().unwrap();
+        let text = c.to_toml().unwrap();
+        let back = AdaptConfig::new(Variant::Full, "other.toml".into())
+            .with_overrides(&text)
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(back, c);
+        let e = AdaptConfig::new(Variant::Full, "s.toml".into())
+            .with_overrides("[learned_router]\nmodel = \"m\"\nmodle = 1\n")
+            .unwrap_err();
+        assert!(e.contains("modle"), "{e}");
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! `torl ablate`: the online-adaptation variants × seeds as parallel `torl adapt` children, each
-//! given the shared [`RunSettings`] as arguments.
+//! `torl ablate`: the online-adaptation variants × seeds as parallel `torl adapt` children. The
+//! settings are resolved here, once per run, by [`RunSettings::adapt_config`] (the same code
+//! `torl adapt` uses); the library writes each into its run's directory for the child to read.
 
 use super::adapt::RunSettings;
 use super::jobs_or_cores;
@@ -7,7 +8,7 @@ use super::values::choice;
 use anyhow::Result;
 use std::path::PathBuf;
 use torl_experiments::ablate;
-use torl_experiments::adapt::config::{Router, Variant};
+use torl_experiments::adapt::config::{AdaptConfig, Router, Variant};
 use torl_experiments::rundir::RunDir;
 
 /// `torl ablate` options.
@@ -42,17 +43,26 @@ pub fn run(a: Args) -> Result<()> {
     if a.seeds == 0 {
         anyhow::bail!("--seeds must be at least 1");
     }
-    // Check the settings once here rather than in every child.
-    a.settings
-        .adapt_config(a.variants[0], 1, Router::Oracle, None)?;
+    // Every run's settings, from the same code `torl adapt` resolves them with; the scene path
+    // made absolute so a re-run from another directory resumes with the same settings.
+    let settings = |variant: Variant, seed: u64| -> Result<AdaptConfig> {
+        let mut c = a
+            .settings
+            .adapt_config(variant, seed, Router::Oracle, None)?;
+        c.scene = std::path::absolute(&c.scene)?;
+        Ok(c)
+    };
+    // Check the settings once here, before the output directory exists.
+    settings(a.variants[0], 1)?;
+    let window = a.settings.stage();
     let cfg = ablate::AblateConfig {
+        window,
         variants: a.variants.clone(),
         seeds: a.seeds,
         jobs: jobs_or_cores(a.jobs),
-        adapt_args: a.settings.adapt_args()?,
     };
-    let dir = RunDir::create(a.out.as_deref(), "ablate-latch")?;
-    let agg = ablate::ablate(&cfg, &dir)?;
+    let dir = RunDir::create(a.out.as_deref(), &format!("ablate-{}", window.name()))?;
+    let agg = ablate::ablate(&cfg, &dir, &settings)?;
     print!("{}", ablate::markdown(&agg));
     println!("run directory: {}", dir.path().display());
     Ok(())

@@ -1,8 +1,9 @@
 //! `torl ablate-ref`: the reference ablation and offline baselines as `train-ref` and `run`
-//! children.
+//! children. The model settings (`--config`, `--epochs`) are resolved per training run by the
+//! library (the same code `torl train-ref` uses) and written into each run's directory.
 
-use super::jobs_or_cores;
 use super::values::{choice, from_name};
+use super::{jobs_or_cores, read_toml_table};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::ablate_ref;
@@ -74,7 +75,7 @@ pub struct Args {
     /// Passes over the training episodes (default: the model config's).
     #[arg(long)]
     epochs: Option<usize>,
-    /// TOML overriding model settings, passed to every `train-ref`.
+    /// TOML overriding model settings, for every `train-ref`.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Processes at once (default: the number of cores).
@@ -110,15 +111,20 @@ pub fn run(a: Args) -> Result<()> {
         .iter()
         .map(std::path::absolute)
         .collect::<std::io::Result<Vec<_>>>()?;
-    let mut train_args = Vec::new();
-    if let Some(e) = a.epochs {
-        train_args.extend(["--epochs".to_string(), e.to_string()]);
-    }
-    if let Some(c) = &a.config {
-        train_args.extend([
-            "--config".to_string(),
-            std::path::absolute(c)?.display().to_string(),
-        ]);
+    let reference_overrides = match &a.config {
+        Some(p) => read_toml_table(p)?,
+        None => toml::Table::new(),
+    };
+    // Every variant's model settings are checked before the output directory exists.
+    for &v in &a.variants {
+        torl_experiments::train_ref::reference_config(v, 1, &reference_overrides, a.epochs)
+            .with_context(|| {
+                let file = a
+                    .config
+                    .as_ref()
+                    .map_or(String::new(), |p| format!("{}: ", p.display()));
+                format!("{file}the model settings of {}", v.name())
+            })?;
     }
     let cfg = ablate_ref::AblateRefConfig {
         datasets,
@@ -132,7 +138,8 @@ pub fn run(a: Args) -> Result<()> {
         eval_seed: a.eval_seed,
         shift,
         jobs: jobs_or_cores(a.jobs),
-        train_args,
+        epochs: a.epochs,
+        reference_overrides,
     };
     let dir = RunDir::create(a.out.as_deref(), "ablate-ref")?;
     println!("output: {}", dir.path().display());

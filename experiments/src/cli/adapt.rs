@@ -15,7 +15,7 @@ use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_experiments::viz;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 
-/// The settings `torl adapt` and `torl ablate` share (ablate passes them to every run).
+/// The settings `torl adapt` and `torl ablate` share (ablate resolves them for every run).
 #[derive(Debug, clap::Args)]
 pub struct RunSettings {
     /// The contact window to refine.
@@ -47,6 +47,11 @@ pub struct RunSettings {
 }
 
 impl RunSettings {
+    /// The window these settings name on the command line (a `--config` may still override it).
+    pub fn stage(&self) -> Window {
+        self.stage
+    }
+
     /// The resolved configuration of one run; an invalid setting or scene is an error naming it.
     pub fn adapt_config(
         &self,
@@ -88,31 +93,6 @@ impl RunSettings {
         SceneConfig::load(&cfg.scene, Some(&cfg.shift))
             .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
         Ok(cfg)
-    }
-
-    /// The same settings as `torl adapt` arguments (paths made absolute).
-    pub fn adapt_args(&self) -> Result<Vec<String>> {
-        let abs = |p: &PathBuf| {
-            std::path::absolute(p).with_context(|| format!("bad path {}", p.display()))
-        };
-        let mut args = vec![
-            "--stage".to_owned(),
-            "latch".to_owned(),
-            format!("--budget-min={}", self.budget_min),
-            format!("--eval-trials={}", self.eval_trials),
-            format!("--curve-eval-trials={}", self.curve_eval_trials),
-            format!("--shift={}", self.shift),
-        ];
-        if let Some(s) = &self.scene {
-            args.push(format!("--scene={}", abs(s)?.display()));
-        }
-        if let Some(c) = &self.config {
-            args.push(format!("--config={}", abs(c)?.display()));
-        }
-        if let Some(m) = &self.reference_model {
-            args.push(format!("--reference-model={}", abs(m)?.display()));
-        }
-        Ok(args)
     }
 }
 
