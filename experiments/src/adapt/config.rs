@@ -15,7 +15,7 @@ use torl_sim::reference::ReferenceConfig;
 use torl_sim::scene::merge_toml;
 
 /// The online-adaptation variants of the paper's right Table 2.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// The method: wrench context and the intervention-censored critic.
@@ -74,15 +74,27 @@ impl Variant {
 }
 
 /// The contact window being adapted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum StageArg {
+pub enum Window {
     /// Latch engagement and locking (flip + lock), 4/4-layer refiner.
     Latch,
 }
 
+impl Window {
+    /// Every window this testbed refines.
+    pub const ALL: [Window; 1] = [Window::Latch];
+
+    /// The name used on the command line and in run directories.
+    pub fn name(self) -> &'static str {
+        match self {
+            Window::Latch => "latch",
+        }
+    }
+}
+
 /// Where routes come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Router {
     /// The ground-truth stage of the simulated physical state (no gate: it is never unsure).
@@ -92,6 +104,20 @@ pub enum Router {
     /// Rig only: the stage the scripted reference's own belief is in (its plan's progress on the
     /// nominal model), with no gate.
     Belief,
+}
+
+impl Router {
+    /// Every route source.
+    pub const ALL: [Router; 3] = [Router::Oracle, Router::Learned, Router::Belief];
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Router::Oracle => "oracle",
+            Router::Learned => "learned",
+            Router::Belief => "belief",
+        }
+    }
 }
 
 /// The learned router's settings.
@@ -110,7 +136,7 @@ pub struct LearnedRouter {
 #[serde(deny_unknown_fields)]
 pub struct AdaptConfig {
     /// The contact window. Default latch.
-    pub stage: StageArg,
+    pub stage: Window,
     /// The variant.
     pub variant: Variant,
     /// Run seed; every random stream derives from it. Default 1.
@@ -187,7 +213,7 @@ impl AdaptConfig {
     /// The defaults for `variant` on `scene`.
     pub fn new(variant: Variant, scene: PathBuf) -> Self {
         AdaptConfig {
-            stage: StageArg::Latch,
+            stage: Window::Latch,
             variant,
             seed: 1,
             budget_min: 40.3,
@@ -219,14 +245,33 @@ impl AdaptConfig {
     }
 
     /// Overrides fields from a TOML file holding any subset of this struct (nested tables for the
-    /// nested settings); an unknown field or a value of the wrong type is an error naming it.
+    /// nested settings); an unknown field or a value of the wrong type is an error naming it. A
+    /// complete configuration (what `torl ablate` writes for each of its runs) is the subset
+    /// holding every field, the optional ones included.
     pub fn with_overrides(self, text: &str) -> Result<Self, String> {
-        let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let mut base = toml::Table::try_from(&self).map_err(|e| e.to_string())?;
+        // The optional settings left unset are absent from `base`; take them whole (their own
+        // types refuse unknown fields).
+        for field in Self::OPTIONAL {
+            if !base.contains_key(field)
+                && let Some(v) = over.remove(field)
+            {
+                base.insert(field.into(), v);
+            }
+        }
         merge_toml(&mut base, &over, "").map_err(|field| format!("unknown field `{field}`"))?;
         toml::Value::Table(base)
             .try_into()
             .map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    /// The fields that may be absent (`None` is not written).
+    const OPTIONAL: [&'static str; 2] = ["learned_router", "reference_model"];
+
+    /// This configuration as TOML that [`AdaptConfig::with_overrides`] reads back to it.
+    pub fn to_toml(&self) -> Result<String, String> {
+        toml::to_string(self).map_err(|e| e.to_string())
     }
 
     /// The learner's schedule (the same one the rig's background learner follows).
@@ -323,6 +368,31 @@ mod tests {
         assert!(e.contains("refiner.hiden"), "{e}");
         let e = base.with_overrides("utd = \"five\"\n").unwrap_err();
         assert!(e.contains("utd"), "{e}");
+    }
+
+    #[test]
+    fn a_complete_configuration_reads_back_whole() {
+        let mut c = AdaptConfig::new(Variant::NoIc, "/scenes/a.toml".into());
+        c.seed = 7;
+        c.router = Router::Learned;
+        c.learned_router = Some(LearnedRouter {
+            model: "/runs/stage-1/model".into(),
+            gate: GateConfig::default(),
+        });
+        c.reference_model = Some("/runs/ref-1/model".into());
+        c.layout.z_dim = 16;
+        let c = c.resolve().unwrap();
+        let text = c.to_toml().unwrap();
+        let back = AdaptConfig::new(Variant::Full, "other.toml".into())
+            .with_overrides(&text)
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(back, c);
+        let e = AdaptConfig::new(Variant::Full, "s.toml".into())
+            .with_overrides("[learned_router]\nmodel = \"m\"\nmodle = 1\n")
+            .unwrap_err();
+        assert!(e.contains("modle"), "{e}");
     }
 
     #[test]

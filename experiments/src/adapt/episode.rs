@@ -296,7 +296,6 @@ pub fn run_episode(
             observer,
         },
     )?;
-    drop(recorded);
     let s = robot.world().state();
     let mut chunks = std::mem::take(&mut source.core.chunks);
     // Evaluation stores nothing.
