@@ -2,12 +2,14 @@
 //! stored chunk over and picks up the newest actor snapshot, and never waits for a gradient step.
 //!
 //! In sim, `torl adapt` runs the learner in lockstep with the episodes instead, so that the seed
-//! fixes every update. Both follow the same [`Schedule`]; here the learner thread works off the
-//! updates it owes as fast as it can, and falls behind (rather than stalling the robot) when the
-//! updates are slower than the chunks arrive.
+//! fixes every update. Both follow the same [`Schedule`] and take the same step
+//! ([`scheduled_step`] of a [`RefinerLearner`]); here the learner thread works off the updates it
+//! owes as fast as it can, and falls behind (rather than stalling the robot) when the updates are
+//! slower than the chunks arrive.
 //!
 //! - [`Learn`] is the extension point: store a chunk, take one learner step, hand out the actor.
 //!   [`RefinerLearner`] is the refiner on its replay.
+//! - [`scheduled_step`] is one learner step and the snapshot the [`Schedule`] makes due after it.
 //! - [`BackgroundLearner`] owns the learner on its own thread. [`BackgroundLearner::push`] and
 //!   [`BackgroundLearner::latest`] are channel operations: neither takes a lock the learner holds
 //!   while it computes.
@@ -152,7 +154,22 @@ impl Learn for RefinerLearner {
     }
 }
 
-/// An actor the learner thread published.
+/// One learner step of `learner`, and the actor to publish when `schedule` makes a snapshot due
+/// after it. The one step of both learners: the [`BackgroundLearner`] thread and the lockstep
+/// learner of `torl adapt` in sim.
+pub fn scheduled_step<L: Learn>(
+    learner: &mut L,
+    schedule: &Schedule,
+) -> Result<Option<Published<L::Actor>>, L::Error> {
+    learner.step()?;
+    let step = learner.steps();
+    Ok(schedule.snapshot_due(step).then(|| Published {
+        actor: learner.actor(),
+        learner_step: step,
+    }))
+}
+
+/// An actor the learner published.
 #[derive(Debug, Clone)]
 pub struct Published<A> {
     /// The actor.
@@ -281,16 +298,9 @@ fn work<L: Learn>(
             Some(Finish::Drain) if !owed => return Ok(learner),
             _ => {}
         }
-        if owed {
-            learner.step()?;
-            let step = learner.steps();
-            if schedule.snapshot_due(step) {
-                // A control loop that has gone away does not stop the learner from finishing.
-                let _ = publish.send(Published {
-                    actor: learner.actor(),
-                    learner_step: step,
-                });
-            }
+        if owed && let Some(p) = scheduled_step(&mut learner, &schedule)? {
+            // A control loop that has gone away does not stop the learner from finishing.
+            let _ = publish.send(p);
         }
     }
 }

@@ -6,7 +6,8 @@
 //!    reference drives the window (with exploration noise); after it, the actor snapshot does.
 //! 2. Every stored window chunk is followed by the learner steps the [`Schedule`] owes: when the
 //!    replay first holds `warmup_chunks`, `warmup_updates` steps at once (then the actor takes
-//!    over), `utd` per chunk after that.
+//!    over), `utd` per chunk after that. Each is the step the rig's background learner takes
+//!    ([`scheduled_step`] of a [`RefinerLearner`]).
 //! 3. The executing actor is a snapshot taken at the end of warm-up, then every `snapshot_every`
 //!    learner steps.
 //! 4. Every `curve_every_min` simulated minutes: a curve point (online success and throughput over
@@ -42,8 +43,9 @@ use torl_policy::ReferencePolicy;
 use torl_policy::stage::StageEstimator;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_rl::Device;
-use torl_rl::refiner::{ActorSnapshot, Batch, Refiner};
-use torl_rl::replay::Replay;
+use torl_rl::background::{Learn, RefinerLearner, Schedule, scheduled_step};
+use torl_rl::refiner::{ActorSnapshot, Refiner};
+use torl_rl::replay::{ChunkTransition, Replay};
 use torl_rl::routing::GateConfig;
 use torl_sim::SimRobot;
 use torl_sim::operator::SimOperator;
@@ -231,50 +233,102 @@ pub fn wilson_interval(k: u64, n: u64) -> [f64; 2] {
     [(c - h).max(0.0), (c + h).min(1.0)]
 }
 
-/// The learner: the refiner, its reusable batch and the executing snapshot.
+/// The lockstep learner: the refiner on its replay, stepping with the same [`RefinerLearner`]
+/// step as the rig's background thread, and the executing snapshot.
 struct Learner {
-    refiner: Refiner,
-    batch: Batch,
+    learner: RefinerLearner,
     snapshot: ActorSnapshot,
 }
 
 impl Learner {
-    fn new(refiner: Refiner, snapshot: ActorSnapshot, cfg: &AdaptConfig) -> Self {
-        let c = &cfg.refiner;
-        Learner {
-            batch: Batch::zeros(cfg.batch_size, c.context_dim, c.action_dim),
-            refiner,
+    /// Learner steps the schedule owes now.
+    fn owed(&self, schedule: &Schedule) -> u64 {
+        schedule
+            .owed(self.learner.stored())
+            .saturating_sub(self.learner.steps())
+    }
+
+    /// Takes every owed step, picking up each snapshot the schedule makes due.
+    fn catch_up(&mut self, schedule: &Schedule, state: &mut AdaptState) -> Result<()> {
+        let t0 = Instant::now();
+        for _ in 0..self.owed(schedule) {
+            if let Some(p) = scheduled_step(&mut self.learner, schedule).context("learner step")? {
+                self.snapshot = p.actor;
+                state.snapshot_step = p.learner_step;
+            }
+        }
+        state.learner_steps = self.learner.steps();
+        state.update_wall_s += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+}
+
+/// The learner of `cfg` on `replay`: batch `n` is sampled with the stream `(seed, Replay, n)`.
+fn refiner_learner(refiner: Refiner, replay: Replay, cfg: &AdaptConfig) -> RefinerLearner {
+    let seed = cfg.seed;
+    RefinerLearner::new(
+        refiner,
+        replay,
+        cfg.batch_size,
+        cfg.action_scale.clone(),
+        Box::new(move |n| rng(seed, Stream::Replay, n)),
+    )
+}
+
+/// The run's replay and, when the variant learns, the learner that owns it.
+enum Store {
+    /// `ref-only`: nothing learns; the replay is kept for the record and the diagnostics.
+    Replay(Replay),
+    /// The lockstep learner, owning the replay.
+    Learner(Box<Learner>),
+}
+
+impl Store {
+    /// The store of `cfg` on `replay`: the loaded refiner and snapshot, or (for a learning variant
+    /// without them) a fresh refiner.
+    fn new(
+        cfg: &AdaptConfig,
+        replay: Replay,
+        refiner: Option<(Refiner, ActorSnapshot)>,
+        device: &Device,
+    ) -> Self {
+        if !cfg.variant.learns() {
+            return Store::Replay(replay);
+        }
+        let (refiner, snapshot) = refiner.unwrap_or_else(|| {
+            let r = cfg.refiner.init(device);
+            let s = r.actor_snapshot();
+            (r, s)
+        });
+        Store::Learner(Box::new(Learner {
+            learner: refiner_learner(refiner, replay, cfg),
             snapshot,
+        }))
+    }
+
+    fn replay(&self) -> &Replay {
+        match self {
+            Store::Replay(r) => r,
+            Store::Learner(l) => &l.learner.replay,
         }
     }
 
-    fn steps(
-        &mut self,
-        n: u64,
-        replay: &Replay,
-        cfg: &AdaptConfig,
-        state: &mut AdaptState,
-    ) -> Result<()> {
-        let t0 = Instant::now();
-        for _ in 0..n {
-            let mut r = rng(cfg.seed, Stream::Replay, state.learner_steps);
-            let idx = replay.sample_indices(cfg.batch_size, &mut r);
-            replay
-                .fill_batch(
-                    &idx,
-                    &cfg.action_scale,
-                    &cfg.refiner.targets,
-                    &mut self.batch,
-                )
-                .context("building a batch")?;
-            self.refiner.update(&self.batch).context("learner update")?;
-            state.learner_steps += 1;
-            if cfg.schedule().snapshot_due(state.learner_steps) {
-                self.snapshot = self.refiner.actor_snapshot();
-                state.snapshot_step = state.learner_steps;
-            }
+    fn learner(&self) -> Option<&Learner> {
+        match self {
+            Store::Replay(_) => None,
+            Store::Learner(l) => Some(l),
         }
-        state.update_wall_s += t0.elapsed().as_secs_f64();
+    }
+
+    fn refiner(&self) -> Option<&Refiner> {
+        self.learner().map(|l| &l.learner.refiner)
+    }
+
+    fn push(&mut self, chunk: ChunkTransition) -> Result<()> {
+        match self {
+            Store::Replay(r) => r.push(chunk)?,
+            Store::Learner(l) => l.learner.store(chunk)?,
+        }
         Ok(())
     }
 }
@@ -484,29 +538,20 @@ pub fn adapt(
     let mut record_next = true;
     let mut w = worlds(cfg)?;
     let device = Device::flex();
-    let fresh_learner = || {
-        let refiner = cfg.refiner.init(&device);
-        let snapshot = refiner.actor_snapshot();
-        Learner::new(refiner, snapshot, cfg)
-    };
-    let (mut state, mut replay, mut learner) = match start {
+    let (mut state, mut store) = match start {
         Start::Fresh => {
             dir.write_json("config.json", cfg)?;
-            let learner = cfg.variant.learns().then(fresh_learner);
-            (AdaptState::start(cfg), Replay::new(), learner)
+            let store = Store::new(cfg, Replay::new(), None, &device);
+            (AdaptState::start(cfg), store)
         }
         Start::Resume => {
             checkpoint::check_config(dir.path(), cfg)?;
             let c = checkpoint::load(dir.path(), cfg, &device)?;
-            let learner = match c.refiner {
-                Some((refiner, snapshot)) => Some(Learner::new(refiner, snapshot, cfg)),
-                None => cfg.variant.learns().then(fresh_learner),
-            };
-            (c.state, c.replay, learner)
+            (c.state, Store::new(cfg, c.replay, c.refiner, &device))
         }
     };
     let mut snapshots: Vec<(f64, ActorSnapshot)> =
-        checkpoint::load_curve_actors(dir.path(), learner.as_ref().map(|l| &l.refiner), &state)?;
+        checkpoint::load_curve_actors(dir.path(), store.refiner(), &state)?;
     let budget_s = cfg.budget_min * 60.0;
     let schedule = cfg.schedule();
     let bar = bar(cfg.budget_min);
@@ -535,13 +580,13 @@ pub fn adapt(
         let ep = state.episodes_done;
         let starts = StartPoses::sample(&w.shifted, cfg.seed, ep);
         let log = {
-            let policy = match &learner {
+            let policy = match store.learner() {
                 Some(l) if state.warmed_up => WindowPolicy::Refiner(&l.snapshot),
                 _ => WindowPolicy::Reference,
             };
             let watch = recorder.as_mut().filter(|_| record_next).map(|r| Watch {
                 recording: r,
-                critics: learner.as_ref().map(|l| &l.refiner),
+                critics: store.refiner(),
             });
             record_next = false;
             episode(&mut w, cfg, ep, starts, &policy, true, watch)
@@ -550,16 +595,16 @@ pub fn adapt(
         state.online_s += log.duration_s;
         state.episodes_done += 1;
         for chunk in log.chunks.iter().cloned() {
-            replay.push(chunk).context("storing a chunk")?;
-            let Some(l) = learner.as_mut() else { continue };
-            let owed = schedule
-                .owed(replay.len())
-                .saturating_sub(state.learner_steps);
+            store.push(chunk).context("storing a chunk")?;
+            let Store::Learner(l) = &mut store else {
+                continue;
+            };
+            let owed = l.owed(&schedule);
             if !state.warmed_up && owed > 0 {
                 bar.set_message(format!("warm-up: {owed} updates"));
             }
-            l.steps(owed, &replay, cfg, &mut state)?;
-            state.warmed_up |= replay.len() >= cfg.warmup_chunks;
+            l.catch_up(&schedule, &mut state)?;
+            state.warmed_up |= l.learner.stored() >= cfg.warmup_chunks;
         }
         state.episodes.push(EpisodeSummary::new(
             &log,
@@ -568,7 +613,7 @@ pub fn adapt(
         ));
         let mut save = false;
         while state.online_s / 60.0 >= state.next_curve_min {
-            let point = curve_point(&mut w, cfg, &state, &replay, learner.as_ref())?;
+            let point = curve_point(&mut w, cfg, &state, store.replay(), store.learner())?;
             // One line per curve point, also when stdout is a log file (the bar is then hidden).
             let line = format!(
                 "{:6.1} online min  {:>6} updates  {:>5} chunks  online success {:5.1}%  eval {}/{}  throughput {:.1}/10 min",
@@ -582,8 +627,8 @@ pub fn adapt(
             );
             bar.suspend(|| println!("{line}"));
             state.curve.push(point);
-            if let Some(l) = &learner {
-                let s = l.refiner.actor_snapshot();
+            if let Some(r) = store.refiner() {
+                let s = r.actor_snapshot();
                 checkpoint::save_curve_actor(dir.path(), state.next_curve_min, &s)?;
                 snapshots.push((state.next_curve_min, s));
             }
@@ -601,8 +646,8 @@ pub fn adapt(
             checkpoint::save(
                 dir.path(),
                 &state,
-                &replay,
-                learner.as_ref().map(|l| (&l.refiner, &l.snapshot)),
+                store.replay(),
+                store.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
             )?;
         }
         bar.set_position((state.online_s / 6.0).min(budget_s / 6.0) as u64);
@@ -610,21 +655,19 @@ pub fn adapt(
     }
     bar.finish_and_clear();
     // The final evaluation uses the final actor, not the last snapshot.
-    let final_actor = learner.as_ref().map(|l| l.refiner.actor_snapshot());
+    let final_actor = store.refiner().map(Refiner::actor_snapshot);
     let policy = match (&final_actor, state.warmed_up) {
         (Some(a), true) => WindowPolicy::Refiner(a),
         _ => WindowPolicy::Reference,
     };
-    let record = recorder
-        .as_mut()
-        .map(|r| (r, learner.as_ref().map(|l| &l.refiner)));
+    let record = recorder.as_mut().map(|r| (r, store.refiner()));
     let evaluation = evaluate(&mut w, cfg, &policy, cfg.eval_trials, u64::MAX, record)?;
     if let Some(r) = recorder {
         r.recorder.finish()?;
     }
     let diagnostics = diagnostics::diagnose(
-        learner.as_ref().map(|l| &l.refiner),
-        &replay,
+        store.refiner(),
+        store.replay(),
         &snapshots,
         &state.episodes,
         &cfg.refiner.targets,
@@ -643,7 +686,7 @@ pub fn adapt(
         online_episodes: state.episodes_done,
         online_min: state.online_s / 60.0,
         learner_steps: state.learner_steps,
-        replay_chunks: replay.len(),
+        replay_chunks: store.replay().len(),
         updates_per_s: if state.update_wall_s > 0.0 {
             state.learner_steps as f64 / state.update_wall_s
         } else {

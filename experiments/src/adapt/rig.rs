@@ -29,7 +29,7 @@ use super::episode::{
     RecentWrenches, WrenchTrace, learned_route, query_context, window_chunk, wrench_of,
 };
 use super::scripted::{self, Scripted};
-use super::{AdaptState, EpisodeSummary, Start, learned_router, wilson_interval};
+use super::{AdaptState, EpisodeSummary, Start, learned_router, refiner_learner, wilson_interval};
 use crate::rig::{Rig, RigSetup, open_rig};
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
@@ -646,21 +646,6 @@ impl Stopped {
             Stopped::Learner(l) => LearnerSlot::start(*l, cfg),
         }
     }
-}
-
-fn refiner_learner(
-    refiner: torl_rl::refiner::Refiner,
-    replay: Replay,
-    cfg: &AdaptConfig,
-) -> RefinerLearner {
-    let seed = cfg.seed;
-    RefinerLearner::new(
-        refiner,
-        replay,
-        cfg.batch_size,
-        cfg.action_scale.clone(),
-        Box::new(move |n| rng(seed, Stream::Replay, n)),
-    )
 }
 
 /// The human take-over with `switch`, when a leader arm is configured.
