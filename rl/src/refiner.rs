@@ -781,12 +781,8 @@ impl Refiner {
                 .save_file(p)
                 .map_err(|e| e.to_string())
         })?;
-        put(ACTOR_OPT, &|p| {
-            self.actor_opt.save(p).map_err(|e| e.to_string())
-        })?;
-        put(CRITIC_OPT, &|p| {
-            self.critic_opt.save(p).map_err(|e| e.to_string())
-        })?;
+        put(ACTOR_OPT, &|p| save_optimizer(&self.actor_opt, p))?;
+        put(CRITIC_OPT, &|p| save_optimizer(&self.critic_opt, p))?;
         Ok(())
     }
 
@@ -845,6 +841,26 @@ impl Refiner {
         r.critic_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
         Ok(r)
     }
+}
+
+/// Writes `opt`'s state to `path` with its tensors in name order. burn lays them out in the order
+/// of a hash map seeded afresh in every process, so the same state would be saved as different
+/// bytes by every run (and a resumed run's checkpoint could not be compared with an
+/// uninterrupted run's); loading looks the tensors up by name, so the order changes nothing else.
+fn save_optimizer(opt: &ModuleOptimizer, path: &Path) -> Result<(), String> {
+    let bytes = opt.into_bytes().map_err(|e| e.to_string())?;
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| e.to_string())?;
+    let (scalars, metadata) = (reader.scalars().clone(), reader.metadata().clone());
+    let mut tensors = reader.into_tensors().map_err(|e| e.to_string())?;
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (key, value) in &scalars {
+        writer = writer.with_scalar(key, *value);
+    }
+    for (key, value) in &metadata {
+        writer = writer.with_metadata(key, value);
+    }
+    writer.write_to_file(path).map_err(|e| e.to_string())
 }
 
 /// The file names of a saved refiner.

@@ -433,3 +433,50 @@ fn actor_climbs_the_frozen_task_critic() {
     let after = mean_q(&r);
     assert!(after > before + 1e-3, "mean Q_task {before} → {after}");
 }
+
+/// Two refiners in the same state save the same bytes, file for file, Adam state included (burn
+/// orders the optimizer's tensors by a hash map seeded per instance; the save puts them in name
+/// order), so checkpoints of two runs can be compared byte for byte.
+#[test]
+fn refiners_in_the_same_state_save_the_same_bytes() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::On);
+    let batch = random_batch(&cfg, 8, 5);
+    let save = |tag: &str| {
+        let mut r = cfg.init(&dev);
+        for _ in 0..3 {
+            r.update(&batch).unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("torl-refiner-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        r.save(&dir).unwrap();
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                (name, std::fs::read(&p).unwrap())
+            })
+            .collect();
+        files.sort();
+        let _ = std::fs::remove_dir_all(&dir);
+        files
+    };
+    let (a, b) = (save("same-a"), save("same-b"));
+    assert_eq!(
+        a.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+        [
+            "actor.bpk",
+            "actor_adam.bpk",
+            "actor_target.bpk",
+            "critics.bpk",
+            "critics_adam.bpk",
+            "critics_target.bpk",
+            "learner_state.json",
+            "refiner_config.json"
+        ]
+    );
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        assert!(x == y, "{name} differs");
+    }
+}
