@@ -7,8 +7,9 @@
 //! [`Device`], normally [`Device::flex()`]; the online networks live on `device.autodiff()`, the
 //! target networks on the plain device.
 //!
-//! The batched formulas ([`task_targets`], [`ic_targets`], [`bc_losses`], [`ic_hinges`],
-//! [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are tested against them.
+//! The batched formulas ([`clip_bootstraps`], [`task_targets`], [`ic_targets`], [`bc_losses`],
+//! [`ic_hinges`], [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are
+//! tested against them.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -209,6 +210,15 @@ fn twin_min(pair: &[Mlp], input: &Tensor<2>) -> Tensor<2> {
 // ---------------------------------------------------------------------------------------------
 // The batched formulas (eqs. 3–4), exactly those of `crate::targets`.
 // ---------------------------------------------------------------------------------------------
+
+/// A target critic pair's value clipped to `range` before it is bootstrapped from, per sample
+/// ([`crate::targets::clip_bootstrap`]).
+///
+/// # Shapes
+/// - `next_q_min`: `[B, 1]` → `[B, 1]`
+pub fn clip_bootstraps(next_q_min: Tensor<2>, range: [f64; 2]) -> Tensor<2> {
+    next_q_min.clamp(range[0], range[1])
+}
 
 /// `y_task = R + (1 − d) γ^K min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]).
 ///
@@ -648,20 +658,24 @@ impl Refiner {
         // Targets (plain tensors: no graph).
         let next_a = actor_forward(&self.actor_target, next_context.clone());
         let next_x = Tensor::cat(vec![next_context, next_a], 1);
-        let [tlo, thi] = cfg.targets.task_value_range();
         let y_task = task_targets(
             ret.clone(),
             term.clone(),
-            twin_min(&self.critics_target[0..2], &next_x).clamp(tlo, thi),
+            clip_bootstraps(
+                twin_min(&self.critics_target[0..2], &next_x),
+                cfg.targets.task_value_range(),
+            ),
             gk,
         );
-        let [ilo, ihi] = cfg.targets.ic_value_range();
         let y_ic = ic.then(|| {
             ic_targets(
                 ret,
                 bound,
                 term,
-                twin_min(&self.critics_target[2..4], &next_x).clamp(ilo, ihi),
+                clip_bootstraps(
+                    twin_min(&self.critics_target[2..4], &next_x),
+                    cfg.targets.ic_value_range(),
+                ),
                 cfg.targets.intervention_cost,
                 gk,
             )

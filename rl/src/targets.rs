@@ -61,7 +61,9 @@ pub fn task_target(
 }
 
 /// A target critic's value clipped to the range its critic can take (`TargetConfig::
-/// task_value_range` / `ic_value_range`) before it is bootstrapped from.
+/// task_value_range` / `ic_value_range`) before it is bootstrapped from. Not in eqs. (3)–(4):
+/// this testbed's guard against a runaway critic ([`TargetConfig::return_range`]), which the
+/// learner applies to every bootstrap of both targets ([`crate::refiner::clip_bootstraps`]).
 pub fn clip_bootstrap(next_q_min: f64, range: [f64; 2]) -> f64 {
     next_q_min.clamp(range[0], range[1])
 }

@@ -13,8 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use torl_rl::config::TargetConfig;
 use torl_rl::learner_bench::{bench_learner, random_batch};
 use torl_rl::refiner::{
-    IcMode, Refiner, RefinerConfig, RefinerError, actor_objective, bc_losses, ic_hinges,
-    ic_targets, task_targets,
+    IcMode, Refiner, RefinerConfig, RefinerError, actor_objective, bc_losses, clip_bootstraps,
+    ic_hinges, ic_targets, task_targets,
 };
 use torl_rl::targets;
 
@@ -70,6 +70,8 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     let q_ref = u(-2.0, 2.0, b);
     let q_phi = u(-2.0, 2.0, b);
 
+    let range = [-1.0, 1.5];
+    let clipped = read(clip_bootstraps(col(&qn, &dev), range));
     let yt = read(task_targets(
         col(&ret, &dev),
         col(&term, &dev),
@@ -95,7 +97,13 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     let hinge = read(hinge);
 
     let mut terms = Vec::new();
+    assert!(
+        qn.iter().any(|q| f64::from(*q) < range[0]) && qn.iter().any(|q| f64::from(*q) > range[1]),
+        "the inputs reach past both ends of the range"
+    );
     for i in 0..b {
+        let want_c = targets::clip_bootstrap(f64::from(qn[i]), range);
+        assert_eq!(f64::from(clipped[i]), want_c, "{i}");
         let (d, m) = (term[i] == 1.0, bound[i] == 1.0);
         let want_t = targets::task_target(f64::from(ret[i]), d, gk, f64::from(qn[i]));
         let want_i = targets::ic_target(
@@ -196,6 +204,38 @@ fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor
     assert!(r.update(&batch).unwrap().actor_loss.is_none());
     assert!(r.update(&batch).unwrap().actor_loss.is_some());
     assert_eq!(r.learner_step(), 4);
+}
+
+/// A bootstrapped value is clipped to the range its critic can take: with a one-point return
+/// range every target critic's value becomes that point, whatever the critics say, so the task
+/// target is `R + (1 − d) γ^K · 0.25` exactly.
+#[test]
+fn update_bootstraps_from_the_clipped_target_value() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        targets: TargetConfig {
+            return_range: [0.25, 0.25],
+            ..TargetConfig::default()
+        },
+        ..small(IcMode::On)
+    };
+    let mut r = cfg.init(&dev);
+    let batch = random_batch(&cfg, 32, 9);
+    assert!(batch.terminated.contains(&0.0), "some rows bootstrap");
+    let gk = cfg.targets.chunk_discount();
+    let want = (0..32)
+        .map(|i| {
+            targets::task_target(
+                f64::from(batch.ret[i]),
+                batch.terminated[i] == 1.0,
+                gk,
+                0.25,
+            )
+        })
+        .sum::<f64>()
+        / 32.0;
+    let got = f64::from(r.update(&batch).unwrap().y_task_mean);
+    assert!(close(got, want, 1e-5), "{got} vs {want}");
 }
 
 #[test]
