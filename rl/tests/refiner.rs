@@ -159,11 +159,11 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     );
 }
 
-/// End to end: with the critics frozen (critic_lr = 0), the actor loss the second update reports
-/// is eq. (4) computed with the scalar formulas from `act`, `q_task` and `q_ic`; and the actor
-/// step leaves the critics untouched while it moves the actor.
+/// End to end: with the critics frozen (critic_lr = 0, so the critics the second update's actor
+/// loss is evaluated at are the ones read before it), the actor loss that update reports is
+/// eq. (4) computed with the scalar formulas from `act`, `q_task` and `q_ic`.
 #[test]
-fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor_step() {
+fn update_reports_the_scalar_actor_loss() {
     let dev = Device::flex();
     let cfg = RefinerConfig {
         critic_lr: 0.0,
@@ -197,13 +197,61 @@ fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor
     let s2 = r.update(&batch).unwrap();
     let got = f64::from(s2.actor_loss.expect("actor runs on step 2"));
     assert!(close(got, want, 1e-5), "{got} vs {want}");
-    // Critics unchanged (lr 0, and the actor step does not touch them); actor moved.
-    assert_eq!(r.q_task(&batch.context, &a_phi).unwrap(), q_task);
-    assert_eq!(r.q_ic(&batch.context, &batch.a_ref).unwrap(), q_ref);
-    assert_ne!(r.act(&batch.context).unwrap(), a_phi);
     assert!(r.update(&batch).unwrap().actor_loss.is_none());
     assert!(r.update(&batch).unwrap().actor_loss.is_some());
     assert_eq!(r.learner_step(), 4);
+}
+
+/// The saved file `name` of `r`, as bytes.
+fn saved(r: &Refiner, name: &str, tag: &str) -> Vec<u8> {
+    let dir = std::env::temp_dir().join(format!("torl-refiner-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    r.save(&dir).unwrap();
+    let bytes = std::fs::read(dir.join(name)).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    bytes
+}
+
+/// With a nonzero critic learning rate, learner step 2 of a refiner whose actor steps every 2nd
+/// step (critic step, then actor step) leaves the critics, their targets and the critics' Adam
+/// state bit-identical to those of a twin that never takes an actor step (critic step only),
+/// while the actor moves: the actor step trains the actor alone.
+#[test]
+fn the_actor_step_leaves_the_critics_bit_identical() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        critic_lr: 1e-2,
+        actor_lr: 1e-2,
+        actor_every: 2,
+        ..small(IcMode::On)
+    };
+    let critic_only = RefinerConfig {
+        actor_every: 1_000,
+        ..cfg.clone()
+    };
+    let (mut r, mut twin) = (cfg.init(&dev), critic_only.init(&dev));
+    let batch = random_batch(&cfg, 16, 3);
+    let critics0 = saved(&r, "critics.bpk", "c0");
+    for _ in 0..2 {
+        r.update(&batch).unwrap();
+        twin.update(&batch).unwrap();
+    }
+    assert_ne!(
+        saved(&r, "critics.bpk", "r"),
+        critics0,
+        "the critic steps moved the critics"
+    );
+    for file in ["critics.bpk", "critics_target.bpk", "critics_adam.bpk"] {
+        assert!(
+            saved(&r, file, "r") == saved(&twin, file, "twin"),
+            "{file} differs after the actor step"
+        );
+    }
+    assert_ne!(
+        saved(&r, "actor.bpk", "r"),
+        saved(&twin, "actor.bpk", "twin"),
+        "the actor step moved the actor"
+    );
 }
 
 /// A bootstrapped value is clipped to the range its critic can take: with a one-point return
