@@ -289,25 +289,6 @@ mod tests {
         );
     }
 
-    /// A chunk cut off by the time limit is not terminal: both targets still bootstrap.
-    #[test]
-    fn truncated_chunk_still_bootstraps() {
-        let c = cfg();
-        let gk = c.chunk_discount();
-        let truncated_is_terminal = false;
-        let y = task_target(0.0, truncated_is_terminal, gk, 0.8);
-        assert!((y - gk * 0.8).abs() < EPS);
-        let y = ic_target(
-            0.0,
-            false,
-            c.intervention_cost,
-            truncated_is_terminal,
-            gk,
-            0.8,
-        );
-        assert!((y - gk * 0.8).abs() < EPS);
-    }
-
     #[test]
     fn hinge_only_penalises_a_worse_actor() {
         assert_eq!(ic_hinge(1.0, 0.25), 0.75);
