@@ -4,6 +4,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
+use std::time::{Duration, Instant};
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use torl_hw::types::ControlSource;
@@ -74,14 +76,43 @@ fn background_learner_trains_the_refiner_on_schedule() {
             published.extend(bg.latest());
         }
     }
+    let owed = schedule.owed(24);
+    assert_eq!(owed, 20 + 2 * 12);
+    // The last snapshot the schedule makes due by then (steps 20, 30, 40 of 44).
+    let last_due = (1..=owed)
+        .filter(|s| schedule.snapshot_due(*s))
+        .max()
+        .unwrap();
+    assert_eq!(last_due, 40);
+    let t0 = Instant::now();
+    while published.last().map(|p| p.learner_step) != Some(last_due) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "no actor of step {last_due} published; got {:?}",
+            published.iter().map(|p| p.learner_step).collect::<Vec<_>>()
+        );
+        published.extend(bg.latest());
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let learner = bg.finish(Finish::Drain).unwrap();
     assert_eq!(learner.replay.len(), 24);
-    assert_eq!(learner.refiner.learner_step(), schedule.owed(24));
-    assert_eq!(schedule.owed(24), 20 + 2 * 12);
+    assert_eq!(
+        learner.refiner.learner_step(),
+        owed,
+        "every owed step taken"
+    );
+    assert!(!published.is_empty());
     for p in &published {
         assert!(schedule.snapshot_due(p.learner_step), "{}", p.learner_step);
         assert_eq!(p.actor.learner_step(), p.learner_step);
     }
+    let steps: Vec<u64> = published.iter().map(|p| p.learner_step).collect();
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "newer actors come later: {steps:?}"
+    );
     let after = learner.refiner.act(&probe).unwrap();
     assert_ne!(before, after, "the actor never moved");
+    let last = published.last().unwrap().actor.act(&probe).unwrap();
+    assert_ne!(before, last, "the published actor is a trained one");
 }
