@@ -16,7 +16,9 @@ fn episode(steps: usize) -> Vec<f32> {
 }
 
 fn col<const N: usize>(rows: &[f32], t: usize, name: &str) -> [f64; N] {
-    let c = column(name).expect("a dataset column");
+    let Some(c) = column(name) else {
+        panic!("no dataset column `{name}`");
+    };
     std::array::from_fn(|i| f64::from(rows[t * ROW_WIDTH + c.start + i]))
 }
 

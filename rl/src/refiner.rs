@@ -7,8 +7,9 @@
 //! [`Device`], normally [`Device::flex()`]; the online networks live on `device.autodiff()`, the
 //! target networks on the plain device.
 //!
-//! The batched formulas ([`task_targets`], [`ic_targets`], [`bc_losses`], [`ic_hinges`],
-//! [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are tested against them.
+//! The batched formulas ([`clip_bootstraps`], [`task_targets`], [`ic_targets`], [`bc_losses`],
+//! [`ic_hinges`], [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are
+//! tested against them.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -209,6 +210,15 @@ fn twin_min(pair: &[Mlp], input: &Tensor<2>) -> Tensor<2> {
 // ---------------------------------------------------------------------------------------------
 // The batched formulas (eqs. 3–4), exactly those of `crate::targets`.
 // ---------------------------------------------------------------------------------------------
+
+/// A target critic pair's value clipped to `range` before it is bootstrapped from, per sample
+/// ([`crate::targets::clip_bootstrap`]).
+///
+/// # Shapes
+/// - `next_q_min`: `[B, 1]` → `[B, 1]`
+pub fn clip_bootstraps(next_q_min: Tensor<2>, range: [f64; 2]) -> Tensor<2> {
+    next_q_min.clamp(range[0], range[1])
+}
 
 /// `y_task = R + (1 − d) γ^K min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]).
 ///
@@ -648,20 +658,24 @@ impl Refiner {
         // Targets (plain tensors: no graph).
         let next_a = actor_forward(&self.actor_target, next_context.clone());
         let next_x = Tensor::cat(vec![next_context, next_a], 1);
-        let [tlo, thi] = cfg.targets.task_value_range();
         let y_task = task_targets(
             ret.clone(),
             term.clone(),
-            twin_min(&self.critics_target[0..2], &next_x).clamp(tlo, thi),
+            clip_bootstraps(
+                twin_min(&self.critics_target[0..2], &next_x),
+                cfg.targets.task_value_range(),
+            ),
             gk,
         );
-        let [ilo, ihi] = cfg.targets.ic_value_range();
         let y_ic = ic.then(|| {
             ic_targets(
                 ret,
                 bound,
                 term,
-                twin_min(&self.critics_target[2..4], &next_x).clamp(ilo, ihi),
+                clip_bootstraps(
+                    twin_min(&self.critics_target[2..4], &next_x),
+                    cfg.targets.ic_value_range(),
+                ),
                 cfg.targets.intervention_cost,
                 gk,
             )
@@ -781,12 +795,8 @@ impl Refiner {
                 .save_file(p)
                 .map_err(|e| e.to_string())
         })?;
-        put(ACTOR_OPT, &|p| {
-            self.actor_opt.save(p).map_err(|e| e.to_string())
-        })?;
-        put(CRITIC_OPT, &|p| {
-            self.critic_opt.save(p).map_err(|e| e.to_string())
-        })?;
+        put(ACTOR_OPT, &|p| save_optimizer(&self.actor_opt, p))?;
+        put(CRITIC_OPT, &|p| save_optimizer(&self.critic_opt, p))?;
         Ok(())
     }
 
@@ -845,6 +855,26 @@ impl Refiner {
         r.critic_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
         Ok(r)
     }
+}
+
+/// Writes `opt`'s state to `path` with its tensors in name order. burn lays them out in the order
+/// of a hash map seeded afresh in every process, so the same state would be saved as different
+/// bytes by every run (and a resumed run's checkpoint could not be compared with an
+/// uninterrupted run's); loading looks the tensors up by name, so the order changes nothing else.
+fn save_optimizer(opt: &ModuleOptimizer, path: &Path) -> Result<(), String> {
+    let bytes = opt.into_bytes().map_err(|e| e.to_string())?;
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| e.to_string())?;
+    let (scalars, metadata) = (reader.scalars().clone(), reader.metadata().clone());
+    let mut tensors = reader.into_tensors().map_err(|e| e.to_string())?;
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (key, value) in &scalars {
+        writer = writer.with_scalar(key, *value);
+    }
+    for (key, value) in &metadata {
+        writer = writer.with_metadata(key, value);
+    }
+    writer.write_to_file(path).map_err(|e| e.to_string())
 }
 
 /// The file names of a saved refiner.

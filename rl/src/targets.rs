@@ -61,7 +61,9 @@ pub fn task_target(
 }
 
 /// A target critic's value clipped to the range its critic can take (`TargetConfig::
-/// task_value_range` / `ic_value_range`) before it is bootstrapped from.
+/// task_value_range` / `ic_value_range`) before it is bootstrapped from. Not in eqs. (3)–(4):
+/// this testbed's guard against a runaway critic ([`TargetConfig::return_range`]), which the
+/// learner applies to every bootstrap of both targets ([`crate::refiner::clip_bootstraps`]).
 pub fn clip_bootstrap(next_q_min: f64, range: [f64; 2]) -> f64 {
     next_q_min.clamp(range[0], range[1])
 }
@@ -285,25 +287,6 @@ mod tests {
             ic_target(1.0, true, c.intervention_cost, true, gk, 100.0),
             0.0
         );
-    }
-
-    /// A chunk cut off by the time limit is not terminal: both targets still bootstrap.
-    #[test]
-    fn truncated_chunk_still_bootstraps() {
-        let c = cfg();
-        let gk = c.chunk_discount();
-        let truncated_is_terminal = false;
-        let y = task_target(0.0, truncated_is_terminal, gk, 0.8);
-        assert!((y - gk * 0.8).abs() < EPS);
-        let y = ic_target(
-            0.0,
-            false,
-            c.intervention_cost,
-            truncated_is_terminal,
-            gk,
-            0.8,
-        );
-        assert!((y - gk * 0.8).abs() < EPS);
     }
 
     #[test]

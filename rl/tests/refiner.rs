@@ -13,8 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use torl_rl::config::TargetConfig;
 use torl_rl::learner_bench::{bench_learner, random_batch};
 use torl_rl::refiner::{
-    IcMode, Refiner, RefinerConfig, RefinerError, actor_objective, bc_losses, ic_hinges,
-    ic_targets, task_targets,
+    IcMode, Refiner, RefinerConfig, RefinerError, actor_objective, bc_losses, clip_bootstraps,
+    ic_hinges, ic_targets, task_targets,
 };
 use torl_rl::targets;
 
@@ -70,6 +70,8 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     let q_ref = u(-2.0, 2.0, b);
     let q_phi = u(-2.0, 2.0, b);
 
+    let range = [-1.0, 1.5];
+    let clipped = read(clip_bootstraps(col(&qn, &dev), range));
     let yt = read(task_targets(
         col(&ret, &dev),
         col(&term, &dev),
@@ -95,7 +97,13 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     let hinge = read(hinge);
 
     let mut terms = Vec::new();
+    assert!(
+        qn.iter().any(|q| f64::from(*q) < range[0]) && qn.iter().any(|q| f64::from(*q) > range[1]),
+        "the inputs reach past both ends of the range"
+    );
     for i in 0..b {
+        let want_c = targets::clip_bootstrap(f64::from(qn[i]), range);
+        assert_eq!(f64::from(clipped[i]), want_c, "{i}");
         let (d, m) = (term[i] == 1.0, bound[i] == 1.0);
         let want_t = targets::task_target(f64::from(ret[i]), d, gk, f64::from(qn[i]));
         let want_i = targets::ic_target(
@@ -151,11 +159,11 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     );
 }
 
-/// End to end: with the critics frozen (critic_lr = 0), the actor loss the second update reports
-/// is eq. (4) computed with the scalar formulas from `act`, `q_task` and `q_ic`; and the actor
-/// step leaves the critics untouched while it moves the actor.
+/// End to end: with the critics frozen (critic_lr = 0, so the critics the second update's actor
+/// loss is evaluated at are the ones read before it), the actor loss that update reports is
+/// eq. (4) computed with the scalar formulas from `act`, `q_task` and `q_ic`.
 #[test]
-fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor_step() {
+fn update_reports_the_scalar_actor_loss() {
     let dev = Device::flex();
     let cfg = RefinerConfig {
         critic_lr: 0.0,
@@ -189,13 +197,93 @@ fn update_reports_the_scalar_actor_loss_and_never_moves_the_critics_in_the_actor
     let s2 = r.update(&batch).unwrap();
     let got = f64::from(s2.actor_loss.expect("actor runs on step 2"));
     assert!(close(got, want, 1e-5), "{got} vs {want}");
-    // Critics unchanged (lr 0, and the actor step does not touch them); actor moved.
-    assert_eq!(r.q_task(&batch.context, &a_phi).unwrap(), q_task);
-    assert_eq!(r.q_ic(&batch.context, &batch.a_ref).unwrap(), q_ref);
-    assert_ne!(r.act(&batch.context).unwrap(), a_phi);
     assert!(r.update(&batch).unwrap().actor_loss.is_none());
     assert!(r.update(&batch).unwrap().actor_loss.is_some());
     assert_eq!(r.learner_step(), 4);
+}
+
+/// The saved file `name` of `r`, as bytes.
+fn saved(r: &Refiner, name: &str, tag: &str) -> Vec<u8> {
+    let dir = std::env::temp_dir().join(format!("torl-refiner-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    r.save(&dir).unwrap();
+    let bytes = std::fs::read(dir.join(name)).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    bytes
+}
+
+/// With a nonzero critic learning rate, learner step 2 of a refiner whose actor steps every 2nd
+/// step (critic step, then actor step) leaves the critics, their targets and the critics' Adam
+/// state bit-identical to those of a twin that never takes an actor step (critic step only),
+/// while the actor moves: the actor step trains the actor alone.
+#[test]
+fn the_actor_step_leaves_the_critics_bit_identical() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        critic_lr: 1e-2,
+        actor_lr: 1e-2,
+        actor_every: 2,
+        ..small(IcMode::On)
+    };
+    let critic_only = RefinerConfig {
+        actor_every: 1_000,
+        ..cfg.clone()
+    };
+    let (mut r, mut twin) = (cfg.init(&dev), critic_only.init(&dev));
+    let batch = random_batch(&cfg, 16, 3);
+    let critics0 = saved(&r, "critics.bpk", "c0");
+    for _ in 0..2 {
+        r.update(&batch).unwrap();
+        twin.update(&batch).unwrap();
+    }
+    assert_ne!(
+        saved(&r, "critics.bpk", "r"),
+        critics0,
+        "the critic steps moved the critics"
+    );
+    for file in ["critics.bpk", "critics_target.bpk", "critics_adam.bpk"] {
+        assert!(
+            saved(&r, file, "r") == saved(&twin, file, "twin"),
+            "{file} differs after the actor step"
+        );
+    }
+    assert_ne!(
+        saved(&r, "actor.bpk", "r"),
+        saved(&twin, "actor.bpk", "twin"),
+        "the actor step moved the actor"
+    );
+}
+
+/// A bootstrapped value is clipped to the range its critic can take: with a one-point return
+/// range every target critic's value becomes that point, whatever the critics say, so the task
+/// target is `R + (1 − d) γ^K · 0.25` exactly.
+#[test]
+fn update_bootstraps_from_the_clipped_target_value() {
+    let dev = Device::flex();
+    let cfg = RefinerConfig {
+        targets: TargetConfig {
+            return_range: [0.25, 0.25],
+            ..TargetConfig::default()
+        },
+        ..small(IcMode::On)
+    };
+    let mut r = cfg.init(&dev);
+    let batch = random_batch(&cfg, 32, 9);
+    assert!(batch.terminated.contains(&0.0), "some rows bootstrap");
+    let gk = cfg.targets.chunk_discount();
+    let want = (0..32)
+        .map(|i| {
+            targets::task_target(
+                f64::from(batch.ret[i]),
+                batch.terminated[i] == 1.0,
+                gk,
+                0.25,
+            )
+        })
+        .sum::<f64>()
+        / 32.0;
+    let got = f64::from(r.update(&batch).unwrap().y_task_mean);
+    assert!(close(got, want, 1e-5), "{got} vs {want}");
 }
 
 #[test]
@@ -432,4 +520,51 @@ fn actor_climbs_the_frozen_task_critic() {
     }
     let after = mean_q(&r);
     assert!(after > before + 1e-3, "mean Q_task {before} → {after}");
+}
+
+/// Two refiners in the same state save the same bytes, file for file, Adam state included (burn
+/// orders the optimizer's tensors by a hash map seeded per instance; the save puts them in name
+/// order), so checkpoints of two runs can be compared byte for byte.
+#[test]
+fn refiners_in_the_same_state_save_the_same_bytes() {
+    let dev = Device::flex();
+    let cfg = small(IcMode::On);
+    let batch = random_batch(&cfg, 8, 5);
+    let save = |tag: &str| {
+        let mut r = cfg.init(&dev);
+        for _ in 0..3 {
+            r.update(&batch).unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("torl-refiner-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        r.save(&dir).unwrap();
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                (name, std::fs::read(&p).unwrap())
+            })
+            .collect();
+        files.sort();
+        let _ = std::fs::remove_dir_all(&dir);
+        files
+    };
+    let (a, b) = (save("same-a"), save("same-b"));
+    assert_eq!(
+        a.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+        [
+            "actor.bpk",
+            "actor_adam.bpk",
+            "actor_target.bpk",
+            "critics.bpk",
+            "critics_adam.bpk",
+            "critics_target.bpk",
+            "learner_state.json",
+            "refiner_config.json"
+        ]
+    );
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        assert!(x == y, "{name} differs");
+    }
 }

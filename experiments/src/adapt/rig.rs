@@ -28,7 +28,7 @@ use super::config::{AdaptConfig, Router};
 pub use super::route::{BeliefRouter, EstimatorRouter, WindowRouter};
 use super::scripted::{self, Scripted};
 use super::window::{WindowCore, WindowDrive};
-use super::{AdaptState, EpisodeSummary, Start, learned_router, wilson_interval};
+use super::{AdaptState, EpisodeSummary, Start, learned_router, refiner_learner, wilson_interval};
 use crate::rig::{Rig, RigSetup, open_rig};
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
@@ -578,21 +578,6 @@ impl Stopped {
             Stopped::Learner(l) => LearnerSlot::start(*l, cfg),
         }
     }
-}
-
-fn refiner_learner(
-    refiner: torl_rl::refiner::Refiner,
-    replay: Replay,
-    cfg: &AdaptConfig,
-) -> RefinerLearner {
-    let seed = cfg.seed;
-    RefinerLearner::new(
-        refiner,
-        replay,
-        cfg.batch_size,
-        cfg.action_scale.clone(),
-        Box::new(move |n| rng(seed, Stream::Replay, n)),
-    )
 }
 
 /// The human take-over with `switch`, when a leader arm is configured.

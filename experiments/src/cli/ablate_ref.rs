@@ -103,8 +103,7 @@ pub fn run(a: Args) -> Result<()> {
     torl_policy::dataset::Dataset::open_all(&a.dataset)?;
     let shift = (a.shift != "none").then_some(a.shift);
     if let Some(s) = &shift {
-        SceneConfig::load(&find_scene()?, Some(s))
-            .with_context(|| format!("--shift {s}"))?;
+        SceneConfig::load(&find_scene()?, Some(s)).with_context(|| format!("--shift {s}"))?;
     }
     let datasets = a
         .dataset
