@@ -2,6 +2,9 @@
 //! Piper (`--backend piper`, real or `--piper-emulator`); `torl piper check` brings the arm up without
 //! moving it; `torl bench sim` / `torl bench piper` measure the simulator and the driver. Each
 //! subcommand lives in its own module under `cli/`.
+// The binary's doc comments are its `--help` text (clap), written for a terminal: `<stage>` and
+// `[shifts]` there are literal, not HTML or intra-doc links.
+#![allow(rustdoc::invalid_html_tags, rustdoc::broken_intra_doc_links)]
 
 mod cli;
 

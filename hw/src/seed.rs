@@ -19,7 +19,7 @@ fn mix(mut z: u64) -> u64 {
 }
 
 /// Named random streams derived from a run seed. The discriminant is the stream's number in
-/// [`derive`]; never change one (append new streams with new numbers).
+/// [`derive()`]; never change one (append new streams with new numbers).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u64)]
 pub enum Stream {

@@ -2,7 +2,7 @@
 //!
 //! A history of `len` samples at `stride_steps` holds, at control step `t`, the wrenches of steps
 //! `t − k·stride_steps` for `k = len, …, 1`, **oldest first**; a step before the episode's first
-//! repeats the first. Training rows (a recorded episode, [`WrenchHistory::of_recorded`]) and live
+//! repeats the first. Training rows (a recorded episode, [`HistorySpec::of_recorded`]) and live
 //! queries ([`WrenchHistory::push`] after every step, then [`WrenchHistory::samples`]) go through
 //! this one rule, so the stage estimator, the learned reference and the refiners see at run time
 //! exactly what they were trained on.

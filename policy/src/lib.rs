@@ -1,7 +1,7 @@
 //! `torl-policy`: stage I of the method (paper §3.1). Reference policies behind one trait, so the
 //! online-refinement loop, the evaluation protocol and the rig run any of them unchanged.
 //!
-//! - [`reference`]: the [`ReferencePolicy`] trait. The scripted reference (the sim's expert planning
+//! - [`reference`](mod@reference): the [`ReferencePolicy`] trait. The scripted reference (the sim's expert planning
 //!   on nominal conditions) lives in `torl-sim` and is adapted to this trait in `torl-experiments`,
 //!   so this crate never depends on the simulator.
 //! - [`dataset`]: demonstration datasets (`torl collect`): a manifest and one binary file per

@@ -1,4 +1,4 @@
-//! Speed of the exact learner update ([`Refiner::update`]) on fixed random inputs.
+//! Speed of the exact learner update ([`crate::refiner::Refiner::update`]) on fixed random inputs.
 //!
 //! For figures comparable with `docs/learner-speed.md` and with the PyTorch twin
 //! `scripts/learner_update.py`, run it on one thread: `RAYON_NUM_THREADS=1 torl bench learner`.

@@ -1,5 +1,5 @@
 //! One online-adaptation episode in sim (paper §3.2): the one episode loop (`torl_hw::runner`)
-//! with the adaptation chunk source ([`super::window::WindowCore`] plus where the sim's routes
+//! with the adaptation chunk source (`super::window::WindowCore` plus where the sim's routes
 //! come from), the task monitor as its end, and the simulated operator as its human during
 //! collection (evaluation runs without it). At each chunk boundary the reference is queried, the
 //! route is decided from the ground-truth stage (`--router oracle`) or by the stage estimator

@@ -3,7 +3,7 @@
 //! refiner's chunk instead of the reference's when the route says the chunk is inside the contact
 //! window, tell the reference what ran, and assemble the window's chunk transitions.
 //!
-//! [`WindowCore`] holds that logic once; the sim's and the rig's chunk sources
+//! `WindowCore` holds that logic once; the sim's and the rig's chunk sources
 //! (`episode::SimAdapt`, `rig::RigAdapt`) only add where routes and actors come from.
 //!
 //! # The replay's view of an episode
