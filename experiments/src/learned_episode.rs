@@ -12,7 +12,7 @@ use torl_policy::history::WrenchHistory;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::{Perception, ReferencePolicy};
 use torl_sim::episode::{EpisodeObserver, EpisodeResult};
-use torl_sim::parts::{Recorded, TaskEnd, start_episode};
+use torl_sim::parts::{Recorded, TaskEnd, episode_result, start_episode};
 use torl_sim::robot::SimRobot;
 use torl_sim::task::{Outcome, Stage, Subtask, Task};
 use torl_sim::world::{StartPoses, WorldState};
@@ -118,15 +118,7 @@ pub fn run_learned_episode(
     )
     .context("running the learned reference")?;
     robot.deactivate().context("deactivating the simulator")?;
-    let s = robot.world().state();
-    let result = EpisodeResult {
-        episode,
-        outcome: run.outcome,
-        duration_s: s.t_s,
-        steps: run.steps,
-        starts,
-        egg_peak_force_n: s.egg_peak_force_n,
-    };
+    let result = episode_result(robot, episode, run.outcome, run.steps, starts);
     observer.end(&result);
     Ok(result)
 }

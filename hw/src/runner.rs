@@ -186,12 +186,16 @@ impl<R: ?Sized> Human<R> for Nobody {
     }
 }
 
-/// A human take-over input (the leader arm, a keyboard switch, a scripted human) as a [`Human`].
-pub struct Input<'a>(pub &'a mut dyn HumanInput);
+/// A human take-over input (the leader arm, a keyboard switch, a scripted human), if there is one,
+/// as a [`Human`].
+pub struct Takeover<'a>(pub Option<&'a mut dyn HumanInput>);
 
-impl<R: ?Sized> Human<R> for Input<'_> {
+impl<R: ?Sized> Human<R> for Takeover<'_> {
     fn poll(&mut self, _: &R, commanded: &Isometry3<f64>, _: Option<Stage>) -> HumanControl {
-        self.0.poll(commanded)
+        match self.0.as_deref_mut() {
+            Some(h) => h.poll(commanded),
+            None => HumanControl::Policy,
+        }
     }
 }
 

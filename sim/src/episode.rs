@@ -7,7 +7,7 @@ use crate::coverage::CoverageNoise;
 use crate::expert::{Expert, ExpertConfig};
 use crate::operator::SimOperator;
 pub use crate::parts::PlanFrom;
-use crate::parts::{ExpertSource, Operator, Recorded, TaskEnd, start_episode};
+use crate::parts::{ExpertSource, Operator, Recorded, TaskEnd, episode_result, start_episode};
 use crate::robot::{SimError, SimRobot};
 use crate::task::{Outcome, Task};
 use crate::world::{ObjectState, StartPoses, World, WorldState};
@@ -260,15 +260,7 @@ pub fn run_planned_episode(
         },
     )?;
     robot.deactivate()?;
-    let s = robot.world().state();
-    let result = EpisodeResult {
-        episode,
-        outcome: run.outcome,
-        duration_s: s.t_s,
-        steps: run.steps,
-        starts,
-        egg_peak_force_n: s.egg_peak_force_n,
-    };
+    let result = episode_result(robot, episode, run.outcome, run.steps, starts);
     observer.end(&result);
     Ok(result)
 }

@@ -352,6 +352,26 @@ impl<V: ?Sized> Observer<SimRobot, V, Outcome> for Recorded<'_> {
     }
 }
 
+/// The result of an episode of `steps` steps that ended with `outcome` from `starts`, read off the
+/// world as it is now (duration, the egg's peak force).
+pub fn episode_result(
+    robot: &SimRobot,
+    episode: u64,
+    outcome: Outcome,
+    steps: u64,
+    starts: crate::world::StartPoses,
+) -> crate::episode::EpisodeResult {
+    let s = robot.world().state();
+    crate::episode::EpisodeResult {
+        episode,
+        outcome,
+        duration_s: s.t_s,
+        steps,
+        starts,
+        egg_peak_force_n: s.egg_peak_force_n,
+    }
+}
+
 /// Resets `robot` to `starts`, configuring it on first use, and activates it.
 pub fn start_episode(
     robot: &mut SimRobot,

@@ -19,7 +19,7 @@ use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 pub use torl_hw::runner::RigEnd;
 use torl_hw::runner::{
-    Human, Input, Nobody, Observer, Parts, PlanOrTimeLimit, RunError, StepInfo, run_episode,
+    Observer, Parts, Takeover, PlanOrTimeLimit, RunError, StepInfo, run_episode,
 };
 use torl_hw::types::Pose;
 
@@ -116,17 +116,7 @@ pub fn run_belief_episode(
     let initial = belief.state().clone();
     let mut source = ExpertSource::new(plan, base, PlanFrom::Belief(belief), initial);
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
-    let (mut nobody, mut input);
-    let human: &mut dyn Human<dyn Robot + '_> = match human {
-        Some(h) => {
-            input = Input(h);
-            &mut input
-        }
-        None => {
-            nobody = Nobody;
-            &mut nobody
-        }
-    };
+    let mut takeover = Takeover(human);
     let mut observer = BeliefTrace {
         episode: spec.episode,
         t0_s: t0,
@@ -136,7 +126,7 @@ pub fn run_belief_episode(
         robot,
         Parts {
             source: &mut source,
-            human,
+            human: &mut takeover,
             perturb: None,
             end: &mut end,
             observer: &mut observer,

@@ -26,9 +26,9 @@ use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::ChunkTransition;
 use torl_rl::routing::GateConfig;
 use torl_sim::SimRobot;
-use torl_sim::episode::{EpisodeObserver, EpisodeResult};
+use torl_sim::episode::EpisodeObserver;
 use torl_sim::operator::SimOperator;
-use torl_sim::parts::{Operator, Recorded, TaskEnd, start_episode};
+use torl_sim::parts::{Operator, Recorded, TaskEnd, episode_result, start_episode};
 use torl_sim::task::{ContactWindow, Outcome, Stage, Subtask, Task};
 use torl_sim::world::StartPoses;
 
@@ -315,14 +315,13 @@ pub fn run_episode(
         chunks,
     };
     if let Some(r) = recording {
-        r.end(&EpisodeResult {
-            episode: spec.episode,
-            outcome: run.outcome,
-            duration_s: s.t_s,
-            steps: run.steps,
-            starts: spec.starts,
-            egg_peak_force_n: s.egg_peak_force_n,
-        });
+        r.end(&episode_result(
+            robot,
+            spec.episode,
+            run.outcome,
+            run.steps,
+            spec.starts,
+        ));
         if let Some(e) = r.error.take() {
             return Err(e.context("recording the episode"));
         }

@@ -44,8 +44,8 @@ use torl_hw::intervention::{
 };
 use torl_hw::robot::Robot;
 use torl_hw::runner::{
-    self, Chunk, ChunkRun, ChunkSource, Flow, Human, Input, Nobody, PartError, Parts,
-    PlanOrTimeLimit, RigEnd, StepInfo, Unobserved,
+    self, Chunk, ChunkRun, ChunkSource, Flow, PartError, Parts,
+    PlanOrTimeLimit, RigEnd, StepInfo, Takeover, Unobserved,
 };
 use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
@@ -374,22 +374,12 @@ pub fn run_rig_episode(
         slowest_boundary_s: 0.0,
     };
     let mut end = PlanOrTimeLimit::new(robot.now_s(), spec.time_limit_s);
-    let (mut nobody, mut input);
-    let human: &mut dyn Human<dyn Robot + '_> = match human {
-        Some(h) => {
-            input = Input(h);
-            &mut input
-        }
-        None => {
-            nobody = Nobody;
-            &mut nobody
-        }
-    };
+    let mut takeover = Takeover(human);
     let run = runner::run_episode(
         robot,
         Parts {
             source: &mut source,
-            human,
+            human: &mut takeover,
             perturb: None,
             end: &mut end,
             observer: &mut Unobserved,

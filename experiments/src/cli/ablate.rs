@@ -44,12 +44,15 @@ pub fn run(a: Args) -> Result<()> {
         anyhow::bail!("--seeds must be at least 1");
     }
     // Every run's settings, from the same code `torl adapt` resolves them with; the scene path
-    // made absolute so a re-run from another directory resumes with the same settings.
+    // made absolute so a re-run from another directory resumes with the same settings (the
+    // built-in scene's path names no file and stays as it is).
     let settings = |variant: Variant, seed: u64| -> Result<AdaptConfig> {
         let mut c = a
             .settings
             .adapt_config(variant, seed, Router::Oracle, None)?;
-        c.scene = std::path::absolute(&c.scene)?;
+        if torl_hw::assets::builtin_text(&c.scene).is_none() {
+            c.scene = std::path::absolute(&c.scene)?;
+        }
         Ok(c)
     };
     // Check the settings once here, before the output directory exists.
