@@ -1,35 +1,67 @@
 //! `torl adapt` end to end on a tiny learner: the run directory holds what the issue promises, a
-//! run killed with SIGKILL and resumed ends exactly where an uninterrupted run of the same command
-//! ends, and bad input (variant, budget, checkpoint, a changed command on resume) fails cleanly.
+//! run killed with SIGKILL and resumed ends where an uninterrupted run of the same command ends
+//! (the same weights, targets, Adam state and actors byte for byte; the same replay, run state and
+//! log), and bad input (variant, budget, checkpoint, a changed command on resume) fails cleanly.
+//!
+//! The uninterrupted run and the killed-and-resumed one are made once and shared by the tests that
+//! read them.
+//!
+//! A resumed run reads its replay and run state back from JSON, and serde_json (built without its
+//! `float_roundtrip` feature) parses a float to within one unit in the last place, not always to
+//! the value written: the resumed replay and state can differ from the uninterrupted run's in the
+//! last bit of a float. The exact comparison is therefore an ignored test, and the active one
+//! allows that parse error (and nothing else) in those files.
 
 #![allow(clippy::unwrap_used)]
 
+use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// A learner small enough for a test: the schedule is the real one, only the sizes shrink.
 const TINY: &str = "warmup_chunks = 20\nwarmup_updates = 30\ncheckpoint_every = 20\nsnapshot_every = 10\n\
 curve_every_min = 0.25\ncurve_window_min = 0.5\nbatch_size = 16\n[refiner]\nhidden = 32\nactor_layers = 2\ncritic_layers = 2\n";
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("torl-adapt-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// Wall-clock fields: the only ones a resumed run may differ in.
+const WALL: [&str; 3] = ["wall_s", "update_wall_s", "updates_per_s"];
+
+/// This test binary's scratch directory (under the target directory, cleared at the start), with
+/// the tiny config in it.
+fn root() -> &'static Path {
+    static ROOT: OnceLock<PathBuf> = OnceLock::new();
+    ROOT.get_or_init(|| {
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-adapt");
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+        d
+    })
 }
 
-fn adapt(out: &Path, config: &Path, extra: &[&str]) -> Command {
+fn adapt(out: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_torl"));
     c.args(["adapt", "--budget-min", "1", "--eval-trials", "2"])
         .args(["--curve-eval-trials", "1", "--seed", "4"])
         .arg("--config")
-        .arg(config)
+        .arg(root().join("tiny.toml"))
         .arg("--out")
         .arg(out)
         .args(extra)
         .env("RAYON_NUM_THREADS", "1");
     c
+}
+
+/// The uninterrupted run (made on first use).
+fn whole() -> &'static Path {
+    static WHOLE: OnceLock<PathBuf> = OnceLock::new();
+    WHOLE.get_or_init(|| {
+        let d = root().join("whole");
+        ok(&adapt(&d, &[]).output().unwrap());
+        d
+    })
 }
 
 fn ok(o: &Output) {
@@ -41,8 +73,22 @@ fn ok(o: &Output) {
     );
 }
 
-fn results(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn results(dir: &Path) -> Value {
+    json(&dir.join("results.json"))
+}
+
+/// `v` without its wall-clock fields.
+fn without_wall(mut v: Value) -> Value {
+    if let Some(o) = v.as_object_mut() {
+        for k in WALL {
+            o.remove(k);
+        }
+    }
+    v
 }
 
 fn failure(o: &Output) -> String {
@@ -50,89 +96,288 @@ fn failure(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-#[test]
-fn adapt_runs_resumes_after_sigkill_and_refuses_bad_input() {
-    let root = temp_dir("main");
-    let config = root.join("tiny.toml");
-    std::fs::write(&config, TINY).unwrap();
-
-    // An uninterrupted run.
-    let whole = root.join("whole");
-    ok(&adapt(&whole, &config, &[]).output().unwrap());
-    let r = results(&whole);
-    for key in ["final_success", "trials", "curve", "diagnostics"] {
-        assert!(r.get(key).is_some(), "results.json lacks {key}");
+/// Every file under `dir` by its path relative to `dir`, with its bytes.
+fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(base: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(base, &p, out);
+            } else {
+                let rel = p.strip_prefix(base).unwrap().to_path_buf();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
     }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// A copy of the finished uninterrupted run without its results: a run that can be resumed.
+fn resumable_copy(name: &str) -> PathBuf {
+    let to = root().join(name);
+    let _ = std::fs::remove_dir_all(&to);
+    for (rel, bytes) in files(whole()) {
+        let p = to.join(&rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, bytes).unwrap();
+    }
+    std::fs::remove_file(to.join("results.json")).unwrap();
+    to
+}
+
+#[test]
+fn a_run_writes_results_curve_diagnostics_and_its_logs() {
+    let whole = whole();
+    let r = results(whole);
     assert_eq!(r["trials"], 2);
+    assert!(r["final_success"].is_number(), "{}", r["final_success"]);
     assert!(
         r["learner_steps"].as_u64().unwrap() >= 30,
         "warm-up updates ran"
     );
     assert!(r["curve"].as_array().unwrap().len() >= 3);
     let d = &r["diagnostics"];
-    for key in [
-        "boundary_chunks",
-        "clean_chunks",
-        "auc_q_task",
-        "last_50",
-        "hinge_active",
-    ] {
+    for key in ["last_50", "hinge_active"] {
         assert!(d.get(key).is_some(), "diagnostics lack {key}");
     }
     for f in ["config.json", "episodes.jsonl", "curve.csv", "curve.png"] {
         assert!(whole.join(f).is_file(), "missing {f}");
     }
+}
 
-    // The same command, killed once its first checkpoint is on disk, then resumed.
-    let killed = root.join("killed");
-    let mut child = adapt(&killed, &config, &[]).spawn().unwrap();
-    let t0 = Instant::now();
-    while !killed.join("checkpoint").join("state.json").is_file() {
-        assert!(t0.elapsed() < Duration::from_secs(120), "no checkpoint");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
+/// The AUCs rank boundary chunks above clean ones: numbers in [0, 1]. (They are null only for a
+/// replay without one of the two kinds; this seed's run has both, and the test requires it, so
+/// that a null cannot pass.)
+#[test]
+fn the_diagnostics_aucs_are_numbers_in_the_unit_interval() {
+    let d = results(whole())["diagnostics"].clone();
+    let boundary = d["boundary_chunks"].as_u64().unwrap();
+    let clean = d["clean_chunks"].as_u64().unwrap();
     assert!(
-        !killed.join("results.json").exists(),
-        "the run finished before it could be killed"
+        boundary > 0 && clean > 0,
+        "the run needs both kinds of chunks for an AUC: {boundary} boundary, {clean} clean (pick a seed that has both)"
     );
-    ok(&adapt(&killed, &config, &["--resume"]).output().unwrap());
-    let k = results(&killed);
-    for key in [
-        "online_episodes",
-        "learner_steps",
-        "replay_chunks",
-        "final_success",
-    ] {
-        assert_eq!(k[key], r[key], "{key} differs after the resume");
+    for key in ["auc_q_task", "auc_q_ic"] {
+        let a = d[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} is {}", d[key]));
+        assert!((0.0..=1.0).contains(&a), "{key} = {a}");
     }
-    assert_eq!(k["curve"], r["curve"], "the curve differs after the resume");
+}
 
-    // Bad input.
+/// The same command as [`whole`], killed with SIGKILL once its first checkpoint is on disk, then
+/// resumed to the end (made on first use).
+fn killed() -> &'static Path {
+    static KILLED: OnceLock<PathBuf> = OnceLock::new();
+    KILLED.get_or_init(|| {
+        whole();
+        let killed = root().join("killed");
+        let mut child = adapt(&killed, &[]).spawn().unwrap();
+        let t0 = Instant::now();
+        while !killed.join("checkpoint").join("state.json").is_file() {
+            assert!(t0.elapsed() < Duration::from_secs(120), "no checkpoint");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        assert!(
+            !killed.join("results.json").exists(),
+            "the run finished before it could be killed"
+        );
+        ok(&adapt(&killed, &["--resume"]).output().unwrap());
+        killed
+    })
+}
+
+/// Whether `a` and `b` agree but for the parse error of a JSON float: the same structure, the
+/// same strings, integers and flags, and floats within a few units in the last place.
+fn same_but_float_parsing(a: &Value, b: &Value) -> bool {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            x.len() == y.len()
+                && x.iter()
+                    .all(|(k, v)| y.get(k).is_some_and(|w| same_but_float_parsing(v, w)))
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(v, w)| same_but_float_parsing(v, w))
+        }
+        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            (x - y).abs() <= 1e-15 * x.abs().max(y.abs())
+        }
+        _ => a == b,
+    }
+}
+
+/// The lines of a JSON-lines file.
+fn lines(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap();
+    Value::Array(
+        text.lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect(),
+    )
+}
+
+/// The refiner (weights, targets, both Adam states, learner step, config) and the executing
+/// snapshot of a run's last checkpoint, and its curve actors, by path.
+fn learner_files(run: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out: BTreeMap<PathBuf, Vec<u8>> = files(&run.join("checkpoint").join("refiner"))
+        .into_iter()
+        .map(|(p, b)| (Path::new("refiner").join(p), b))
+        .collect();
+    out.insert(
+        "snapshot.bpk".into(),
+        std::fs::read(run.join("checkpoint").join("snapshot.bpk")).unwrap(),
+    );
+    for (p, b) in files(&run.join("curve_actors")) {
+        out.insert(Path::new("curve_actors").join(p), b);
+    }
+    out
+}
+
+#[test]
+fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_weights_and_adam_state() {
+    let (k, w) = (learner_files(killed()), learner_files(whole()));
+    assert_eq!(
+        k.keys().collect::<Vec<_>>(),
+        w.keys().collect::<Vec<_>>(),
+        "the checkpoints hold different files"
+    );
+    for name in [
+        "refiner/actor.bpk",
+        "refiner/critics.bpk",
+        "refiner/actor_target.bpk",
+        "refiner/critics_target.bpk",
+        "refiner/actor_adam.bpk",
+        "refiner/critics_adam.bpk",
+        "refiner/learner_state.json",
+    ] {
+        assert!(
+            k.contains_key(Path::new(name)),
+            "the checkpoint lacks {name}"
+        );
+    }
+    assert!(k.len() > 10, "curve actors: {:?}", k.keys());
+    for (rel, bytes) in &k {
+        assert!(
+            *bytes == w[rel],
+            "{} differs after the resume",
+            rel.display()
+        );
+    }
+}
+
+#[test]
+fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_log() {
+    let (killed, whole) = (killed(), whole());
+    let state = |run: &Path| without_wall(json(&run.join("checkpoint").join("state.json")));
+    for (what, k, w) in [
+        (
+            "results.json",
+            without_wall(results(killed)),
+            without_wall(results(whole)),
+        ),
+        ("the run state", state(killed), state(whole)),
+        (
+            "the replay",
+            json(&killed.join("checkpoint").join("replay.json")),
+            json(&whole.join("checkpoint").join("replay.json")),
+        ),
+        (
+            "episodes.jsonl",
+            lines(&killed.join("episodes.jsonl")),
+            lines(&whole.join("episodes.jsonl")),
+        ),
+    ] {
+        assert!(
+            same_but_float_parsing(&k, &w),
+            "{what} differs after the resume"
+        );
+    }
+    let chunks = |run: &Path| json(&run.join("checkpoint").join("replay.json"))["chunks"].clone();
+    assert!(
+        !chunks(killed).as_array().unwrap().is_empty(),
+        "the replay holds chunks"
+    );
+}
+
+/// `text` with the numbers after the wall-clock keys blanked.
+fn mask_wall(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some((i, key)) = WALL
+        .iter()
+        .filter_map(|k| rest.find(&format!("\"{k}\":")).map(|i| (i, *k)))
+        .min()
+    {
+        let head = i + key.len() + 3;
+        out.push_str(&rest[..head]);
+        let after = &rest[head..];
+        let value = after
+            .find(|c: char| c == ',' || c == '}' || c == '\n')
+            .unwrap_or(after.len());
+        out.push_str(" WALL");
+        rest = &after[value..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[test]
+#[ignore = "serde_json without float_roundtrip reads a float back to within 1 ulp: the resumed replay and run state can differ in the last bit"]
+fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_log_bit_for_bit() {
+    let (killed, whole) = (killed(), whole());
+    for file in [
+        "checkpoint/replay.json",
+        "checkpoint/state.json",
+        "episodes.jsonl",
+        "results.json",
+    ] {
+        let read = |run: &Path| mask_wall(&std::fs::read_to_string(run.join(file)).unwrap());
+        assert!(
+            read(killed) == read(whole),
+            "{file} differs after the resume"
+        );
+    }
+}
+
+#[test]
+fn an_unknown_variant_and_a_zero_budget_are_refused() {
     let e = failure(
-        &adapt(&root.join("v"), &config, &["--variant", "best"])
+        &adapt(&root().join("v"), &["--variant", "best"])
             .output()
             .unwrap(),
     );
     assert!(e.contains("best"), "{e}");
     let e = failure(
-        &adapt(&root.join("b"), &config, &["--budget-min", "0"])
+        &adapt(&root().join("b"), &["--budget-min", "0"])
             .output()
             .unwrap(),
     );
     assert!(e.contains("budget_min"), "{e}");
-    let e = failure(&adapt(&whole, &config, &[]).output().unwrap());
+}
+
+#[test]
+fn a_finished_run_is_neither_overwritten_nor_resumed() {
+    let whole = whole();
+    let e = failure(&adapt(whole, &[]).output().unwrap());
     assert!(
         e.contains("--resume"),
         "a finished run is not overwritten: {e}"
     );
-    let e = failure(&adapt(&killed, &config, &["--resume"]).output().unwrap());
+    let e = failure(&adapt(whole, &["--resume"]).output().unwrap());
     assert!(e.contains("finished"), "nothing to resume: {e}");
-    std::fs::remove_file(killed.join("results.json")).unwrap();
+}
+
+#[test]
+fn a_resume_with_a_changed_command_names_the_field() {
+    let dir = resumable_copy("changed");
     let e = failure(
-        &adapt(&killed, &config, &["--resume", "--variant", "no-ic"])
+        &adapt(&dir, &["--resume", "--variant", "no-ic"])
             .output()
             .unwrap(),
     );
@@ -140,12 +385,18 @@ fn adapt_runs_resumes_after_sigkill_and_refuses_bad_input() {
         e.contains("variant"),
         "a changed command names the field: {e}"
     );
-    let state = killed.join("checkpoint").join("state.json");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_corrupt_checkpoint_is_named() {
+    let dir = resumable_copy("corrupt");
+    let state = dir.join("checkpoint").join("state.json");
     std::fs::write(&state, b"{\"episodes_done\": 3,").unwrap();
-    let e = failure(&adapt(&killed, &config, &["--resume"]).output().unwrap());
+    let e = failure(&adapt(&dir, &["--resume"]).output().unwrap());
     assert!(
         e.contains("state.json"),
         "a corrupt checkpoint is named: {e}"
     );
-    let _ = std::fs::remove_dir_all(&root);
+    let _ = std::fs::remove_dir_all(&dir);
 }
