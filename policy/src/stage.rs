@@ -632,8 +632,9 @@ mod tests {
         let f = features(&rows, 2, &cfg);
         assert_eq!(f.len(), cfg.dim());
         assert_eq!(f[7], 4.0, "current wrench");
-        assert_eq!(f[7 + 12], 2.0 - 4.0, "one step back");
-        assert_eq!(f[7 + 24], 0.0 - 4.0, "two steps back");
+        // Oldest first (the one history rule): two steps back, then one.
+        assert_eq!(f[7 + 12], 0.0 - 4.0, "two steps back");
+        assert_eq!(f[7 + 24], 2.0 - 4.0, "one step back");
         let f0 = features(&rows, 0, &cfg);
         assert_eq!(f0[7 + 12], 0.0, "before the start repeats the first row");
     }

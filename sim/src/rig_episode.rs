@@ -19,7 +19,7 @@ use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 pub use torl_hw::runner::RigEnd;
 use torl_hw::runner::{
-    Observer, Parts, Takeover, PlanOrTimeLimit, RunError, StepInfo, run_episode,
+    Observer, Parts, PlanOrTimeLimit, RunError, StepInfo, Takeover, run_episode,
 };
 use torl_hw::types::Pose;
 

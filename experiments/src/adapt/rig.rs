@@ -44,8 +44,8 @@ use torl_hw::intervention::{
 };
 use torl_hw::robot::Robot;
 use torl_hw::runner::{
-    self, Chunk, ChunkRun, ChunkSource, Flow, PartError, Parts,
-    PlanOrTimeLimit, RigEnd, StepInfo, Takeover, Unobserved,
+    self, Chunk, ChunkRun, ChunkSource, Flow, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo,
+    Takeover, Unobserved,
 };
 use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
