@@ -318,7 +318,7 @@ fn mask_wall(text: &str) -> String {
         out.push_str(&rest[..head]);
         let after = &rest[head..];
         let value = after
-            .find(|c: char| c == ',' || c == '}' || c == '\n')
+            .find([',', '}', '\n'])
             .unwrap_or(after.len());
         out.push_str(" WALL");
         rest = &after[value..];
