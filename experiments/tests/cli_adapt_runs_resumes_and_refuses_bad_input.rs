@@ -317,9 +317,7 @@ fn mask_wall(text: &str) -> String {
         let head = i + key.len() + 3;
         out.push_str(&rest[..head]);
         let after = &rest[head..];
-        let value = after
-            .find([',', '}', '\n'])
-            .unwrap_or(after.len());
+        let value = after.find([',', '}', '\n']).unwrap_or(after.len());
         out.push_str(" WALL");
         rest = &after[value..];
     }
