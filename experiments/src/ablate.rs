@@ -65,6 +65,9 @@ fn step(job: &Job) -> procs::Job {
         job.dir.join(RUN_CONFIG).display().to_string(),
         "--out".into(),
         job.dir.display().to_string(),
+        // The grid runs its jobs side by side; each run evaluates on one thread.
+        "--jobs".into(),
+        "1".into(),
     ];
     if start_of(&job.dir).is_resume() {
         args.push("--resume".into());

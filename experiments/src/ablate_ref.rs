@@ -116,6 +116,9 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
             &cfg.steps_per_query.to_string(),
             "--flow-noise-scale",
             &cfg.flow_noise_scale.to_string(),
+            // The grid runs its jobs side by side; each evaluation runs on one thread.
+            "--jobs",
+            "1",
         ]
         .map(String::from)
         .to_vec();

@@ -87,3 +87,43 @@ pub fn bench_sim(scene: &SceneConfig, episodes: u64, seed: u64) -> Result<SimBen
         islands_share: islands_s / wall,
     })
 }
+
+/// `torl bench learner --run DIR`: the learner update of an adaptation run, timed on its own
+/// checkpoint: the trained refiner with its Adam state, and batches sampled from its replay.
+pub fn bench_learner_on_run(
+    run: &std::path::Path,
+    batch: Option<usize>,
+    (warmup, updates): (usize, usize),
+) -> Result<torl_rl::learner_bench::LearnerBench> {
+    use crate::adapt::{checkpoint, config::AdaptConfig};
+    use torl_rl::learner_bench::{Batches, bench_updates};
+    let path = run.join("config.json");
+    let cfg: AdaptConfig = serde_json::from_str(
+        &std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+    )
+    .with_context(|| format!("{} is not an adaptation run's config", path.display()))?;
+    let device = torl_rl::Device::flex();
+    let loaded = checkpoint::load(run, &cfg, &device)?;
+    let Some((mut refiner, _)) = loaded.refiner else {
+        anyhow::bail!(
+            "{} has no trained refiner yet (no checkpoint, or the ref-only variant)",
+            run.display()
+        );
+    };
+    if loaded.replay.is_empty() {
+        anyhow::bail!("{}: the replay is empty", run.display());
+    }
+    let batches = Batches::Replay {
+        replay: &loaded.replay,
+        scale: &cfg.action_scale,
+        targets: &cfg.refiner.targets,
+    };
+    Ok(bench_updates(
+        &mut refiner,
+        batches,
+        batch.unwrap_or(cfg.batch_size),
+        (warmup, updates),
+        cfg.seed,
+    )?)
+}

@@ -10,6 +10,7 @@
 //! episode is listed only once its file is in place, so a killed collection resumes with
 //! `--resume` at the first unlisted episode, and the dataset reads as incomplete until then.
 
+use crate::jobs::{Jobs, for_each_in_order};
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -45,10 +46,11 @@ pub struct CollectConfig {
     pub coverage: CoverageConfig,
 }
 
-/// Rows of one episode, built step by step.
-struct Rows<'a> {
-    writer: &'a mut DatasetWriter,
-    rows: Vec<Vec<f32>>,
+/// Rows of one episode, built step by step, each with its stage name: the dataset numbers stages
+/// in the order they are first seen, which is known only when episodes are written in order.
+#[derive(Default)]
+struct Rows {
+    rows: Vec<(String, Vec<f32>)>,
 }
 
 fn put(row: &mut [f32], name: &str, values: &[f64]) {
@@ -115,11 +117,10 @@ pub fn row(r: &StepRecord, stage_index: usize) -> Vec<f32> {
     row
 }
 
-impl EpisodeObserver for Rows<'_> {
+impl EpisodeObserver for Rows {
     fn begin(&mut self, _episode: u64, _world: &World) {}
     fn step(&mut self, record: &StepRecord, _world: &World) {
-        let stage = self.writer.stage_index(&record.stage);
-        self.rows.push(row(record, stage));
+        self.rows.push((record.stage.clone(), row(record, 0)));
     }
     fn end(&mut self, _result: &EpisodeResult) {}
 }
@@ -137,8 +138,14 @@ pub struct CollectSummary {
     pub stages: Vec<String>,
 }
 
-/// Runs (or resumes) the collection `cfg` in `dir`.
-pub fn collect(cfg: &CollectConfig, dir: &RunDir, start: Start) -> Result<CollectSummary> {
+/// Runs (or resumes) the collection `cfg` in `dir`, `jobs` episodes at a time. The dataset is the
+/// same, byte for byte, for any `jobs`: episodes are independent and written in order.
+pub fn collect(
+    cfg: &CollectConfig,
+    dir: &RunDir,
+    start: Start,
+    jobs: Jobs,
+) -> Result<CollectSummary> {
     cfg.coverage.validate().map_err(anyhow::Error::msg)?;
     let mut writer = match start {
         Start::Fresh => {
@@ -165,8 +172,6 @@ pub fn collect(cfg: &CollectConfig, dir: &RunDir, start: Start) -> Result<Collec
     };
     let scene = SceneConfig::load(&cfg.scene, None)
         .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
-    let mut robot =
-        SimRobot::new(&scene, StartPoses::nominal(&scene)).context("cannot build the simulator")?;
     let done = writer.manifest().episodes.len();
     let bar = ProgressBar::new(cfg.episodes as u64);
     if let Ok(style) =
@@ -175,19 +180,17 @@ pub fn collect(cfg: &CollectConfig, dir: &RunDir, start: Start) -> Result<Collec
         bar.set_style(style);
     }
     bar.set_position(done as u64);
-    for i in done..cfg.episodes {
-        let episode = i as u64;
+    let make =
+        || SimRobot::new(&scene, StartPoses::nominal(&scene)).context("cannot build the simulator");
+    let episode = |robot: &mut SimRobot, episode: u64| -> Result<(EpisodeResult, Rows)> {
         let starts = StartPoses::sample(&scene, cfg.seed, episode);
         let mut noise = CoverageNoise::new(
             cfg.coverage.clone(),
             rng(cfg.seed, Stream::Coverage, episode),
         );
-        let mut rows = Rows {
-            writer: &mut writer,
-            rows: Vec::new(),
-        };
+        let mut rows = Rows::default();
         let r = torl_sim::episode::run_planned_episode(
-            &mut robot,
+            robot,
             cfg.task,
             &cfg.expert,
             episode,
@@ -196,12 +199,31 @@ pub fn collect(cfg: &CollectConfig, dir: &RunDir, start: Start) -> Result<Collec
             Assist::Coverage(&mut noise),
             &mut rows,
         )
-        .with_context(|| format!("episode {i}"))?;
-        let rows = rows.rows;
-        writer.push_episode(episode, &r.outcome.label(), &rows)?;
-        bar.inc(1);
-        bar.set_message(r.outcome.label());
-    }
+        .with_context(|| format!("episode {episode}"))?;
+        Ok((r, rows))
+    };
+    let stage_column = column("stage").context("the dataset layout has no stage column")?;
+    let first = stage_column.start;
+    for_each_in_order(
+        jobs,
+        done as u64..cfg.episodes as u64,
+        make,
+        episode,
+        |i, (r, rows)| {
+            let rows: Vec<Vec<f32>> = rows
+                .rows
+                .into_iter()
+                .map(|(stage, mut row)| {
+                    row[first] = writer.stage_index(&stage) as f32;
+                    row
+                })
+                .collect();
+            writer.push_episode(i, &r.outcome.label(), &rows)?;
+            bar.inc(1);
+            bar.set_message(r.outcome.label());
+            Ok(())
+        },
+    )?;
     bar.finish_and_clear();
     let m = writer.manifest();
     Ok(CollectSummary {

@@ -1,15 +1,17 @@
 //! `torl run`: episodes of a policy on a task in the latch-box world, with a progress bar, one line per
 //! episode, a summary, a run directory and an optional per-step JSON-lines trace.
 
+use crate::jobs::{Jobs, for_each_in_order};
 use crate::learned_episode::run_learned_episode;
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::Mutex;
 use torl_policy::wrench_ref::WrenchRef;
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::{
@@ -18,6 +20,7 @@ use torl_sim::episode::{
 use torl_sim::expert::ExpertConfig;
 use torl_sim::robot::SimRobot;
 use torl_sim::scene::SceneConfig;
+use torl_sim::seed::{Stream, derive};
 use torl_sim::task::{Outcome, Task};
 use torl_sim::world::StartPoses;
 use torl_sim::world::World;
@@ -112,7 +115,9 @@ pub struct RunResults {
     pub outcomes: BTreeMap<String, u64>,
     /// Mean simulated episode duration, s.
     pub mean_episode_time_s: f64,
-    /// Wall time of the whole run, s.
+    /// Wall time of the whole run, s (in `timing.json`, not here: `results.json` depends on the
+    /// config alone).
+    #[serde(skip)]
     pub wall_time_s: f64,
     /// Per-episode results.
     pub per_episode: Vec<EpisodeResult>,
@@ -197,48 +202,22 @@ fn write_trace_line(
     w.write_all(b"\n")
 }
 
-/// Feeds every step to the trace file and the recording, whichever are on.
-struct RunObserver {
-    trace: Option<(BufWriter<std::fs::File>, TraceDetail)>,
-    trace_error: Option<std::io::Error>,
-    recording: Option<RecordingObserver>,
+/// Feeds one episode's steps to its trace buffer and the recording, whichever are on.
+struct EpisodeTrace<'r> {
+    trace: Option<(Vec<u8>, TraceDetail)>,
+    recording: Option<&'r mut RecordingObserver>,
 }
 
-impl RunObserver {
-    /// Fails with the first trace or recording error.
-    fn check(&mut self) -> Result<()> {
-        if let Some(e) = self.trace_error.take() {
-            return Err(e).context("cannot write the trace");
-        }
-        match self.recording.as_mut().and_then(|r| r.error.take()) {
-            Some(e) => Err(e.context("cannot write the recording")),
-            None => Ok(()),
-        }
-    }
-
-    fn finish(mut self) -> Result<()> {
-        self.check()?;
-        if let Some((mut w, _)) = self.trace.take() {
-            w.flush().context("cannot write the trace")?;
-        }
-        if let Some(r) = self.recording.take() {
-            r.recorder.finish()?;
-        }
-        Ok(())
-    }
-}
-
-impl EpisodeObserver for RunObserver {
+impl EpisodeObserver for EpisodeTrace<'_> {
     fn begin(&mut self, episode: u64, world: &World) {
         if let Some(r) = self.recording.as_mut() {
             r.begin(episode, world);
         }
     }
     fn step(&mut self, record: &StepRecord, world: &World) {
-        if let (Some((w, detail)), None) = (self.trace.as_mut(), &self.trace_error)
-            && let Err(e) = write_trace_line(w, record, *detail)
-        {
-            self.trace_error = Some(e);
+        if let Some((w, detail)) = self.trace.as_mut() {
+            // Writing into a Vec cannot fail.
+            let _ = write_trace_line(w, record, *detail);
         }
         if let Some(r) = self.recording.as_mut() {
             r.step(record, world);
@@ -251,50 +230,49 @@ impl EpisodeObserver for RunObserver {
     }
 }
 
-/// Runs the episodes, writing the run directory and (optionally) the trace and a rerun recording.
+/// What one thread of `torl run --jobs N` owns: a simulator and, for the learned reference, its
+/// own copy of the model.
+struct Worker {
+    robot: SimRobot,
+    learned: Option<WrenchRef>,
+}
+
+/// One finished episode: its result and its trace lines.
+struct Finished {
+    result: EpisodeResult,
+    trace: Vec<u8>,
+}
+
+/// Runs the episodes, `jobs` at a time, writing the run directory and (optionally) the trace and a
+/// rerun recording. Every file but `timing.json` is the same for any `jobs`: episodes are
+/// independent (their seeds derive from the run seed and their index, the world is rebuilt for
+/// each) and are written in episode order. A recording needs `jobs = 1`.
 pub fn run(
     config: &RunConfig,
     dir: &RunDir,
+    jobs: Jobs,
     trace: Option<&TraceSpec>,
     recording: Option<&Sink>,
 ) -> Result<RunResults> {
+    if recording.is_some() && jobs != Jobs::ONE {
+        bail!("a recording shows one episode at a time: run it with --jobs 1");
+    }
     dir.write_json("config.json", config)?;
-    let mut robot =
-        SimRobot::new(&config.scene, StartPoses::nominal(&config.scene)).with_context(|| {
-            format!(
-                "cannot build the simulator from {}",
-                config.scene_file.display()
-            )
-        })?;
-    let mut observer =
-        RunObserver {
-            trace: match trace {
-                Some(t) => Some((
-                    BufWriter::new(std::fs::File::create(&t.path).with_context(|| {
-                        format!("cannot create trace file {}", t.path.display())
-                    })?),
-                    t.detail,
-                )),
-                None => None,
-            },
-            trace_error: None,
-            recording: match recording {
-                Some(sink) => Some(RecordingObserver {
-                    recorder: Recorder::open(sink)?,
-                    error: None,
-                }),
-                None => None,
-            },
-        };
-    // The reference plans on the unshifted scene: a shift is what it does not know about.
-    let mut learned = match (&config.checkpoint, config.policy) {
-        (Some(dir), PolicyKind::Learned) => Some(
-            WrenchRef::load(dir, None, &torl_rl::Device::flex())
-                .with_context(|| format!("cannot load the learned reference in {}", dir.display()))?
-                .with_noise_scale(config.learned.flow_noise_scale),
-        ),
-        _ => None,
+    let mut trace_file = match trace {
+        Some(t) => Some(BufWriter::new(
+            std::fs::File::create(&t.path)
+                .with_context(|| format!("cannot create trace file {}", t.path.display()))?,
+        )),
+        None => None,
     };
+    let recording = match recording {
+        Some(sink) => Some(Mutex::new(RecordingObserver {
+            recorder: Recorder::open(sink)?,
+            error: None,
+        })),
+        None => None,
+    };
+    // The reference plans on the unshifted scene: a shift is what it does not know about.
     let nominal_scene = match config.policy {
         PolicyKind::Expert | PolicyKind::Learned => None,
         PolicyKind::Reference => Some(SceneConfig::load(&config.scene_file, None).with_context(
@@ -306,47 +284,95 @@ pub fn run(
             },
         )?),
     };
+    let make = || -> Result<Worker> {
+        let robot = SimRobot::new(&config.scene, StartPoses::nominal(&config.scene)).with_context(
+            || {
+                format!(
+                    "cannot build the simulator from {}",
+                    config.scene_file.display()
+                )
+            },
+        )?;
+        let learned = match (&config.checkpoint, config.policy) {
+            (Some(dir), PolicyKind::Learned) => Some(
+                WrenchRef::load(dir, None, &torl_rl::Device::flex())
+                    .with_context(|| {
+                        format!("cannot load the learned reference in {}", dir.display())
+                    })?
+                    .with_noise_scale(config.learned.flow_noise_scale),
+            ),
+            _ => None,
+        };
+        Ok(Worker { robot, learned })
+    };
+    let episode = |w: &mut Worker, i: u64| -> Result<Finished> {
+        let starts = StartPoses::sample(&config.scene, config.seed, i);
+        let mut guard = match &recording {
+            Some(m) => Some(
+                m.lock()
+                    .map_err(|_| anyhow::anyhow!("the recording failed in another episode"))?,
+            ),
+            None => None,
+        };
+        let mut observer = EpisodeTrace {
+            trace: trace.map(|t| (Vec::new(), t.detail)),
+            recording: guard.as_deref_mut(),
+        };
+        let r = match w.learned.as_mut() {
+            Some(model) => {
+                // Flow noise per episode: the same episode samples the same noise in any run.
+                model.reseed(derive(config.seed, Stream::Reference, i));
+                run_learned_episode(
+                    &mut w.robot,
+                    model,
+                    config.task,
+                    i,
+                    starts,
+                    config.learned.steps_per_query,
+                    &mut observer,
+                )
+            }
+            None => {
+                let mut belief = match &nominal_scene {
+                    None => None,
+                    Some(nominal) => Some(
+                        NominalBelief::new(nominal, starts, BeliefConfig::default())
+                            .context("cannot build the reference's belief")?,
+                    ),
+                };
+                let plan_from = match belief.as_mut() {
+                    Some(b) => PlanFrom::Belief(b),
+                    None => PlanFrom::TrueState,
+                };
+                run_planned_episode(
+                    &mut w.robot,
+                    config.task,
+                    &config.expert,
+                    i,
+                    starts,
+                    plan_from,
+                    Assist::Nobody,
+                    &mut observer,
+                )
+                .map_err(anyhow::Error::from)
+            }
+        }
+        .with_context(|| format!("episode {i} failed"))?;
+        let trace = observer.trace.map(|(lines, _)| lines).unwrap_or_default();
+        if let Some(e) = guard.as_mut().and_then(|g| g.error.take()) {
+            return Err(e.context("cannot write the recording"));
+        }
+        Ok(Finished { result: r, trace })
+    };
     let bar = progress(config.episodes);
     let started = std::time::Instant::now();
     let mut results = Vec::new();
     let mut episodes_jsonl = String::new();
-    for i in 0..config.episodes {
-        let starts = StartPoses::sample(&config.scene, config.seed, i);
-        let mut belief = match &nominal_scene {
-            None => None,
-            Some(nominal) => Some(
-                NominalBelief::new(nominal, starts, BeliefConfig::default())
-                    .context("cannot build the reference's belief")?,
-            ),
-        };
-        let plan_from = match belief.as_mut() {
-            Some(b) => PlanFrom::Belief(b),
-            None => PlanFrom::TrueState,
-        };
-        let r = match learned.as_mut() {
-            Some(model) => run_learned_episode(
-                &mut robot,
-                model,
-                config.task,
-                i,
-                starts,
-                config.learned.steps_per_query,
-                &mut observer,
-            ),
-            None => run_planned_episode(
-                &mut robot,
-                config.task,
-                &config.expert,
-                i,
-                starts,
-                plan_from,
-                Assist::Nobody,
-                &mut observer,
-            )
-            .map_err(anyhow::Error::from),
+    for_each_in_order(jobs, 0..config.episodes, make, episode, |i, f| {
+        let r = f.result;
+        if let Some(w) = trace_file.as_mut() {
+            w.write_all(&f.trace).context("cannot write the trace")?;
         }
-        .with_context(|| format!("episode {i} failed"))?;
-        observer.check()?;
         let line = format!(
             "episode {:>3}/{}  {:<26} {:6.2} s",
             i + 1,
@@ -360,16 +386,42 @@ pub fn run(
         episodes_jsonl.push('\n');
         dir.write("episodes.jsonl", episodes_jsonl.as_bytes())?;
         results.push(r);
-    }
+        Ok(())
+    })?;
     bar.finish_and_clear();
-    observer.finish()?;
-    let summary = summarise(config, results, started.elapsed().as_secs_f64());
+    if let Some(mut w) = trace_file.take() {
+        w.flush().context("cannot write the trace")?;
+    }
+    if let Some(r) = recording {
+        let r = r
+            .into_inner()
+            .map_err(|_| anyhow::anyhow!("the recording failed in an episode"))?;
+        r.recorder.finish()?;
+    }
+    let wall_time_s = started.elapsed().as_secs_f64();
+    let summary = summarise(config, results, wall_time_s);
     dir.write(
         "episodes.csv",
         episodes_csv(&summary.per_episode).as_bytes(),
     )?;
     dir.write_json("results.json", &summary)?;
+    dir.write_json(
+        "timing.json",
+        &Timing {
+            wall_time_s,
+            jobs: jobs.get(),
+        },
+    )?;
     Ok(summary)
+}
+
+/// How long a run took (`timing.json`): the one file that differs between runs of one config.
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    /// Wall time of the whole run, s.
+    pub wall_time_s: f64,
+    /// Episodes run at once (`--jobs`).
+    pub jobs: usize,
 }
 
 fn episodes_csv(results: &[EpisodeResult]) -> String {

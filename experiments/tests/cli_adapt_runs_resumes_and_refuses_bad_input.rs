@@ -4,13 +4,7 @@
 //! log), and bad input (variant, budget, checkpoint, a changed command on resume) fails cleanly.
 //!
 //! The uninterrupted run and the killed-and-resumed one are made once and shared by the tests that
-//! read them.
-//!
-//! A resumed run reads its replay and run state back from JSON, and serde_json (built without its
-//! `float_roundtrip` feature) parses a float to within one unit in the last place, not always to
-//! the value written: the resumed replay and state can differ from the uninterrupted run's in the
-//! last bit of a float. The exact comparison is therefore an ignored test, and the active one
-//! allows that parse error (and nothing else) in those files.
+//! read them. Both evaluate on one thread; a third run of the same command evaluates on two.
 
 #![allow(clippy::unwrap_used)]
 
@@ -26,7 +20,12 @@ const TINY: &str = "warmup_chunks = 20\nwarmup_updates = 30\ncheckpoint_every = 
 curve_every_min = 0.25\ncurve_window_min = 0.5\nbatch_size = 16\n[refiner]\nhidden = 32\nactor_layers = 2\ncritic_layers = 2\n";
 
 /// Wall-clock fields: the only ones a resumed run may differ in.
-const WALL: [&str; 3] = ["wall_s", "update_wall_s", "updates_per_s"];
+const WALL: [&str; 4] = [
+    "wall_s",
+    "update_wall_s",
+    "updates_per_s",
+    "checkpoint_write_s",
+];
 
 /// This test binary's scratch directory (under the target directory, cleared at the start), with
 /// the tiny config in it.
@@ -51,6 +50,9 @@ fn adapt(out: &Path, extra: &[&str]) -> Command {
         .arg(out)
         .args(extra)
         .env("RAYON_NUM_THREADS", "1");
+    if !extra.contains(&"--jobs") {
+        c.args(["--jobs", "1"]);
+    }
     c
 }
 
@@ -79,16 +81,6 @@ fn json(path: &Path) -> Value {
 
 fn results(dir: &Path) -> Value {
     json(&dir.join("results.json"))
-}
-
-/// `v` without its wall-clock fields.
-fn without_wall(mut v: Value) -> Value {
-    if let Some(o) = v.as_object_mut() {
-        for k in WALL {
-            o.remove(k);
-        }
-    }
-    v
 }
 
 fn failure(o: &Output) -> String {
@@ -192,36 +184,6 @@ fn killed() -> &'static Path {
     })
 }
 
-/// Whether `a` and `b` agree but for the parse error of a JSON float: the same structure, the
-/// same strings, integers and flags, and floats within a few units in the last place.
-fn same_but_float_parsing(a: &Value, b: &Value) -> bool {
-    match (a, b) {
-        (Value::Object(x), Value::Object(y)) => {
-            x.len() == y.len()
-                && x.iter()
-                    .all(|(k, v)| y.get(k).is_some_and(|w| same_but_float_parsing(v, w)))
-        }
-        (Value::Array(x), Value::Array(y)) => {
-            x.len() == y.len() && x.iter().zip(y).all(|(v, w)| same_but_float_parsing(v, w))
-        }
-        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
-            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
-            (x - y).abs() <= 1e-15 * x.abs().max(y.abs())
-        }
-        _ => a == b,
-    }
-}
-
-/// The lines of a JSON-lines file.
-fn lines(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap();
-    Value::Array(
-        text.lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect(),
-    )
-}
-
 /// The refiner (weights, targets, both Adam states, learner step, config) and the executing
 /// snapshot of a run's last checkpoint, and its curve actors, by path.
 fn learner_files(run: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -271,40 +233,6 @@ fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_weights_and_adam_st
     }
 }
 
-#[test]
-fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_log() {
-    let (killed, whole) = (killed(), whole());
-    let state = |run: &Path| without_wall(json(&run.join("checkpoint").join("state.json")));
-    for (what, k, w) in [
-        (
-            "results.json",
-            without_wall(results(killed)),
-            without_wall(results(whole)),
-        ),
-        ("the run state", state(killed), state(whole)),
-        (
-            "the replay",
-            json(&killed.join("checkpoint").join("replay.json")),
-            json(&whole.join("checkpoint").join("replay.json")),
-        ),
-        (
-            "episodes.jsonl",
-            lines(&killed.join("episodes.jsonl")),
-            lines(&whole.join("episodes.jsonl")),
-        ),
-    ] {
-        assert!(
-            same_but_float_parsing(&k, &w),
-            "{what} differs after the resume"
-        );
-    }
-    let chunks = |run: &Path| json(&run.join("checkpoint").join("replay.json"))["chunks"].clone();
-    assert!(
-        !chunks(killed).as_array().unwrap().is_empty(),
-        "the replay holds chunks"
-    );
-}
-
 /// `text` with the numbers after the wall-clock keys blanked.
 fn mask_wall(text: &str) -> String {
     let mut out = String::new();
@@ -326,11 +254,13 @@ fn mask_wall(text: &str) -> String {
 }
 
 #[test]
-#[ignore = "serde_json without float_roundtrip reads a float back to within 1 ulp: the resumed replay and run state can differ in the last bit"]
 fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_log_bit_for_bit() {
     let (killed, whole) = (killed(), whole());
+    let replay = std::fs::read_to_string(killed.join("replay.jsonl")).unwrap();
+    assert!(replay.lines().count() > 1, "the replay holds chunks");
     for file in [
-        "checkpoint/replay.json",
+        "replay.jsonl",
+        "checkpoint/replay_mark.json",
         "checkpoint/state.json",
         "episodes.jsonl",
         "results.json",
@@ -340,6 +270,22 @@ fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_lo
             read(killed) == read(whole),
             "{file} differs after the resume"
         );
+    }
+}
+
+#[test]
+fn evaluating_on_two_threads_gives_the_same_run_as_on_one() {
+    let two = root().join("two-jobs");
+    ok(&adapt(&two, &["--jobs", "2"]).output().unwrap());
+    let whole = whole();
+    for file in [
+        "results.json",
+        "episodes.jsonl",
+        "curve.csv",
+        "replay.jsonl",
+    ] {
+        let read = |run: &Path| mask_wall(&std::fs::read_to_string(run.join(file)).unwrap());
+        assert!(read(&two) == read(whole), "{file} differs with --jobs 2");
     }
 }
 

@@ -1,7 +1,7 @@
 //! One-pass Adam and Polyak (EMA) updates for the learner.
 //!
 //! burn's `Adam` makes about a dozen whole-tensor passes per parameter (each a fresh buffer), and
-//! the target EMA three. Over 1.5 M parameters per critic step those memory-bound passes were a
+//! the target EMA three. Over the critics' 1.2 M parameters every step (and the actor's 0.3 M every 2nd) those memory-bound passes were a
 //! visible share of the update next to the gemm kernels (`docs/learner-speed.md`).
 //! Here each is one loop over the raw `f32` buffers.
 //!

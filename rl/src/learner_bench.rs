@@ -1,4 +1,7 @@
-//! Speed of the exact learner update ([`crate::refiner::Refiner::update`]) on fixed random inputs.
+//! Speed of the exact learner update ([`crate::refiner::Refiner::update`]) on fixed random inputs,
+//! or on batches sampled from a run's replay with the run's trained weights and Adam state (what
+//! a run meets: trained networks and real inputs can hold values random ones never do, such as
+//! subnormal floats, which are slow on x86).
 //!
 //! For figures comparable with `docs/learner-speed.md` and with the PyTorch twin
 //! `scripts/learner_update.py`, run it on one thread: `RAYON_NUM_THREADS=1 torl bench learner`.
@@ -22,7 +25,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::refiner::{Batch, RefinerConfig, RefinerError};
+use crate::config::TargetConfig;
+use crate::context::ActionScale;
+use crate::refiner::{Batch, Refiner, RefinerConfig, RefinerError};
+use crate::replay::Replay;
 
 /// What [`bench_learner`] measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,6 +62,8 @@ pub struct LearnerBench {
     pub avx512f: bool,
     /// `RAYON_NUM_THREADS` as set (`None`: rayon's default, one thread per core).
     pub rayon_threads: Option<String>,
+    /// What the batches were: `random`, or `replay of N chunks`.
+    pub inputs: String,
     /// The last update's task-critic loss (a sanity value: finite).
     pub last_critic_loss_task: f32,
 }
@@ -95,6 +103,22 @@ pub fn random_batch(config: &RefinerConfig, batch_size: usize, seed: u64) -> Bat
     b
 }
 
+/// Where the batches of a bench come from.
+pub enum Batches<'a> {
+    /// One fixed batch of uniform random values ([`random_batch`]), reused every update.
+    Random,
+    /// A fresh batch sampled every update from a run's replay, as the run's learner does (the
+    /// sampling and batch assembly are timed too).
+    Replay {
+        /// The stored chunks.
+        replay: &'a Replay,
+        /// The run's action normalisation.
+        scale: &'a ActionScale,
+        /// The run's target settings.
+        targets: &'a TargetConfig,
+    },
+}
+
 /// Runs `warmup` then `updates` timed learner updates of a fresh refiner (`config`, weights seeded
 /// by `seed`) on one fixed random batch of `batch_size`, on burn's `flex` CPU backend.
 pub fn bench_learner(
@@ -110,14 +134,50 @@ pub fn bench_learner(
         ..config.clone()
     };
     let mut refiner = config.init(&device);
-    let batch = random_batch(&config, batch_size, seed ^ 0x5eed);
+    bench_updates(
+        &mut refiner,
+        Batches::Random,
+        batch_size,
+        (warmup, updates),
+        seed,
+    )
+}
+
+/// Times `warmup` untimed then `updates` timed updates of `refiner` (a fresh one, or a run's
+/// trained one with its Adam state) on batches of `batch_size` from `batches`.
+pub fn bench_updates(
+    refiner: &mut Refiner,
+    batches: Batches<'_>,
+    batch_size: usize,
+    (warmup, updates): (usize, usize),
+    seed: u64,
+) -> Result<LearnerBench, RefinerError> {
+    let config = refiner.config().clone();
+    let mut batch = random_batch(&config, batch_size, seed ^ 0x5eed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5a3e);
+    let mut refill = |batch: &mut Batch| -> Result<(), RefinerError> {
+        if let Batches::Replay {
+            replay,
+            scale,
+            targets,
+        } = &batches
+        {
+            let indices = replay.sample_indices(batch_size, &mut rng);
+            replay
+                .fill_batch(&indices, scale, targets, batch)
+                .map_err(|e| RefinerError::Batch(e.to_string()))?;
+        }
+        Ok(())
+    };
     let mut last = f32::NAN;
     for _ in 0..warmup {
+        refill(&mut batch)?;
         last = refiner.update(&batch)?.critic_loss_task;
     }
     let cpu0 = process_cpu_seconds();
     let t0 = Instant::now();
     for _ in 0..updates {
+        refill(&mut batch)?;
         last = refiner.update(&batch)?.critic_loss_task;
     }
     let wall = t0.elapsed().as_secs_f64();
@@ -140,6 +200,10 @@ pub fn bench_learner(
         backend: "burn-flex".into(),
         avx512f: has_avx512f(),
         rayon_threads: std::env::var("RAYON_NUM_THREADS").ok(),
+        inputs: match batches {
+            Batches::Random => "random".into(),
+            Batches::Replay { replay, .. } => format!("replay of {} chunks", replay.len()),
+        },
         last_critic_loss_task: last,
     })
 }

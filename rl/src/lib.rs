@@ -6,6 +6,7 @@
 //!   the actor loss of eq. (4).
 //! - [`context`]: the refinement context `c_t` and action-chunk normalisation.
 //! - [`replay`]: the chunk-level replay with per-step control-source labels.
+//! - [`replay_log`]: the replay on disk, an append-only log: a checkpoint writes only new chunks.
 //! - [`routing`]: the route gate (confidence > 0.9 and the same route twice in a row).
 //! - [`config`]: every hyperparameter of online refinement, with the paper's values as defaults.
 //! - [`refiner`]: the neural refiner (actor, twin task and IC critics, targets, Adam, EMA) on burn
@@ -22,6 +23,7 @@ pub mod fused;
 pub mod learner_bench;
 pub mod refiner;
 pub mod replay;
+pub mod replay_log;
 pub mod routing;
 pub mod targets;
 

@@ -294,7 +294,7 @@ pub fn actor_objective(
 /// One training batch of `batch_size` chunk transitions, as plain row-major `f32` buffers (the
 /// replay's own layout; no backend types leak into the replay). [`Refiner::update`] copies each
 /// buffer once into a tensor, which is ~1 MB per step at the default sizes and batch 256, small
-/// beside the ~3.5 GFLOP of the update; the caller can reuse the `Batch` buffers between steps.
+/// beside the 3.37 GFLOP of the default update (docs/learner-speed.md §2); the caller can reuse the `Batch` buffers between steps.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
     /// B.

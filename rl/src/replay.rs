@@ -1,6 +1,6 @@
 //! Replay at the executed-chunk level (paper Appendix A.3, "Replay buffer and control-source
 //! labels"). Each entry is one K-step chunk with everything the learner and the diagnostics need.
-//! Sampling is seeded, and the buffer saves and loads atomically as part of a checkpoint.
+//! Sampling is seeded; on disk the buffer is an append-only log ([`crate::replay_log`]).
 //!
 //! The boundary mask needs the *next* chunk's human fraction, which is not known when a chunk is
 //! stored. The replay therefore derives it at sample time from the entry that follows in the same
@@ -13,7 +13,7 @@ use crate::targets::{bc_targets, boundary_mask, chunk_return, human_fraction};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use thiserror::Error;
 use torl_hw::types::{ACTION_DIM, ControlSource, WRENCH_DIM};
 
@@ -244,30 +244,6 @@ impl Replay {
         }
         Ok(())
     }
-
-    /// Writes the buffer to `path` atomically (a temporary file renamed into place).
-    pub fn save(&self, path: &Path) -> Result<(), ReplayError> {
-        let write_err = |cause| ReplayError::Write {
-            path: path.to_owned(),
-            cause,
-        };
-        let bytes = serde_json::to_vec(self).map_err(|e| write_err(std::io::Error::other(e)))?;
-        let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, bytes).map_err(write_err)?;
-        std::fs::rename(&tmp, path).map_err(write_err)
-    }
-
-    /// Reads a buffer written by [`Replay::save`]; a truncated file is an error naming it.
-    pub fn load(path: &Path) -> Result<Replay, ReplayError> {
-        let bytes = std::fs::read(path).map_err(|cause| ReplayError::Read {
-            path: path.to_owned(),
-            cause,
-        })?;
-        serde_json::from_slice(&bytes).map_err(|e| ReplayError::Corrupt {
-            path: path.to_owned(),
-            detail: e.to_string(),
-        })
-    }
 }
 
 #[cfg(test)]
@@ -392,27 +368,5 @@ mod tests {
         short.sources.pop();
         assert!(r.push(short).is_err());
         assert_eq!(r.len(), 4);
-    }
-
-    #[test]
-    fn save_load_round_trips_and_truncation_is_named() {
-        let dir = std::env::temp_dir().join(format!("torl-replay-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("replay.json");
-        let r = rescued_episode();
-        r.save(&path).unwrap();
-        assert_eq!(Replay::load(&path).unwrap(), r);
-        let bytes = std::fs::read(&path).unwrap();
-        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-        let err = Replay::load(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("truncated or corrupt") && err.contains("replay.json"),
-            "{err}"
-        );
-        assert!(matches!(
-            Replay::load(&dir.join("none.json")),
-            Err(ReplayError::Read { .. })
-        ));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,12 +1,15 @@
 //! Checkpoints of an adaptation run: `checkpoint/` beside `config.json` holds the refiner (weights,
-//! targets, Adam state, learner step, its own config), the executing actor snapshot, the replay and
-//! the run state (counters, curve, episode log). The random streams need no state of their own:
-//! each is derived from `(seed, stream, index)`.
+//! targets, Adam state, learner step, its own config), the executing actor snapshot, the run state
+//! (counters, curve, episode log) and the mark of the replay log. The replay itself is
+//! `replay.jsonl` beside `checkpoint/`, an append-only log ([`torl_rl::replay_log`]): a checkpoint
+//! appends the chunks stored since the last one, so its cost does not grow with the run. The
+//! random streams need no state of their own: each is derived from `(seed, stream, index)`.
 //!
-//! A checkpoint is written whole into `checkpoint.tmp/` and then swapped in by renames
-//! (`checkpoint/` → `checkpoint.old/`, `checkpoint.tmp/` → `checkpoint/`), so a crash at any moment
-//! leaves a complete checkpoint under `checkpoint/` or `checkpoint.old/`; loading takes the former,
-//! else the latter.
+//! The log's new lines are flushed first; then the rest is written into `checkpoint.tmp/` and
+//! swapped in by renames (`checkpoint/` → `checkpoint.old/`, `checkpoint.tmp/` → `checkpoint/`),
+//! so a crash at any moment leaves a complete checkpoint under `checkpoint/` or
+//! `checkpoint.old/`; loading takes the former, else the latter, and reads the log up to that
+//! checkpoint's mark.
 
 use super::AdaptState;
 use super::config::AdaptConfig;
@@ -16,12 +19,16 @@ use std::path::{Path, PathBuf};
 use torl_rl::Device;
 use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::Replay;
+use torl_rl::replay_log::{self, LogMark};
 
 const DIR: &str = "checkpoint";
 const TMP: &str = "checkpoint.tmp";
 const OLD: &str = "checkpoint.old";
 const STATE: &str = "state.json";
-const REPLAY: &str = "replay.json";
+/// The replay log, beside `checkpoint/` (appended to, never swapped).
+pub const REPLAY_LOG: &str = "replay.jsonl";
+/// The checkpoint's mark in the replay log.
+const REPLAY_MARK: &str = "replay_mark.json";
 const REFINER: &str = "refiner";
 const SNAPSHOT: &str = "snapshot.bpk";
 const CURVE_ACTORS: &str = "curve_actors";
@@ -46,9 +53,17 @@ pub fn save(
             .save(&tmp.join(SNAPSHOT))
             .context("cannot save the actor snapshot")?;
     }
-    replay
-        .save(&tmp.join(REPLAY))
-        .context("cannot save the replay")?;
+    // Append from the committed checkpoint's mark: lines past it never committed.
+    let from = match complete(run) {
+        Some(dir) => read_mark(&dir)?,
+        None => LogMark::default(),
+    };
+    let mark = replay_log::append(&run.join(REPLAY_LOG), replay, from)
+        .context("cannot append to the replay log")?;
+    crate::rundir::write_atomic(
+        &tmp.join(REPLAY_MARK),
+        serde_json::to_string(&mark)?.as_bytes(),
+    )?;
     crate::rundir::write_atomic(&tmp.join(STATE), serde_json::to_string(state)?.as_bytes())?;
     let (dir, old) = (run.join(DIR), run.join(OLD));
     if old.exists() {
@@ -72,6 +87,13 @@ pub struct Loaded {
     pub replay: Replay,
     /// The refiner and its executing snapshot (None for `ref-only`).
     pub refiner: Option<(Refiner, ActorSnapshot)>,
+}
+
+fn read_mark(checkpoint: &Path) -> Result<LogMark> {
+    let path = checkpoint.join(REPLAY_MARK);
+    let text =
+        fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is corrupt", path.display()))
 }
 
 fn complete(run: &Path) -> Option<PathBuf> {
@@ -98,7 +120,8 @@ pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
             serde_json::from_str(&t)
                 .with_context(|| format!("checkpoint state {} is corrupt", state_path.display()))
         })?;
-    let replay = Replay::load(&dir.join(REPLAY)).context("cannot load the checkpoint's replay")?;
+    let replay = replay_log::read(&run.join(REPLAY_LOG), read_mark(&dir)?)
+        .context("cannot load the checkpoint's replay")?;
     let refiner = if cfg.variant.learns() && dir.join(REFINER).is_dir() {
         let r = Refiner::load(&dir.join(REFINER), &cfg.refiner, device).with_context(|| {
             format!(

@@ -25,19 +25,26 @@ pub mod checkpoint;
 pub mod config;
 pub mod diagnostics;
 pub mod episode;
+pub mod results;
 pub mod rig;
 pub mod route;
 pub mod scripted;
 pub mod window;
 
+use results::write_outputs;
+pub use results::{
+    AdaptResults, AdaptState, CurvePoint, EpisodeSummary, Evaluation, RoutingSummary,
+    wilson_interval,
+};
+
+use crate::jobs::{Jobs, Lent, for_each_in_order, lend_first};
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
-use diagnostics::Diagnostics;
 use episode::{EpisodeLog, EpisodeSpec, Mode, Routing, Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
 use std::time::Instant;
 use torl_hw::robot::Robot;
 use torl_policy::ReferencePolicy;
@@ -55,185 +62,6 @@ use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, derive, rng};
 use torl_sim::task::ContactWindow;
 use torl_sim::world::StartPoses;
-
-/// One online episode, as the run's log keeps it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeSummary {
-    /// Episode index.
-    pub episode: u64,
-    /// Outcome label.
-    pub outcome: String,
-    /// Simulated duration, s.
-    pub duration_s: f64,
-    /// Control steps.
-    pub steps: u64,
-    /// Human-controlled steps.
-    pub human_steps: u64,
-    /// Take-overs.
-    pub interventions: usize,
-    /// Chunks routed to the window.
-    pub window_chunks: u64,
-    /// Queries whose route differed from the true stage's (learned router).
-    #[serde(default)]
-    pub route_mismatches: u64,
-    /// Queries.
-    #[serde(default)]
-    pub queries: u64,
-    /// Success with no human step.
-    pub autonomous_success: bool,
-    /// Learner steps when the episode ended.
-    pub learner_step: u64,
-    /// Online minutes when the episode ended.
-    pub online_min: f64,
-}
-
-impl EpisodeSummary {
-    fn new(log: &EpisodeLog, learner_step: u64, online_min: f64) -> Self {
-        EpisodeSummary {
-            episode: log.episode,
-            outcome: log.outcome.label(),
-            duration_s: log.duration_s,
-            steps: log.steps,
-            human_steps: log.human_steps,
-            interventions: log.interventions,
-            window_chunks: log.window_chunks,
-            route_mismatches: log.route_mismatches,
-            queries: log.queries,
-            autonomous_success: log.autonomous_success(),
-            learner_step,
-            online_min,
-        }
-    }
-}
-
-/// One point of the adaptation curve.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CurvePoint {
-    /// Online simulated minutes.
-    pub online_min: f64,
-    /// Learner steps so far.
-    pub learner_steps: u64,
-    /// Chunks in replay.
-    pub replay_chunks: usize,
-    /// Online episodes in the last `curve_window_min`.
-    pub window_episodes: usize,
-    /// Autonomous successes / episodes over that window.
-    pub online_success_rate: f64,
-    /// Autonomous successes per 10 minutes of robot time plus the assumed reset time per trial.
-    pub throughput_per_10_min: f64,
-    /// Autonomous successes in the curve's evaluation trials (None without trials).
-    pub eval_successes: Option<u64>,
-    /// Evaluation trials run.
-    pub eval_trials: u64,
-}
-
-/// What a run has done so far (checkpointed).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct AdaptState {
-    /// Online episodes finished.
-    pub episodes_done: u64,
-    /// Online simulated robot time, s.
-    pub online_s: f64,
-    /// Learner steps.
-    pub learner_steps: u64,
-    /// Warm-up updates done and the actor drives.
-    pub warmed_up: bool,
-    /// The learner step of the executing snapshot.
-    pub snapshot_step: u64,
-    /// Next curve point, online minutes.
-    pub next_curve_min: f64,
-    /// Next checkpoint, learner steps.
-    pub next_checkpoint_step: u64,
-    /// The curve so far.
-    pub curve: Vec<CurvePoint>,
-    /// Every online episode.
-    pub episodes: Vec<EpisodeSummary>,
-    /// Wall time spent in learner updates, s.
-    pub update_wall_s: f64,
-    /// Wall time of the whole run (before this process), s.
-    pub wall_s: f64,
-}
-
-impl AdaptState {
-    /// The state of a run that has not started: first curve point and checkpoint ahead.
-    pub fn start(cfg: &AdaptConfig) -> Self {
-        AdaptState {
-            next_curve_min: cfg.curve_every_min,
-            next_checkpoint_step: cfg.checkpoint_every,
-            ..AdaptState::default()
-        }
-    }
-}
-
-/// The final evaluation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Evaluation {
-    /// Trials.
-    pub trials: u64,
-    /// Autonomous successes.
-    pub successes: u64,
-    /// Outcome counts.
-    pub outcomes: std::collections::BTreeMap<String, u64>,
-}
-
-/// `results.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct AdaptResults {
-    /// The variant.
-    pub variant: String,
-    /// Run seed.
-    pub seed: u64,
-    /// Final success rate over the evaluation trials.
-    pub final_success: f64,
-    /// 95% Wilson interval of the final success rate.
-    pub final_success_interval: [f64; 2],
-    /// Final evaluation trials.
-    pub trials: u64,
-    /// The final evaluation.
-    pub evaluation: Evaluation,
-    /// The adaptation curve.
-    pub curve: Vec<CurvePoint>,
-    /// Appendix A.4 diagnostics.
-    pub diagnostics: Diagnostics,
-    /// Online episodes.
-    pub online_episodes: u64,
-    /// Online simulated minutes.
-    pub online_min: f64,
-    /// Learner steps.
-    pub learner_steps: u64,
-    /// Chunks in the final replay.
-    pub replay_chunks: usize,
-    /// Mean learner updates per wall second.
-    pub updates_per_s: f64,
-    /// Wall time of the whole run, s.
-    pub wall_s: f64,
-    /// How the online episodes' routes compared with the true stage's.
-    pub routing: RoutingSummary,
-}
-
-/// Routing over the online episodes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RoutingSummary {
-    /// The router.
-    pub router: config::Router,
-    /// Reference queries (one route decision each).
-    pub queries: u64,
-    /// Queries whose route differed from the true stage's window (0 for the oracle).
-    pub mismatches: u64,
-}
-
-/// 95% Wilson score interval of `k` successes in `n` trials.
-pub fn wilson_interval(k: u64, n: u64) -> [f64; 2] {
-    if n == 0 {
-        return [0.0, 1.0];
-    }
-    let z = 1.959_964;
-    let (n, p) = (n as f64, k as f64 / n as f64);
-    let d = 1.0 + z * z / n;
-    let c = (p + z * z / (2.0 * n)) / d;
-    let h = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / d;
-    [(c - h).max(0.0), (c + h).min(1.0)]
-}
 
 /// The lockstep learner: the refiner on its replay, stepping with the same [`RefinerLearner`]
 /// step as the rig's background thread, and the executing snapshot.
@@ -474,31 +302,44 @@ fn episode(
     Ok(log)
 }
 
-/// `trials` autonomous trials; `set` picks a disjoint family of start poses.
+/// `trials` autonomous trials, `jobs` at a time; `set` picks a disjoint family of start poses.
+/// The first thread uses `w`; the others build their own worlds. A recording needs `jobs = 1`.
 fn evaluate(
     w: &mut Worlds,
     cfg: &AdaptConfig,
     policy: &WindowPolicy<'_>,
-    trials: u64,
-    set: u64,
-    mut record: Option<(&mut RecordingObserver, Option<&Refiner>)>,
+    (trials, set): (u64, u64),
+    jobs: Jobs,
+    record: Option<(&mut RecordingObserver, Option<&Refiner>)>,
 ) -> Result<Evaluation> {
+    if record.is_some() && jobs != Jobs::ONE {
+        bail!("a recording shows one episode at a time: evaluate with one job");
+    }
     let seed = derive(cfg.seed, Stream::Evaluation, set);
     let mut e = Evaluation {
         trials,
         successes: 0,
         outcomes: Default::default(),
     };
-    for i in 0..trials {
+    let record = Mutex::new(record);
+    let make = lend_first(w, || worlds(cfg));
+    let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<(bool, String)> {
         let starts = StartPoses::sample(&w.shifted, seed, i);
+        let mut record = record
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the recording failed in another trial"))?;
         let watch = record.as_mut().map(|(r, critics)| Watch {
             recording: r,
             critics: *critics,
         });
         let log = episode(w, cfg, i, starts, policy, false, watch)?;
-        e.successes += u64::from(log.autonomous_success());
-        *e.outcomes.entry(log.outcome.label()).or_insert(0) += 1;
-    }
+        Ok((log.autonomous_success(), log.outcome.label()))
+    };
+    for_each_in_order(jobs, 0..trials, make, trial, |_, (success, outcome)| {
+        e.successes += u64::from(success);
+        *e.outcomes.entry(outcome).or_insert(0) += 1;
+        Ok(())
+    })?;
     Ok(e)
 }
 
@@ -518,6 +359,7 @@ pub fn adapt(
     dir: &RunDir,
     start: Start,
     recording: Option<&Sink>,
+    jobs: Jobs,
 ) -> Result<AdaptResults> {
     if cfg.router == config::Router::Belief {
         bail!(
@@ -547,6 +389,7 @@ pub fn adapt(
             (c.state, Store::new(cfg, c.replay, c.refiner, &device))
         }
     };
+    let mut checkpoint_write_s = 0.0;
     let mut snapshots: Vec<(f64, ActorSnapshot)> =
         checkpoint::load_curve_actors(dir.path(), store.refiner(), &state)?;
     let budget_s = cfg.budget_min * 60.0;
@@ -610,7 +453,7 @@ pub fn adapt(
         ));
         let mut save = false;
         while state.online_s / 60.0 >= state.next_curve_min {
-            let point = curve_point(&mut w, cfg, &state, store.replay(), store.learner())?;
+            let point = curve_point(&mut w, cfg, &state, store.replay(), store.learner(), jobs)?;
             // One line per curve point, also when stdout is a log file (the bar is then hidden).
             let line = format!(
                 "{:6.1} online min  {:>6} updates  {:>5} chunks  online success {:5.1}%  eval {}/{}  throughput {:.1}/10 min",
@@ -640,12 +483,14 @@ pub fn adapt(
         }
         if save {
             state.wall_s = run_wall0 + started.elapsed().as_secs_f64();
+            let writing = Instant::now();
             checkpoint::save(
                 dir.path(),
                 &state,
                 store.replay(),
                 store.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
             )?;
+            checkpoint_write_s = writing.elapsed().as_secs_f64();
         }
         bar.set_position((state.online_s / 6.0).min(budget_s / 6.0) as u64);
         bar.set_message(progress_msg(&state));
@@ -658,7 +503,14 @@ pub fn adapt(
         _ => WindowPolicy::Reference,
     };
     let record = recorder.as_mut().map(|r| (r, store.refiner()));
-    let evaluation = evaluate(&mut w, cfg, &policy, cfg.eval_trials, u64::MAX, record)?;
+    let evaluation = evaluate(
+        &mut w,
+        cfg,
+        &policy,
+        (cfg.eval_trials, u64::MAX),
+        jobs,
+        record,
+    )?;
     if let Some(r) = recorder {
         r.recorder.finish()?;
     }
@@ -690,6 +542,7 @@ pub fn adapt(
             0.0
         },
         wall_s,
+        checkpoint_write_s,
         routing: RoutingSummary {
             router: cfg.router,
             queries: state.episodes.iter().map(|e| e.queries).sum(),
@@ -706,6 +559,7 @@ fn curve_point(
     state: &AdaptState,
     replay: &Replay,
     learner: Option<&Learner>,
+    jobs: Jobs,
 ) -> Result<CurvePoint> {
     let from_min = state.next_curve_min - cfg.curve_window_min;
     let recent: Vec<&EpisodeSummary> = state
@@ -722,7 +576,7 @@ fn curve_point(
             _ => WindowPolicy::Reference,
         };
         let set = (state.next_curve_min / cfg.curve_every_min).round() as u64;
-        Some(evaluate(w, cfg, &policy, cfg.curve_eval_trials, set, None)?.successes)
+        Some(evaluate(w, cfg, &policy, (cfg.curve_eval_trials, set), jobs, None)?.successes)
     } else {
         None
     };
@@ -740,73 +594,4 @@ fn curve_point(
         eval_successes: eval,
         eval_trials: cfg.curve_eval_trials,
     })
-}
-
-fn write_outputs(dir: &RunDir, state: &AdaptState, results: &AdaptResults) -> Result<()> {
-    let mut jsonl = String::new();
-    for e in &state.episodes {
-        jsonl.push_str(&serde_json::to_string(e)?);
-        jsonl.push('\n');
-    }
-    dir.write("episodes.jsonl", jsonl.as_bytes())?;
-    let mut csv = String::from(
-        "online_min,learner_steps,replay_chunks,window_episodes,online_success_rate,throughput_per_10_min,eval_successes,eval_trials\n",
-    );
-    for p in &results.curve {
-        csv.push_str(&format!(
-            "{},{},{},{},{:.4},{:.4},{},{}\n",
-            p.online_min,
-            p.learner_steps,
-            p.replay_chunks,
-            p.window_episodes,
-            p.online_success_rate,
-            p.throughput_per_10_min,
-            p.eval_successes.map(|v| v.to_string()).unwrap_or_default(),
-            p.eval_trials
-        ));
-    }
-    dir.write("curve.csv", csv.as_bytes())?;
-    curve_png(&dir.path().join("curve.png"), results)?;
-    dir.write_json("results.json", results)?;
-    Ok(())
-}
-
-/// This run's adaptation curve: success (evaluation trials and online) and throughput.
-fn curve_png(path: &std::path::Path, r: &AdaptResults) -> Result<()> {
-    use crate::plot::{Chart, PALETTE, Series, save_charts};
-    let pts = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(f64, f64)> {
-        r.curve
-            .iter()
-            .filter_map(|p| f(p).map(|y| (p.online_min, y)))
-            .collect()
-    };
-    let eval = pts(&|p| {
-        p.eval_successes
-            .filter(|_| p.eval_trials > 0)
-            .map(|k| k as f64 / p.eval_trials as f64)
-    });
-    let online = pts(&|p| Some(p.online_success_rate));
-    let line = |label: &str, points, i: usize| Series {
-        label: label.into(),
-        points,
-        color: PALETTE[i],
-        thickness: 3,
-    };
-    let charts = [
-        Chart {
-            title: format!("Latch {} seed {}", r.variant, r.seed),
-            x_label: "online min".into(),
-            y_label: "success".into(),
-            series: vec![line("eval trials", eval, 0), line("online", online, 1)],
-            y_range: Some((0.0, 1.0)),
-        },
-        Chart {
-            title: "Throughput".into(),
-            x_label: "online min".into(),
-            y_label: "successes per 10 min".into(),
-            series: vec![line("online", pts(&|p| Some(p.throughput_per_10_min)), 1)],
-            y_range: None,
-        },
-    ];
-    save_charts(path, &charts, 640, 420)
 }

@@ -11,6 +11,7 @@ use torl_experiments::adapt::{
     self,
     config::{AdaptConfig, LearnedRouter, Router, Variant, Window},
 };
+use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_experiments::viz;
 use torl_sim::scene::{SceneConfig, find_scene};
@@ -125,6 +126,11 @@ pub struct Args {
     /// critic values).
     #[arg(long)]
     rrd: Option<PathBuf>,
+    /// Evaluation trials run at once, one per thread (final and curve evaluations; default: one
+    /// per core, 1 with --rrd). Results are the same for any number; online episodes and learner
+    /// steps stay in one sequence.
+    #[arg(long)]
+    jobs: Option<usize>,
     /// Where the online episodes run: the simulator, or the Piper (`--backend piper`, with
     /// `--router learned`). On the rig the learner runs beside the 20 Hz loop, the operator takes
     /// over with the leader arm and types each episode's verdict (`s`/`f` + Enter); there are no
@@ -168,6 +174,14 @@ pub fn run(a: Args) -> Result<()> {
     if a.max_episode_s.is_some() {
         anyhow::bail!("--max-episode-s needs --backend piper");
     }
+    let jobs = match (a.jobs, &a.rrd) {
+        (Some(n), Some(_)) if n > 1 => {
+            anyhow::bail!("--rrd records one trial at a time: leave --jobs out or set --jobs 1")
+        }
+        (_, Some(_)) => Jobs::ONE,
+        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
+        (None, None) => Jobs::cores(),
+    };
     let cfg = a.config()?;
     if cfg.router == Router::Belief {
         anyhow::bail!(
@@ -180,7 +194,7 @@ pub fn run(a: Args) -> Result<()> {
         cfg.variant.name()
     ))?;
     let sink = a.rrd.map(viz::Sink::File);
-    let r = adapt::adapt(&cfg, &dir, start, sink.as_ref())?;
+    let r = adapt::adapt(&cfg, &dir, start, sink.as_ref(), jobs)?;
     println!(
         "{} / seed {}: final success {}/{} ({:.0}%, 95% CI {:.0}–{:.0}%) after {:.1} online min, {} updates ({:.1}/s), {:.0} s wall",
         r.variant,
@@ -219,6 +233,11 @@ pub fn run(a: Args) -> Result<()> {
 fn run_piper(a: Args) -> Result<()> {
     if a.rrd.is_some() {
         anyhow::bail!("--rrd records the simulated scene; it needs --backend sim");
+    }
+    if a.jobs.is_some_and(|n| n > 1) {
+        anyhow::bail!(
+            "--jobs runs simulated trials side by side; the rig has one arm (--backend sim)"
+        );
     }
     check_max_episode_s(a.max_episode_s)?;
     let cfg = a.config()?;

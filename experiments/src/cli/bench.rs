@@ -10,12 +10,13 @@ use torl_experiments::{bench, piper_bench};
 #[derive(Debug, Subcommand)]
 pub enum What {
     /// Updates/s of the exact Latch refiner update (twin task + twin IC critics, actor every 2nd
-    /// step, Adam, EMA) on fixed random inputs. For figures to compare, run it on one thread:
+    /// step, Adam, EMA) on fixed random inputs, or on a run's checkpoint and replay (`--run`). For
+    /// figures to compare, run it on one thread:
     /// `RAYON_NUM_THREADS=1`; `scripts/learner_update.py` is the PyTorch twin with the same flags.
     Learner {
-        /// Batch size.
-        #[arg(long, default_value_t = 256)]
-        batch: usize,
+        /// Batch size (default 256; with --run, the run's).
+        #[arg(long)]
+        batch: Option<usize>,
         /// Timed updates.
         #[arg(long, default_value_t = 40)]
         updates: usize,
@@ -23,8 +24,13 @@ pub enum What {
         #[arg(long, default_value_t = 4)]
         warmup: usize,
         /// The no-ic variant: 2 critics, no hinge.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "run")]
         no_ic: bool,
+        /// Time the update of this `torl adapt` run directory instead: its checkpoint's trained
+        /// refiner and Adam state, a batch sampled from its replay every update (default batch:
+        /// the run's).
+        #[arg(long)]
+        run: Option<PathBuf>,
         /// Print JSON (`updates_per_s` and the sizes) instead of text.
         #[arg(long)]
         json: bool,
@@ -64,8 +70,9 @@ pub fn run(what: What) -> Result<()> {
             updates,
             warmup,
             no_ic,
+            run,
             json,
-        } => learner(batch, updates, warmup, no_ic, json),
+        } => learner(batch, updates, warmup, no_ic, run, json),
         What::Piper { seconds, json } => piper(seconds, json),
         What::Sim {
             episodes,
@@ -76,8 +83,15 @@ pub fn run(what: What) -> Result<()> {
     }
 }
 
-fn learner(batch: usize, updates: usize, warmup: usize, no_ic: bool, json: bool) -> Result<()> {
-    if batch == 0 || updates == 0 {
+fn learner(
+    batch: Option<usize>,
+    updates: usize,
+    warmup: usize,
+    no_ic: bool,
+    run: Option<PathBuf>,
+    json: bool,
+) -> Result<()> {
+    if batch == Some(0) || updates == 0 {
         anyhow::bail!("--batch and --updates must be at least 1");
     }
     let config = torl_rl::refiner::RefinerConfig {
@@ -88,15 +102,25 @@ fn learner(batch: usize, updates: usize, warmup: usize, no_ic: bool, json: bool)
         },
         ..Default::default()
     };
-    let b = torl_rl::learner_bench::bench_learner(&config, batch, updates, warmup, 1)?;
+    let b = match run {
+        Some(dir) => bench::bench_learner_on_run(&dir, batch, (warmup, updates))?,
+        None => torl_rl::learner_bench::bench_learner(
+            &config,
+            batch.unwrap_or(256),
+            updates,
+            warmup,
+            1,
+        )?,
+    };
     if json {
         println!("{}", serde_json::to_string_pretty(&b)?);
     } else {
         println!(
-            "{:.1} updates/s wall ({} per CPU-second), batch {}, context {}, action {}, hidden {}, {}/{} layers, {} critics, {}{}, RAYON_NUM_THREADS={}",
+            "{:.1} updates/s wall ({} per CPU-second) on {}, batch {}, context {}, action {}, hidden {}, {}/{} layers, {} critics, {}{}, RAYON_NUM_THREADS={}",
             b.updates_per_s,
             b.cpu_updates_per_s
                 .map_or("n/a".to_owned(), |c| format!("{c:.1}")),
+            b.inputs,
             b.batch,
             b.context_dim,
             b.action_dim,

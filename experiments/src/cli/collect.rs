@@ -2,9 +2,10 @@
 
 use super::settings_or_default;
 use super::values::choice;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::collect;
+use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::find_scene;
@@ -32,6 +33,10 @@ pub struct Args {
     /// Dataset directory (default: a fresh runs/collect-N).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Episodes run at once, one per thread (default: one per core). The dataset is the same,
+    /// byte for byte, for any number.
+    #[arg(long)]
+    jobs: Option<usize>,
     /// Continue the collection in --out (repeat the original command and add --resume).
     #[arg(long, requires = "out")]
     resume: bool,
@@ -42,6 +47,10 @@ pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1");
     }
+    let jobs = match a.jobs {
+        Some(n) => Jobs::new(n).context("--jobs must be at least 1")?,
+        None => Jobs::cores(),
+    };
     let coverage: torl_sim::coverage::CoverageConfig =
         settings_or_default(a.coverage.as_deref(), "coverage")?;
     let cfg = collect::CollectConfig {
@@ -55,7 +64,7 @@ pub fn run(a: Args) -> Result<()> {
     let start = Start::from_resume_flag(a.resume);
     // A complete dataset resumes to itself; `collect` refuses other settings.
     let dir = RunDir::start(a.out.as_deref(), "collect", start, Finished::Continue)?;
-    let s = collect::collect(&cfg, &dir, start)?;
+    let s = collect::collect(&cfg, &dir, start, jobs)?;
     println!(
         "{} episodes ({} successes), {} steps, {} stages; dataset: {}",
         s.episodes,

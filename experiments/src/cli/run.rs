@@ -4,8 +4,9 @@
 use super::piper::PiperArgs;
 use super::values::{Perturb, RunOn, choice};
 use super::{check_max_episode_s, load_scene};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use std::path::PathBuf;
+use torl_experiments::jobs::Jobs;
 use torl_experiments::run::{self, PolicyKind};
 use torl_experiments::rundir::RunDir;
 use torl_experiments::{rig, viz};
@@ -74,6 +75,10 @@ pub struct Args {
     backend: RunOn,
     #[command(flatten)]
     piper: PiperArgs,
+    /// Episodes run at once in the simulator, one per thread (default: one per core; 1 with
+    /// --rrd/--viewer). Every file but timing.json is the same for any number.
+    #[arg(long)]
+    jobs: Option<usize>,
     /// Cap each episode at this many seconds (default: the task's time limit).
     #[arg(long)]
     max_episode_s: Option<f64>,
@@ -134,6 +139,14 @@ pub fn run(a: Args) -> Result<()> {
         (None, true) => Some(viz::Sink::Viewer),
         (None, false) => None,
     };
+    let jobs = match (a.jobs, &recording) {
+        (Some(n), Some(_)) if n > 1 => anyhow::bail!(
+            "--rrd/--viewer record one episode at a time: leave --jobs out or set --jobs 1"
+        ),
+        (_, Some(_)) => Jobs::ONE,
+        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
+        (None, None) => Jobs::cores(),
+    };
     if let Some(viz::Sink::File(path)) = &recording {
         // Refuse an unwritable path before any episode runs.
         viz::check_writable(path)?;
@@ -154,7 +167,7 @@ pub fn run(a: Args) -> Result<()> {
             run::TraceDetail::Wrench
         },
     });
-    let results = run::run(&config, &dir, trace.as_ref(), recording.as_ref())?;
+    let results = run::run(&config, &dir, jobs, trace.as_ref(), recording.as_ref())?;
     print!("{}", run::summary_text(&results));
     Ok(())
 }
@@ -167,6 +180,11 @@ fn run_piper(a: Args) -> Result<()> {
     }
     if a.rrd.is_some() || a.viewer {
         anyhow::bail!("--rrd/--viewer record the simulated scene; they need --backend sim");
+    }
+    if a.jobs.is_some_and(|n| n > 1) {
+        anyhow::bail!(
+            "--jobs runs simulated episodes side by side; the rig has one arm (--backend sim)"
+        );
     }
     if a.shift.is_some() {
         anyhow::bail!("--shift changes the simulated world; the rig is what it is (--backend sim)");

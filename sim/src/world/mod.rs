@@ -22,7 +22,8 @@ use tags::Tag;
 use torl_hw::description::RobotDescription;
 use torl_hw::types::{ARM_DOF, TactileFrame, WRENCH_DIM};
 
-/// Penetration the solver tolerates without correcting it, m (rapier default 1 mm).
+/// Penetration the solver tolerates without correcting it, m (rapier 0.36.1's field defaults to
+/// 0.005; docs/contact-sim.md §1).
 const ALLOWED_PENETRATION_M: f32 = 0.0002;
 
 /// Where the randomised objects start in one episode.
