@@ -127,3 +127,95 @@ pub fn bench_learner_on_run(
         cfg.seed,
     )?)
 }
+
+/// What `torl bench checkpoint` measured: the cost of storing a replay at a checkpoint.
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckpointBench {
+    /// Chunks in the replay at the checkpoint.
+    pub chunks: usize,
+    /// Of them, stored since the previous checkpoint.
+    pub new_chunks: usize,
+    /// Bytes of the whole replay as JSON.
+    pub replay_bytes: u64,
+    /// Wall time of the append of the new chunks to the replay log (this build's checkpoint), s.
+    pub append_s: f64,
+    /// Bytes the append wrote.
+    pub append_bytes: u64,
+    /// Wall time of writing the whole replay as one JSON file and renaming it into place (what a
+    /// checkpoint cost before the log: `serde_json::to_vec`, write, rename), s.
+    pub whole_rewrite_s: f64,
+}
+
+/// A chunk shaped like a Latch-window chunk of `torl adapt` (context, K = 10 steps, wrench
+/// history and prediction), with values that vary per chunk.
+fn synthetic_chunk(i: usize) -> torl_rl::replay::ChunkTransition {
+    use torl_hw::types::ControlSource;
+    let x = |k: usize| ((i * 7919 + k * 104_729) % 10_007) as f64 / 10_007.0 - 0.5;
+    let row7 = |k: usize| std::array::from_fn::<f64, 7, _>(|j| x(k * 7 + j));
+    let row12 = |k: usize| std::array::from_fn::<f64, 12, _>(|j| x(k * 12 + j));
+    torl_rl::replay::ChunkTransition {
+        episode: (i / 7) as u64,
+        chunk: (i % 7) as u64,
+        context: (0..329).map(|k| x(k) as f32).collect(),
+        reference: (0..10).map(row7).collect(),
+        executed: (10..20).map(row7).collect(),
+        proprio: (0..7).map(x).collect(),
+        wrench: row12(3),
+        wrench_history: (0..10).map(row12).collect(),
+        predicted_wrench: (10..20).map(row12).collect(),
+        rewards: vec![0.0; 10],
+        terminated: false,
+        truncated: false,
+        next_context: (329..658).map(|k| x(k) as f32).collect(),
+        sources: vec![ControlSource::Policy; 10],
+    }
+}
+
+/// Times the replay part of one checkpoint with `chunks` stored, `new_chunks` of them since the
+/// previous one, in `dir`: the append this build does, and the whole-file rewrite it replaced.
+pub fn bench_checkpoint(
+    dir: &std::path::Path,
+    chunks: usize,
+    new_chunks: usize,
+) -> Result<CheckpointBench> {
+    use torl_rl::replay::Replay;
+    use torl_rl::replay_log::{self, LogMark};
+    if new_chunks > chunks || chunks == 0 {
+        anyhow::bail!("--new must be at most --chunks, and --chunks at least 1");
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut before = Replay::new();
+    for i in 0..chunks - new_chunks {
+        before.push(synthetic_chunk(i))?;
+    }
+    let mut all = before.clone();
+    for i in chunks - new_chunks..chunks {
+        all.push(synthetic_chunk(i))?;
+    }
+    let log = dir.join("replay.jsonl");
+    let _ = std::fs::remove_file(&log);
+    let mark = replay_log::append(&log, &before, LogMark::default())?;
+    let t = std::time::Instant::now();
+    let after = replay_log::append(&log, &all, mark)?;
+    let append_s = t.elapsed().as_secs_f64();
+    let whole = dir.join("replay.json");
+    let t = std::time::Instant::now();
+    let bytes = serde_json::to_vec(&all)?;
+    let tmp = whole.with_extension("tmp");
+    std::fs::write(&tmp, &bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::File::open(&tmp)
+        .and_then(|f| f.sync_data())
+        .with_context(|| format!("cannot sync {}", tmp.display()))?;
+    std::fs::rename(&tmp, &whole).with_context(|| format!("cannot move {}", tmp.display()))?;
+    let whole_rewrite_s = t.elapsed().as_secs_f64();
+    let _ = std::fs::remove_file(&log);
+    let _ = std::fs::remove_file(&whole);
+    Ok(CheckpointBench {
+        chunks,
+        new_chunks,
+        replay_bytes: bytes.len() as u64,
+        append_s,
+        append_bytes: after.bytes - mark.bytes,
+        whole_rewrite_s,
+    })
+}

@@ -290,6 +290,37 @@ fn evaluating_on_two_threads_gives_the_same_run_as_on_one() {
 }
 
 #[test]
+fn bench_learner_times_the_runs_own_update_on_its_replay() {
+    let o = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args([
+            "bench",
+            "learner",
+            "--updates",
+            "2",
+            "--warmup",
+            "0",
+            "--json",
+            "--run",
+        ])
+        .arg(whole())
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    ok(&o);
+    let b: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        b["inputs"].as_str().unwrap().starts_with("replay of "),
+        "{b}"
+    );
+    // The run's own sizes (the tiny config), not the bench's defaults.
+    assert_eq!(
+        (b["batch"].as_u64(), b["hidden"].as_u64()),
+        (Some(16), Some(32))
+    );
+    assert!(b["last_critic_loss_task"].as_f64().unwrap().is_finite());
+}
+
+#[test]
 fn an_unknown_variant_and_a_zero_budget_are_refused() {
     let e = failure(
         &adapt(&root().join("v"), &["--variant", "best"])

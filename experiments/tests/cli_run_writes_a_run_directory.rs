@@ -179,6 +179,42 @@ fn bench_sim_json_has_the_figures() {
 }
 
 #[test]
+fn bench_checkpoint_appends_only_the_new_chunks() {
+    let dir = temp_dir("bench-checkpoint");
+    let r = torl()
+        .args([
+            "bench",
+            "checkpoint",
+            "--chunks",
+            "40",
+            "--new",
+            "10",
+            "--json",
+        ])
+        .arg("--dir")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let (whole, appended) = (
+        v["replay_bytes"].as_f64().unwrap(),
+        v["append_bytes"].as_f64().unwrap(),
+    );
+    // A quarter of the chunks, so about a quarter of the bytes (the lines differ a little).
+    assert!(
+        appended > 0.2 * whole && appended < 0.3 * whole,
+        "{appended} of {whole} bytes"
+    );
+    let bad = torl()
+        .args(["bench", "checkpoint", "--chunks", "4", "--new", "5"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--new"));
+}
+
+#[test]
 fn reference_policy_runs_in_sim_and_is_refused_as_expert_on_the_rig() {
     let out = temp_dir("reference");
     let o = torl()

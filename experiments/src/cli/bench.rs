@@ -1,4 +1,4 @@
-//! `torl bench learner | piper | sim`: the benchmarks' options and what they print.
+//! `torl bench learner | piper | checkpoint | sim`: the benchmarks' options and what they print.
 
 use super::load_scene;
 use anyhow::{Context, Result};
@@ -45,6 +45,23 @@ pub enum What {
         #[arg(long)]
         json: bool,
     },
+    /// The replay's share of a checkpoint of `torl adapt`: appending the chunks stored since the
+    /// last checkpoint to the replay log (this build) against rewriting the whole replay as one
+    /// JSON file (before), on a replay of Latch-window-shaped chunks. Both are synced to disk.
+    Checkpoint {
+        /// Chunks in the replay (a paper-budget Latch run stores a few thousand).
+        #[arg(long, default_value_t = 5000)]
+        chunks: usize,
+        /// Of them, stored since the previous checkpoint.
+        #[arg(long, default_value_t = 300)]
+        new: usize,
+        /// Scratch directory (default: one under the system's temporary directory).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Physics steps/s and real-time factor of the full scene with the expert running (one thread).
     Sim {
         /// Full-task episodes to run.
@@ -74,6 +91,12 @@ pub fn run(what: What) -> Result<()> {
             json,
         } => learner(batch, updates, warmup, no_ic, run, json),
         What::Piper { seconds, json } => piper(seconds, json),
+        What::Checkpoint {
+            chunks,
+            new,
+            dir,
+            json,
+        } => checkpoint(chunks, new, dir, json),
         What::Sim {
             episodes,
             seed,
@@ -135,6 +158,28 @@ fn learner(
                 " (AVX2 gemm)"
             },
             b.rayon_threads.as_deref().unwrap_or("unset")
+        );
+    }
+    Ok(())
+}
+
+fn checkpoint(chunks: usize, new: usize, dir: Option<PathBuf>, json: bool) -> Result<()> {
+    let dir = dir.unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("torl-bench-checkpoint-{}", std::process::id()))
+    });
+    let b = bench::bench_checkpoint(&dir, chunks, new)?;
+    let _ = std::fs::remove_dir(&dir);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&b)?);
+    } else {
+        println!(
+            "replay of {} chunks ({:.1} MB as JSON), {} new: append {:.4} s ({:.2} MB), whole rewrite {:.4} s",
+            b.chunks,
+            b.replay_bytes as f64 / 1e6,
+            b.new_chunks,
+            b.append_s,
+            b.append_bytes as f64 / 1e6,
+            b.whole_rewrite_s
         );
     }
     Ok(())
