@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::ok;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -44,15 +46,6 @@ fn ablate(out: &Path, config: &Path, extra: &[&str]) -> Output {
         .args(extra)
         .output()
         .unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "stdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 fn json(p: &Path) -> serde_json::Value {

@@ -5,8 +5,10 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::ok;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use torl_policy::dataset::{Dataset, DatasetError, ROW_WIDTH, column};
 
@@ -29,15 +31,6 @@ fn collect(out: &Path, coverage: &Path, extra: &[&str]) -> Command {
         .arg(out)
         .args(extra);
     c
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "stdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {

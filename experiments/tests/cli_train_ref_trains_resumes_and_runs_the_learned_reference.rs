@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::ok;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -23,16 +25,6 @@ fn torl(args: &[&str]) -> Output {
         .env("RAYON_NUM_THREADS", "1")
         .output()
         .unwrap()
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "stdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 fn err(o: &Output) -> String {

@@ -4,6 +4,8 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::ok;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use torl_policy::dataset::DatasetWriter;
@@ -23,15 +25,6 @@ fn torl(args: &[&str], paths: &[(&str, &Path)]) -> Output {
         c.arg(flag).arg(p);
     }
     c.output().unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "stdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 #[test]
