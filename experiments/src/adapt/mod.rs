@@ -321,18 +321,24 @@ fn evaluate(
         successes: 0,
         outcomes: Default::default(),
     };
+    let recording = record.is_some();
     let record = Mutex::new(record);
     let make = lend_first(w, || worlds(cfg));
     let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<(bool, String)> {
         let starts = StartPoses::sample(&w.shifted, seed, i);
-        let mut record = record
-            .lock()
-            .map_err(|_| anyhow::anyhow!("the recording failed in another trial"))?;
-        let watch = record.as_mut().map(|(r, critics)| Watch {
-            recording: r,
-            critics: *critics,
-        });
-        let log = episode(w, cfg, i, starts, policy, false, watch)?;
+        let log = if recording {
+            // One job (checked above): the lock is never contended.
+            let mut record = record
+                .lock()
+                .map_err(|_| anyhow::anyhow!("the recording failed in another trial"))?;
+            let watch = record.as_mut().map(|(r, critics)| Watch {
+                recording: r,
+                critics: *critics,
+            });
+            episode(w, cfg, i, starts, policy, false, watch)?
+        } else {
+            episode(w, cfg, i, starts, policy, false, None)?
+        };
         Ok((log.autonomous_success(), log.outcome.label()))
     };
     for_each_in_order(jobs, 0..trials, make, trial, |_, (success, outcome)| {
