@@ -20,23 +20,10 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Every file under `dir`, by relative path, `timing.json` left out.
+/// Every file under `dir`, by relative path, `timing.json` (the wall clock) left out.
 fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(base: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(base, &p, out);
-            } else if p.file_name().unwrap() != "timing.json" {
-                out.insert(
-                    p.strip_prefix(base).unwrap().to_owned(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
+    let mut out = common::files(dir);
+    out.remove(Path::new("timing.json"));
     out
 }
 
