@@ -94,6 +94,11 @@ pub fn row(r: &StepRecord, stage_index: usize) -> Vec<f32> {
     );
     put(
         &mut row,
+        "ee_target",
+        &pose7(&r.ee_target.position_m, &r.ee_target.quaternion_xyzw),
+    );
+    put(
+        &mut row,
         "cup_pose",
         &pose7(&r.cup.position_m, &r.cup.quaternion_xyzw),
     );

@@ -88,6 +88,17 @@ fn train_ref_trains_resumes_and_its_model_runs() {
         a["zero_motion_mae_mm"].as_f64().unwrap() > 0.0,
         "the expert moves"
     );
+    assert_eq!(a["executed_steps"], 10);
+    assert!(a["zero_motion_endpoint_mae_mm"].as_f64().unwrap() > 0.0);
+    assert!(a["endpoint_mae_mm"].as_f64().unwrap().is_finite());
+    assert!(
+        a["endpoint_by_stage"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .any(|k| k.starts_with("latch/")),
+        "{a}"
+    );
 
     // A fresh run over it is refused; --resume goes on to a longer schedule.
     assert!(err(&train(&["--epochs", "2"])).contains("--resume"));

@@ -121,6 +121,7 @@ impl Robot for MockRobot {
             qd_rad_s: self.qd,
             gripper_m: self.gripper_m,
             ee_pose: Pose::from_isometry(&self.commander.kinematics().fk(&self.q)),
+            ee_target: Pose::from_isometry(self.commander.target()),
             tactile: None,
         })
     }

@@ -139,6 +139,11 @@ pub struct Observation {
     pub gripper_m: f64,
     /// End-effector (TCP) pose from forward kinematics of the measured joints, base frame.
     pub ee_pose: Pose,
+    /// The TCP target the Cartesian commander holds (where the last action put it, after limits),
+    /// base frame. It differs from `ee_pose` by the servo's tracking lag and by how far contact
+    /// holds the arm off its target; a chunk relative to the measured pose is anchored on it
+    /// (docs/design.md §6.1.1).
+    pub ee_target: Pose,
     /// Tactile sample, when the backend has pads (None until a sensor is attached).
     pub tactile: Option<TactileFrame>,
 }

@@ -24,10 +24,11 @@ use thiserror::Error;
 use torl_hw::stage::Stage;
 
 /// The format version this code reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added `ee_target`, the commander's TCP target after each step.
+pub const FORMAT_VERSION: u32 = 2;
 
 /// The column groups of a row, in order, with their widths.
-pub const COLUMNS: [(&str, usize); 16] = [
+pub const COLUMNS: [(&str, usize); 17] = [
     ("step", 1),
     ("t_s", 1),
     ("q_rad", 6),
@@ -35,6 +36,7 @@ pub const COLUMNS: [(&str, usize); 16] = [
     ("wrench", 12),
     ("wrench_valid", 1),
     ("ee_pose", 7),
+    ("ee_target", 7),
     ("cup_pose", 7),
     ("egg_pose", 7),
     ("latch_angle_rad", 1),
@@ -203,7 +205,7 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         return Err(DatasetError::Mismatch {
             file,
             message: format!(
-                "format version {}, this build reads {FORMAT_VERSION}",
+                "format version {}, this build reads {FORMAT_VERSION} (collect the demonstrations again)",
                 m.format_version
             ),
         });

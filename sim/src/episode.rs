@@ -47,6 +47,10 @@ pub struct StepRecord {
     pub gripper_m: f64,
     /// TCP pose from FK of the measured joints, robot base frame.
     pub ee_pose: Pose,
+    /// The TCP target the commander held after the step, robot base frame (absent in traces
+    /// written before it was recorded: read as the identity).
+    #[serde(default = "identity_pose")]
+    pub ee_target: Pose,
     /// The action sent `[dx, dy, dz, rx, ry, rz, gripper]`.
     pub action: [f64; 7],
     /// The action the planner (or the operator) chose, before any coverage perturbation: what a
@@ -78,6 +82,10 @@ pub struct StepRecord {
     pub taxels_n: Vec<[f64; 3]>,
 }
 
+fn identity_pose() -> Pose {
+    Pose::IDENTITY
+}
+
 impl StepRecord {
     /// The record of control step `step` of `episode`: the observation after it, the action sent and
     /// who chose it, the limits that changed it, and the true physical state `s`.
@@ -100,6 +108,7 @@ impl StepRecord {
             q_rad: obs.q_rad,
             gripper_m: obs.gripper_m,
             ee_pose: obs.ee_pose,
+            ee_target: obs.ee_target,
             action: action.to_array(),
             label: action.to_array(),
             source,

@@ -180,6 +180,8 @@ pub struct Expert {
     leg: usize,
     queue: VecDeque<Segment>,
     position_m: Vector3<f64>,
+    /// The commanded TCP position when the current chunk was planned (world frame), m.
+    planned_at_m: Vector3<f64>,
     yaw_rad: f64,
     gripper_m: f64,
     dwell_left_s: f64,
@@ -205,6 +207,7 @@ impl Expert {
             leg: 0,
             queue: VecDeque::new(),
             position_m: iso.translation.vector,
+            planned_at_m: iso.translation.vector,
             yaw_rad: yaw,
             gripper_m,
             dwell_left_s: 0.0,
@@ -224,6 +227,7 @@ impl Expert {
 
     /// The next K actions, planned from the true state `s` (replanning only at chunk boundaries).
     pub fn chunk(&mut self, s: &WorldState) -> Vec<Action> {
+        self.planned_at_m = self.position_m;
         (0..self.config.chunk_len).map(|_| self.step(s)).collect()
     }
 
@@ -457,13 +461,29 @@ impl Expert {
         }
     }
 
+    /// Where an object seen at `position_m` when the chunk was planned is now. A held object
+    /// moves with the hand: it has moved as far as the commanded TCP since `s` was taken. So a leg
+    /// that starts mid-chunk, when `s` is a few steps old, plans from the same geometry as one
+    /// that starts on a chunk boundary (where the two are the same). An object not in hand is
+    /// where `s` saw it.
+    fn object_now(&self, position_m: &[f64; 3], in_hand: bool) -> Vector3<f64> {
+        let seen = Vector3::from(*position_m);
+        if in_hand {
+            seen + (self.position_m - self.planned_at_m)
+        } else {
+            seen
+        }
+    }
+
     fn cup_leg(&mut self, leg: Leg, s: &WorldState) -> Vec<Segment> {
         let cup = self.scene.cup.clone();
         let c = &self.config;
-        let bottom = s.cup.position_m[2] - cup.height_m / 2.0;
+        let in_hand = s.pads_on_cup.iter().all(|t| *t);
+        let at = self.object_now(&s.cup.position_m, in_hand);
+        let bottom = at.z - cup.height_m / 2.0;
         let grasp_z = bottom + c.cup_grasp_height_m;
         // TCP height above the cup bottom, as grasped (measured when planning each leg).
-        let held = if s.pads_on_cup.iter().all(|t| *t) {
+        let held = if in_hand {
             self.position_m.z - bottom
         } else {
             c.cup_grasp_height_m
@@ -473,7 +493,7 @@ impl Expert {
         let closed = self.squeeze(2.0 * cup.radius_m, c.cup_squeeze_m);
         self.pick_place_leg(
             leg,
-            &s.cup.position_m,
+            &at.into(),
             grasp_z,
             carry_z,
             cup.holder_xy_m,
@@ -486,8 +506,10 @@ impl Expert {
         let egg = self.scene.egg.clone();
         let c = &self.config;
         let seated = egg_seated_center_z(&egg);
-        let held = if s.pads_on_egg.iter().all(|t| *t) {
-            self.position_m.z - s.egg.position_m[2]
+        let in_hand = s.pads_on_egg.iter().all(|t| *t);
+        let at = self.object_now(&s.egg.position_m, in_hand);
+        let held = if in_hand {
+            self.position_m.z - at.z
         } else {
             0.0
         };
@@ -496,8 +518,8 @@ impl Expert {
         let closed = self.squeeze(2.0 * egg.radius_m, c.egg_squeeze_m);
         self.pick_place_leg(
             leg,
-            &s.egg.position_m,
-            s.egg.position_m[2],
+            &at.into(),
+            at.z,
             carry_z,
             egg.holder_xy_m,
             place_z,

@@ -223,6 +223,7 @@ fn planned_observation(s: &WorldState) -> Observation {
         qd_rad_s: [0.0; 6],
         gripper_m: s.gripper_m,
         ee_pose: Pose::from_isometry(&Isometry3::identity()),
+        ee_target: Pose::from_isometry(&Isometry3::identity()),
         tactile: None,
     }
 }

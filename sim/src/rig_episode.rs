@@ -76,6 +76,7 @@ impl<R: ?Sized> Observer<R, WorldState, RigEnd> for BeliefTrace<'_> {
             q_rad: obs.q_rad,
             gripper_m: obs.gripper_m,
             ee_pose: obs.ee_pose,
+            ee_target: obs.ee_target,
             action: step.action.to_array(),
             label: step.action.to_array(),
             source: step.source,

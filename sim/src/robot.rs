@@ -213,6 +213,7 @@ impl Robot for SimRobot {
             qd_rad_s: qd,
             gripper_m: self.world.gripper_opening_m(),
             ee_pose: Pose::from_isometry(&self.commander.kinematics().fk(&q)),
+            ee_target: Pose::from_isometry(self.commander.target()),
             tactile: self.world.tactile_frame(),
         })
     }

@@ -101,6 +101,19 @@ pub fn run(a: Args) -> Result<()> {
         r.actions.gripper_mae_mm,
         r.actions.largest_step_mm
     );
+    println!(
+        "where the first {} steps end: {:.2} mm from the demonstration's endpoint (p90 {:.2} mm; no motion: {:.2} mm)",
+        r.actions.executed_steps,
+        r.actions.endpoint_mae_mm,
+        r.actions.endpoint_p90_mm,
+        r.actions.zero_motion_endpoint_mae_mm
+    );
+    for (stage, e) in &r.actions.endpoint_by_stage {
+        println!(
+            "  {stage:<22} {:>5} queries  endpoint {:.2} mm (p90 {:.2} mm)",
+            e.queries, e.mae_mm, e.p90_mm
+        );
+    }
     if let Some(w) = &r.future_wrench {
         println!(
             "future wrench on {} held-out queries: |w| MAE {:.3} N (holding the current wrench: {:.3} N), correlation {:.3}",

@@ -55,6 +55,23 @@ impl Demonstrations {
     }
 }
 
+/// How a chunk's actions are written as training targets and sampled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChunkTargets {
+    /// Every element is the increment of the commanded TCP target at that step, the form the robot
+    /// takes. Run open loop from the commander's target, so the chunk's end is an implicit count of
+    /// steps and per-step errors add up (the first models were trained this way).
+    Increments,
+    /// Every element is the commanded TCP target after that step relative to the TCP pose
+    /// *measured* at the query (position difference, base frame; rotation vector of
+    /// `R_target · R_measured⁻¹`), with the gripper absolute: the state-relative chunk of
+    /// π0/openpi. At execution it is turned back into increments anchored on the measured pose
+    /// and the commander's target at that query ([`super::chunk`]), so errors do not carry over
+    /// from one query to the next.
+    RelativeToState,
+}
+
 /// The named configurations of the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -202,6 +219,41 @@ pub struct WrenchRefConfig {
     pub query_stride: usize,
     /// Seed of the weights, the batch order and the flow noise. Default 1.
     pub seed: u64,
+    /// How chunk actions are written as targets. Default `relative-to-state` (a saved config
+    /// without the field is an `increments` model).
+    #[serde(default = "legacy_targets")]
+    pub targets: ChunkTargets,
+    /// The action expert cross-attends to the fused prefix tokens in every block, as π0.5's
+    /// action expert attends to the prefix in every layer (off: the prefix reaches it only as the
+    /// guidance added to its input). Default true (false for a saved config without the field).
+    #[serde(default)]
+    pub prefix_every_block: bool,
+    /// The learning rate falls from `lr` to `lr · lr_final_fraction` along a cosine over the
+    /// `epochs` (1: constant; a resume that lengthens `epochs` follows the longer schedule from
+    /// where it is). Default 0.1 (1 for a saved config without the field).
+    #[serde(default = "one")]
+    pub lr_final_fraction: f64,
+    /// Each epoch starts every episode's query rows at its own random offset below
+    /// `query_stride`, so over the epochs every row is a query (off: only rows t ≡ 0 mod
+    /// stride). Default true (false for a saved config without the field).
+    #[serde(default)]
+    pub stride_offset: bool,
+    /// Steps of every chunk that run before the next query, K: where `train-ref` measures the
+    /// chunk's endpoint. Default 10 (paper Table "key hyperparameters").
+    #[serde(default = "default_executed_steps")]
+    pub executed_steps: usize,
+}
+
+fn legacy_targets() -> ChunkTargets {
+    ChunkTargets::Increments
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn default_executed_steps() -> usize {
+    10
 }
 
 impl Default for WrenchRefConfig {
@@ -225,6 +277,11 @@ impl Default for WrenchRefConfig {
             holdout_fraction: 0.1,
             query_stride: 4,
             seed: 1,
+            targets: ChunkTargets::RelativeToState,
+            prefix_every_block: true,
+            lr_final_fraction: 0.1,
+            stride_offset: true,
+            executed_steps: default_executed_steps(),
         }
     }
 }
@@ -259,6 +316,7 @@ impl WrenchRefConfig {
             ("flow_steps", self.flow_steps),
             ("batch_size", self.batch_size),
             ("query_stride", self.query_stride),
+            ("executed_steps", self.executed_steps),
         ];
         for (field, v) in counts {
             if v == 0 {
@@ -274,6 +332,18 @@ impl WrenchRefConfig {
                 self.wrench_loss_weight
             ));
         }
+        if !(self.lr_final_fraction > 0.0 && self.lr_final_fraction <= 1.0) {
+            return Err(format!(
+                "`lr_final_fraction` must be in (0, 1], got {}",
+                self.lr_final_fraction
+            ));
+        }
+        if self.executed_steps > self.horizon {
+            return Err(format!(
+                "`executed_steps` ({}) must not exceed `horizon` ({})",
+                self.executed_steps, self.horizon
+            ));
+        }
         if !(0.0..1.0).contains(&self.holdout_fraction) {
             return Err(format!(
                 "`holdout_fraction` must be in [0, 1), got {}",
@@ -285,8 +355,31 @@ impl WrenchRefConfig {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_saved_config_without_the_new_fields_reads_as_the_first_models_form() {
+        let mut v = serde_json::to_value(WrenchRefConfig::default()).unwrap();
+        if let Some(m) = v.as_object_mut() {
+            for f in [
+                "targets",
+                "prefix_every_block",
+                "lr_final_fraction",
+                "stride_offset",
+                "executed_steps",
+            ] {
+                m.remove(f);
+            }
+        }
+        let old: WrenchRefConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(old.targets, ChunkTargets::Increments);
+        assert!(!old.prefix_every_block && !old.stride_offset);
+        assert_eq!((old.lr_final_fraction, old.executed_steps), (1.0, 10));
+        let new = WrenchRefConfig::default();
+        assert_eq!(new.targets, ChunkTargets::RelativeToState);
+    }
 
     #[test]
     fn variants_differ_from_the_full_model_in_the_named_switch_only() {

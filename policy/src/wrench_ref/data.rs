@@ -8,13 +8,14 @@
 //! the coverage noise), and the wrench after it is row `t + 1`'s. Targets past the episode's end
 //! hold: zero motion with the last gripper command, the last wrench.
 
-use super::config::WrenchRefConfig;
+use super::chunk::relative_from_increments;
+use super::config::{ChunkTargets, WrenchRefConfig};
 use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
 use crate::dataset::{Dataset, ROW_WIDTH, column};
 use crate::history::centred;
 use crate::reference::{Instruction, Perception};
 use serde::{Deserialize, Serialize};
-use torl_hw::types::WRENCH_DIM;
+use torl_hw::types::{Pose, WRENCH_DIM};
 
 fn cols(name: &str) -> std::ops::Range<usize> {
     // This crate's own layout; a miss is a programming error the dataset tests catch.
@@ -125,26 +126,58 @@ pub fn wrench_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     centred(&at(t), &cfg.history().of_recorded(t, at))
 }
 
+fn pose_at(rows: &[f32], t: usize, name: &str) -> Pose {
+    let v = &row(rows, t)[cols(name)];
+    let f = |i: usize| f64::from(v.get(i).copied().unwrap_or(0.0));
+    let q = [f(3), f(4), f(5), f(6)];
+    // A row without the column (all zeros) reads as the identity rotation.
+    let q = if q.iter().all(|x| *x == 0.0) {
+        [0.0, 0.0, 0.0, 1.0]
+    } else {
+        q
+    };
+    Pose {
+        position_m: [f(0), f(1), f(2)],
+        quaternion_xyzw: q,
+    }
+}
+
 /// The target of row `t`: H rows of `[action (7), wrench residual (12, with future-wrench
-/// prediction)]`.
+/// prediction)]`, the action in the model's [`ChunkTargets`] form: the labels (the expert's
+/// increments) themselves, or the commanded targets they lead to from the row's commander
+/// target, relative to its measured TCP pose ([`relative_from_increments`]).
 pub fn target_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     let n = rows.len() / ROW_WIDTH;
     let (label, w) = (cols("label"), cols("wrench"));
     let now = &row(rows, t)[w.clone()];
     let y = joint_dim(&cfg.switches);
-    let mut out = Vec::with_capacity(cfg.horizon * y);
     let last = row(rows, n - 1);
+    let mut labels: Vec<[f64; ACTION_DIM]> = Vec::with_capacity(cfg.horizon);
+    let mut wrenches: Vec<&[f32]> = Vec::with_capacity(cfg.horizon);
     for k in 0..cfg.horizon {
         let i = t + 1 + k;
-        let (action, wrench) = if i < n {
+        if i < n {
             let r = row(rows, i);
-            (r[label.clone()].to_vec(), &r[w.clone()])
+            labels.push(std::array::from_fn(|j| f64::from(r[label.start + j])));
+            wrenches.push(&r[w.clone()]);
         } else {
-            let mut hold = vec![0.0; ACTION_DIM];
-            hold[ACTION_DIM - 1] = last[label.clone()][ACTION_DIM - 1];
-            (hold, &last[w.clone()])
-        };
-        out.extend(action);
+            let mut hold = [0.0; ACTION_DIM];
+            hold[ACTION_DIM - 1] = f64::from(last[label.clone()][ACTION_DIM - 1]);
+            labels.push(hold);
+            wrenches.push(&last[w.clone()]);
+        }
+    }
+    let actions = match cfg.targets {
+        ChunkTargets::Increments => labels,
+        ChunkTargets::RelativeToState => relative_from_increments(
+            &labels,
+            &pose_at(rows, t, "ee_pose"),
+            &pose_at(rows, t, "ee_target"),
+        ),
+    };
+    let mut out = Vec::with_capacity(cfg.horizon * y);
+    for (a, wrench) in actions.iter().zip(wrenches) {
+        out.extend(a.iter().map(|v| *v as f32));
         if cfg.switches.future_wrench {
             out.extend(wrench.iter().zip(now).map(|(a, c)| a - c));
         }
@@ -153,20 +186,61 @@ pub fn target_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     out
 }
 
+/// Which of row `t`'s H target steps are trained (1) or masked (0). A state-relative target
+/// chains the expert's labels, which hold only up to a coverage-perturbed step: after one the
+/// expert plans from the perturbed target, so the chain no longer says where it commands. Steps
+/// after the first perturbed row are masked; increments (each label on its own) never are.
+pub fn target_mask(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
+    let mut mask = vec![1.0; cfg.horizon];
+    if cfg.targets == ChunkTargets::Increments {
+        return mask;
+    }
+    let n = rows.len() / ROW_WIDTH;
+    let (action, label) = (cols("action"), cols("label"));
+    let perturbed = |i: usize| {
+        let r = row(rows, i);
+        r[action.clone()] != r[label.clone()]
+    };
+    // Step k (0-based) is row t + 1 + k; it holds while rows t + 1 ..= t + k ran as labelled.
+    if let Some(first) = (t + 1..n.min(t + cfg.horizon)).find(|i| perturbed(*i)) {
+        mask.iter_mut().skip(first - t).for_each(|m| *m = 0.0);
+    }
+    mask
+}
+
+/// Values per standardised target group: one horizon step (shared moments over the horizon) for
+/// increments, the whole chunk (moments per step and dimension) for state-relative targets,
+/// whose spread grows along the horizon.
+pub fn target_width(cfg: &WrenchRefConfig) -> usize {
+    match cfg.targets {
+        ChunkTargets::Increments => joint_dim(&cfg.switches),
+        ChunkTargets::RelativeToState => cfg.horizon * joint_dim(&cfg.switches),
+    }
+}
+
 /// Deviations at or below this count as a constant dimension.
 const CONSTANT_STD: f32 = 1e-6;
 
 /// Per-dimension mean and standard deviation. A constant dimension (deviation at most 1e-6 in its
 /// unit, e.g. the roll and pitch the expert never commands) standardises to exactly 0 and restores
 /// to its mean, whatever the network puts there: with a unit deviation instead, the flow's error
-/// on a target that is always 0 came out as radians of roll per step.
+/// on a target that is always 0 came out as radians of roll per step. A nearly constant one (the
+/// servo's sub-milliradian tracking error in a state-relative rotation) is divided by at most
+/// `floor`, so its noise is not blown up to unit variance and weighed like a motion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Moments {
     /// Means.
     pub mean: Vec<f32>,
     /// Standard deviations.
     pub std: Vec<f32>,
+    /// Smallest deviation divided by (in the dimension's unit: m, rad, N, …); 0 in models saved
+    /// before it existed.
+    #[serde(default)]
+    pub floor: f32,
 }
+
+/// The [`Moments::floor`] of new models: 1 mm, 1 mrad, 1 mN.
+pub const STD_FLOOR: f32 = 1e-3;
 
 impl Moments {
     /// The moments of rows of `width` values.
@@ -189,6 +263,7 @@ impl Moments {
         Moments {
             mean: mean.iter().map(|m| *m as f32).collect(),
             std,
+            floor: STD_FLOOR,
         }
     }
 
@@ -198,7 +273,7 @@ impl Moments {
         for r in x.chunks_exact_mut(w) {
             for (j, v) in r.iter_mut().enumerate() {
                 *v = if self.std[j] > CONSTANT_STD {
-                    (*v - self.mean[j]) / self.std[j]
+                    (*v - self.mean[j]) / self.std[j].max(self.floor)
                 } else {
                     0.0
                 };
@@ -212,7 +287,7 @@ impl Moments {
         for r in x.chunks_exact_mut(w) {
             for (j, v) in r.iter_mut().enumerate() {
                 *v = if self.std[j] > CONSTANT_STD {
-                    *v * self.std[j] + self.mean[j]
+                    *v * self.std[j].max(self.floor) + self.mean[j]
                 } else {
                     self.mean[j]
                 };
@@ -228,7 +303,7 @@ pub struct Standardisation {
     pub prefix: Moments,
     /// Wrench input values (current, then residuals).
     pub wrench: Moments,
-    /// Target values per joint dimension (shared over the horizon).
+    /// Target values per [`target_width`] group.
     pub target: Moments,
 }
 
@@ -265,7 +340,7 @@ pub fn standardisation(
     Standardisation {
         prefix: Moments::of(&p, PREFIX_DIM),
         wrench: Moments::of(&w, wrench_input_dim(cfg)),
-        target: Moments::of(&y, joint_dim(&cfg.switches)),
+        target: Moments::of(&y, target_width(cfg)),
     }
 }
 
@@ -290,6 +365,7 @@ mod tests {
     fn targets_are_the_next_actions_and_wrench_residuals_then_hold() {
         let cfg = WrenchRefConfig {
             horizon: 4,
+            targets: ChunkTargets::Increments,
             ..WrenchRefConfig::default()
         };
         let r = rows(4);
@@ -302,6 +378,72 @@ mod tests {
         assert_eq!(&y[38..44], &[0.0; 6]);
         assert_eq!(y[44], 13.0);
         assert_eq!(&y[45..57], &[2.0; 12]);
+    }
+
+    fn put(r: &mut [f32], t: usize, name: &str, v: &[f32]) {
+        r[t * ROW_WIDTH + cols(name).start..][..v.len()].copy_from_slice(v);
+    }
+
+    #[test]
+    fn relative_targets_are_the_commanded_chain_from_the_commander_seen_from_the_measured_pose() {
+        let cfg = WrenchRefConfig {
+            horizon: 3,
+            ..WrenchRefConfig::default()
+        };
+        let mut r = vec![0.0; 4 * ROW_WIDTH];
+        for t in 0..4 {
+            put(
+                &mut r,
+                t,
+                "label",
+                &[0.001, 0.0, -0.002, 0.0, 0.0, 0.0, 0.03],
+            );
+            put(
+                &mut r,
+                t,
+                "action",
+                &[0.001, 0.0, -0.002, 0.0, 0.0, 0.0, 0.03],
+            );
+        }
+        put(&mut r, 0, "ee_pose", &[0.3, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0]);
+        // The commander sits 5 mm below the measured TCP (pressing on something).
+        put(
+            &mut r,
+            0,
+            "ee_target",
+            &[0.3, 0.0, 0.195, 0.0, 0.0, 0.0, 1.0],
+        );
+        let y = target_of(&r, 0, &cfg);
+        let j = joint_dim(&cfg.switches);
+        let z: Vec<f32> = (0..3).map(|k| y[k * j + 2]).collect();
+        for (got, want) in z.iter().zip([-0.007f32, -0.009, -0.011]) {
+            assert!((got - want).abs() < 1e-6, "{z:?}");
+        }
+        assert!((y[0] - 0.001).abs() < 1e-6 && (y[j] - 0.002).abs() < 1e-6);
+        // Past the episode's end the target holds: rows 1..3 exist, row 4 does not.
+        let past = target_of(&r, 1, &cfg);
+        assert_eq!(past[2 * j + 2], past[j + 2]);
+    }
+
+    #[test]
+    fn relative_target_steps_after_a_perturbed_row_are_masked() {
+        let cfg = WrenchRefConfig {
+            horizon: 5,
+            ..WrenchRefConfig::default()
+        };
+        let mut r = vec![0.0; 8 * ROW_WIDTH];
+        put(&mut r, 3, "action", &[0.004]);
+        assert_eq!(target_mask(&r, 0, &cfg), vec![1.0, 1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(
+            target_mask(&r, 3, &cfg),
+            vec![1.0; 5],
+            "its own row is the anchor"
+        );
+        let inc = WrenchRefConfig {
+            targets: ChunkTargets::Increments,
+            ..cfg
+        };
+        assert_eq!(target_mask(&r, 0, &inc), vec![1.0; 5]);
     }
 
     #[test]
@@ -401,6 +543,19 @@ mod tests {
         assert_eq!(groups[2][..3], [0.25, 0.1, 0.05]);
         assert_eq!(groups[4], [0.7]);
         assert_eq!(groups[5], [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_nearly_constant_dimension_is_divided_by_the_floor_not_blown_up() {
+        let m = Moments::of(&[0.0, 2e-4, 0.0, 2e-4], 1);
+        let mut x = [2e-4f32];
+        m.standardise(&mut x);
+        assert!(
+            (x[0] - 0.1).abs() < 1e-4,
+            "{x:?}: 0.1 mrad over a 1 mrad floor"
+        );
+        m.restore(&mut x);
+        assert!((x[0] - 2e-4).abs() < 1e-7);
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! learned flow, and it implements [`ReferencePolicy`], told what the camera-free prefix sees
 //! through [`ReferencePolicy::perceive`].
 
+pub mod chunk;
 pub mod config;
 pub mod data;
 pub mod net;
@@ -22,7 +23,7 @@ use crate::history::centred;
 use crate::reference::{Executed, Perception, ReferenceChunk, ReferenceError, ReferencePolicy};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
-use config::WrenchRefConfig;
+use config::{ChunkTargets, WrenchRefConfig};
 use data::Standardisation;
 use net::{ACTION_DIM, PREFIX_DIM, RefNet, WRENCH_DIM, joint_dim, wrench_input_dim};
 use rand::{Rng, SeedableRng};
@@ -75,7 +76,8 @@ fn file_err(path: &Path, detail: impl std::fmt::Display) -> WrenchRefError {
 /// One sampled chunk.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
-    /// H actions (m, rad, m).
+    /// H actions (m, rad, m) in the model's [`ChunkTargets`] form ([`WrenchRef::increments`]
+    /// turns them into what the robot takes).
     pub actions: Vec<[f64; ACTION_DIM]>,
     /// H predicted wrenches (the current wrench plus the predicted residuals; the current wrench
     /// held without future-wrench prediction).
@@ -188,7 +190,7 @@ impl WrenchRef {
         let (net, device) = (&self.net, &self.device);
         let mut out = euler_sample(noise, cfg.flow_steps, |x, s| {
             let x = Tensor::from_data(TensorData::new(x.to_vec(), [1, h, y]), device);
-            net.velocity(cond.guidance.clone(), x, &[s])
+            net.velocity(&cond, x, &[s])
                 .into_data()
                 .try_to_vec::<f32>()
                 .map_err(|e| WrenchRefError::Invalid(format!("velocity read-back: {e:?}")))
@@ -213,6 +215,22 @@ impl WrenchRef {
             })
             .collect();
         Ok(Prediction { actions, wrench, z })
+    }
+
+    /// The increments the robot takes for a chunk `actions` in this model's form, queried with
+    /// the TCP `measured` and the commander at `commanded` (both base frame).
+    pub fn increments(
+        &self,
+        actions: &[[f64; ACTION_DIM]],
+        measured: &Pose,
+        commanded: &Pose,
+    ) -> Vec<[f64; ACTION_DIM]> {
+        match self.config.targets {
+            ChunkTargets::Increments => actions.to_vec(),
+            ChunkTargets::RelativeToState => {
+                chunk::increments_from_relative(actions, measured, commanded)
+            }
+        }
     }
 
     /// Writes the config, the standardisation and the weights into `dir`, each atomically.
@@ -254,7 +272,7 @@ impl WrenchRef {
         let widths = [
             (stats.prefix.mean.len(), PREFIX_DIM),
             (stats.wrench.mean.len(), wrench_input_dim(&config)),
-            (stats.target.mean.len(), joint_dim(&config.switches)),
+            (stats.target.mean.len(), data::target_width(&config)),
         ];
         if widths.iter().any(|(got, want)| got != want) {
             return Err(file_err(
@@ -369,7 +387,7 @@ impl ReferencePolicy for WrenchRef {
             .predict(&prefix, &current, wrench_history)
             .map_err(|e| ReferenceError::Model(e.to_string()))?;
         Ok(ReferenceChunk {
-            actions: pred.actions,
+            actions: self.increments(&pred.actions, &obs.ee_pose, &obs.ee_target),
             wrench: pred.wrench,
             z: pred.z,
         })
@@ -377,4 +395,98 @@ impl ReferencePolicy for WrenchRef {
 
     /// A learned reference keeps no plan: each query starts from what it sees.
     fn executed(&mut self, _steps: usize, _by: Executed, _commanded: &Pose) {}
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::data::{Moments, target_width};
+    use super::*;
+    use torl_hw::types::Observation;
+
+    fn model(targets: ChunkTargets) -> WrenchRef {
+        let cfg = WrenchRefConfig {
+            horizon: 4,
+            executed_steps: 2,
+            history_len: 2,
+            d_model: 8,
+            d_action: 8,
+            experts: 2,
+            expert_blocks: 1,
+            targets,
+            ..WrenchRefConfig::default()
+        };
+        let unit = |w: usize| Moments {
+            mean: vec![0.0; w],
+            std: vec![0.01; w],
+            floor: 0.0,
+        };
+        let stats = Standardisation {
+            prefix: unit(PREFIX_DIM),
+            wrench: unit(wrench_input_dim(&cfg)),
+            target: unit(target_width(&cfg)),
+        };
+        let device = Device::flex();
+        let net = RefNet::init_inference(&cfg, &device);
+        WrenchRef::new(cfg, stats, net, &device)
+    }
+
+    fn observation(commanded_x_m: f64) -> Observation {
+        let at = |x: f64| Pose {
+            position_m: [x, -0.1, 0.2],
+            quaternion_xyzw: [1.0, 0.0, 0.0, 0.0],
+        };
+        Observation {
+            t_s: 0.0,
+            joint_stamp_s: 0.0,
+            q_rad: [0.0; 6],
+            qd_rad_s: [0.0; 6],
+            gripper_m: 0.03,
+            ee_pose: at(0.3),
+            ee_target: at(commanded_x_m),
+            tactile: None,
+        }
+    }
+
+    #[test]
+    fn a_state_relative_chunk_is_executed_from_the_measured_pose_whatever_the_commander_held() {
+        let mut m = model(ChunkTargets::RelativeToState);
+        let history = vec![[0.0; WRENCH_DIM]; 2];
+        let mut first = |commanded_x_m: f64| {
+            m.reseed(7);
+            m.query(&observation(commanded_x_m), &history)
+                .unwrap()
+                .actions
+        };
+        let (on, off) = (first(0.3), first(0.305));
+        // The commander 5 mm ahead is brought back by the first step; the rest is the same.
+        assert!(
+            (on[0][0] - off[0][0] - 0.005).abs() < 1e-9,
+            "{on:?} {off:?}"
+        );
+        for (a, b) in on.iter().zip(&off).skip(1) {
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn an_increments_chunk_is_executed_as_predicted() {
+        let mut m = model(ChunkTargets::Increments);
+        let history = vec![[0.0; WRENCH_DIM]; 2];
+        let prefix = data::assemble_prefix(
+            &data::Proprio {
+                q_rad: [0.0; 6],
+                gripper_m: 0.03,
+                ee_pose: pose_array(&observation(0.3).ee_pose),
+            },
+            &Perception::default(),
+        );
+        m.reseed(3);
+        let predicted = m.predict(&prefix, &[0.0; WRENCH_DIM], &history).unwrap();
+        m.reseed(3);
+        let ran = m.query(&observation(0.31), &history).unwrap();
+        assert_eq!(ran.actions, predicted.actions);
+    }
 }

@@ -14,8 +14,10 @@
 //!   tokens; the bypass projects `z_tac` to H tokens, its gate `α` a learnable scalar starting at 0.
 //! - **Action expert**: the noisy joint variable `x` (H × (7 + 12)) embedded, plus the flow time
 //!   `s` (sinusoidal features through an MLP) and a learned horizon position, plus `G_t` as a
-//!   residual; self-attention + MLP blocks over the horizon; one linear head gives the velocity
-//!   over actions and wrench together.
+//!   residual; self-attention + MLP blocks over the horizon, each preceded (with
+//!   `prefix_every_block`) by a cross-attention to the fused tokens `F_t`, so the prefix reaches
+//!   every block as in π0.5's action expert; one linear head gives the velocity over actions and
+//!   wrench together.
 //!
 //! Every parameter is drawn from one seeded stream with numbered ids, so the same config builds the
 //! same network and saved optimizer state matches it.
@@ -76,6 +78,14 @@ pub struct Moe {
     experts: Vec<Linear>,
 }
 
+/// Cross-attention of the action expert's horizon tokens to the fused prefix tokens, before a
+/// block: `x + Attn(LN(x), C)`.
+#[derive(Module, Debug)]
+pub struct Cross {
+    ln: Norm,
+    attn: Attention,
+}
+
 /// The zero-initialised wrench-token bypass.
 #[derive(Module, Debug)]
 pub struct Bypass {
@@ -104,6 +114,11 @@ pub struct RefNet {
     horizon_pos: Param<Tensor<2>>,
     blocks: Vec<Block>,
     head: Linear,
+    /// With `prefix_every_block`: the fused tokens projected to the action expert's width, and
+    /// one cross-attention before each of its blocks (built last, so a model without them keeps
+    /// the parameter ids of the first models).
+    context_in: Option<Linear>,
+    cross: Vec<Cross>,
 }
 
 /// What the prefix side hands the action expert at one query.
@@ -118,6 +133,9 @@ pub struct Condition {
     /// The compact token `z` exported for the refiners: the special token's output after fusion,
     /// `[B, d_vl]`.
     pub z: Tensor<2>,
+    /// The fused tokens `F_t` in the action expert's width, `[B, N, d_ae]`, which every block
+    /// cross-attends to (None without `prefix_every_block`).
+    pub context: Option<Tensor<3>>,
 }
 
 /// Width of the joint variable: actions, plus the wrench with future-wrench prediction.
@@ -182,6 +200,18 @@ impl Init<'_> {
             ln2: self.norm(d),
             up: self.linear(d, 2 * d),
             down: self.linear(2 * d, d),
+        }
+    }
+
+    fn cross(&mut self, d: usize) -> Cross {
+        Cross {
+            ln: self.norm(d),
+            attn: Attention {
+                q: self.linear(d, d),
+                k: self.linear(d, d),
+                v: self.linear(d, d),
+                o: self.linear(d, d),
+            },
         }
     }
 
@@ -251,6 +281,12 @@ impl RefNet {
             horizon_pos: i.embedding(h, da),
             blocks: (0..cfg.expert_blocks).map(|_| i.block(da)).collect(),
             head: i.linear(da, y),
+            context_in: cfg.prefix_every_block.then(|| i.linear(d, da)),
+            cross: if cfg.prefix_every_block {
+                (0..cfg.expert_blocks).map(|_| i.cross(da)).collect()
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -305,6 +341,7 @@ impl RefNet {
             }
             None => (h, None),
         };
+        let context = self.context_in.as_ref().map(|l| l.forward(f.clone()));
         let [_, n, d] = f.dims();
         let [_, hd] = self.project.weight.val().dims();
         let da = self.horizon_pos.val().dims()[1];
@@ -330,17 +367,18 @@ impl RefNet {
             routing,
             bypass,
             z: z_out,
+            context,
         }
     }
 
     /// The predicted velocity of the joint variable.
     ///
     /// # Shapes
-    /// - `guidance`: `[B, H, d_ae]` (from [`RefNet::condition`])
+    /// - `cond`: from [`RefNet::condition`] (`guidance` `[B, H, d_ae]`, `context` `[B, N, d_ae]`)
     /// - `x`: `[B, H, joint_dim]`, the noisy joint variable at time `s`
     /// - `s`: `[B]` flow times in `[0, 1]`
     /// - returns `[B, H, joint_dim]`
-    pub fn velocity(&self, guidance: Tensor<3>, x: Tensor<3>, s: &[f32]) -> Tensor<3> {
+    pub fn velocity(&self, cond: &Condition, x: Tensor<3>, s: &[f32]) -> Tensor<3> {
         let [b, h, _] = x.dims();
         let da = self.horizon_pos.val().dims()[1];
         let device = x.device();
@@ -349,8 +387,11 @@ impl RefNet {
             .forward(relu(self.time[0].forward(t)))
             .unsqueeze_dim(1);
         let pos = self.horizon_pos.val().unsqueeze_dim::<3>(0);
-        let mut y = self.x_in.forward(x) + t + pos + guidance;
-        for blk in &self.blocks {
+        let mut y = self.x_in.forward(x) + t + pos + cond.guidance.clone();
+        for (i, blk) in self.blocks.iter().enumerate() {
+            if let (Some(c), Some(ctx)) = (self.cross.get(i), &cond.context) {
+                y = y.clone() + c.attn.attend(c.ln.forward(y), ctx.clone());
+            }
             y = blk.forward(y);
         }
         debug_assert_eq!(y.dims()[1], h);
@@ -407,10 +448,18 @@ impl Attention {
     /// # Shapes
     /// - `x`: `[B, N, d]` → `[B, N, d]`
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.attend(x.clone(), x)
+    }
+
+    /// Queries from `x` attending to keys and values from `ctx`.
+    ///
+    /// # Shapes
+    /// - `x`: `[B, N, d]`, `ctx`: `[B, M, d]` → `[B, N, d]`
+    fn attend(&self, x: Tensor<3>, ctx: Tensor<3>) -> Tensor<3> {
         let d = x.dims()[2];
-        let q = self.q.forward(x.clone());
-        let k = self.k.forward(x.clone());
-        let v = self.v.forward(x);
+        let q = self.q.forward(x);
+        let k = self.k.forward(ctx.clone());
+        let v = self.v.forward(ctx);
         let scores = q.matmul(k.swap_dims(1, 2)).div_scalar((d as f32).sqrt());
         self.o.forward(softmax(scores, 2).matmul(v))
     }
@@ -489,7 +538,7 @@ mod tests {
             assert_eq!(c.guidance.dims(), [2, 6, 8], "{v:?}");
             let y = joint_dim(&cfg.switches);
             let x = Tensor::zeros([2, 6, y], &device);
-            let u = net.velocity(c.guidance, x, &[0.2, 0.9]);
+            let u = net.velocity(&c, x, &[0.2, 0.9]);
             assert_eq!(u.dims(), [2, 6, y], "{v:?}");
             assert!(values(u).iter().all(|x| x.is_finite()));
             assert_eq!(c.routing.is_some(), cfg.switches.moe, "{v:?}");

@@ -10,7 +10,8 @@
 
 use super::config::WrenchRefConfig;
 use super::data::{
-    Standardisation, instructions, prefix_of, queries, standardisation, target_of, wrench_of,
+    Standardisation, instructions, prefix_of, queries, standardisation, target_mask, target_of,
+    wrench_of,
 };
 use super::net::{ACTION_DIM, PREFIX_DIM, RefNet, joint_dim, wrench_input_dim};
 use super::{WrenchRef, WrenchRefError, file_err, load_config, standard_normal};
@@ -96,6 +97,8 @@ struct HostBatch {
     x: Vec<f32>,
     u: Vec<f32>,
     s: Vec<f32>,
+    /// `[B, H]`: 1 where a target step is trained ([`target_mask`]).
+    mask: Vec<f32>,
 }
 
 fn host_batch(
@@ -112,6 +115,7 @@ fn host_batch(
         x: Vec::new(),
         u: Vec::new(),
         s: Vec::new(),
+        mask: Vec::new(),
     };
     for &(e, t) in idx {
         let rows = &data.episodes[e];
@@ -128,11 +132,13 @@ fn host_batch(
         b.prefix.extend(p);
         b.wrench.extend(w);
         b.s.push(s);
+        b.mask.extend(target_mask(rows, t, cfg));
     }
     b
 }
 
-/// The loss of one batch: (total, action part, wrench part).
+/// The loss of one batch: (total, action part, wrench part), each the mean squared velocity
+/// error over the entries of the unmasked target steps.
 ///
 /// # Shapes
 /// - the batch's `B` queries → three scalars `[1]`
@@ -151,16 +157,52 @@ fn loss(
     );
     let x = Tensor::from_data(TensorData::new(b.x.clone(), [n, h, y]), device);
     let u = Tensor::<3>::from_data(TensorData::new(b.u.clone(), [n, h, y]), device);
+    let mask = Tensor::<3>::from_data(TensorData::new(b.mask.clone(), [n, h, 1]), device);
+    let kept = b.mask.iter().sum::<f32>().max(1.0);
     let cond = net.condition(p, w);
-    let err = (net.velocity(cond.guidance, x, &b.s) - u).square();
-    let la = err.clone().narrow(2, 0, ACTION_DIM).mean();
+    let err = (net.velocity(&cond, x, &b.s) - u).square() * mask;
+    let mean = |e: Tensor<3>, dims: usize| e.sum().div_scalar(kept * dims as f32);
+    let la = mean(err.clone().narrow(2, 0, ACTION_DIM), ACTION_DIM);
     if y > ACTION_DIM {
-        let lw = err.narrow(2, ACTION_DIM, y - ACTION_DIM).mean();
+        let lw = mean(err.narrow(2, ACTION_DIM, y - ACTION_DIM), y - ACTION_DIM);
         let total = la.clone() + lw.clone().mul_scalar(cfg.wrench_loss_weight);
         (total, la, Some(lw))
     } else {
         (la.clone(), la, None)
     }
+}
+
+/// The learning rate after `step` of `steps`: a cosine from `lr` down to
+/// `lr · lr_final_fraction` (constant at a fraction of 1).
+pub fn learning_rate(cfg: &WrenchRefConfig, step: usize, steps: usize) -> f64 {
+    let f = cfg.lr_final_fraction;
+    let progress = step as f64 / steps.max(1) as f64;
+    cfg.lr * (f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos()))
+}
+
+/// The training queries of epoch `epoch`: every `query_stride`-th row of each episode, from a
+/// random offset per episode and epoch with `stride_offset` (from 0 without).
+fn epoch_queries(
+    data: &Dataset,
+    episodes: &[usize],
+    cfg: &WrenchRefConfig,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(usize, usize)> {
+    let stride = cfg.query_stride.max(1);
+    episodes
+        .iter()
+        .flat_map(|&e| {
+            let offset = if cfg.stride_offset {
+                rng.random_range(0..stride)
+            } else {
+                0
+            };
+            let n = data.episodes[e].len() / crate::dataset::ROW_WIDTH;
+            (offset..n.saturating_sub(1))
+                .step_by(stride)
+                .map(move |t| (e, t))
+        })
+        .collect()
 }
 
 fn scalar(t: Tensor<1>) -> f32 {
@@ -237,10 +279,11 @@ pub fn train(
         &mut ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x4e1d),
     );
     let batches = train_q.len().div_ceil(cfg.batch_size);
+    let steps = batches * cfg.epochs;
     for epoch in epochs.len()..cfg.epochs {
         let t0 = Instant::now();
         let mut rng = epoch_rng(cfg.seed, epoch);
-        let mut order = train_q.clone();
+        let mut order = epoch_queries(data, &train_eps, cfg, &mut rng);
         order.shuffle(&mut rng);
         let (mut sum, mut sum_a, mut sum_w) = (0.0f64, 0.0f64, 0.0f64);
         for (i, idx) in order.chunks(cfg.batch_size).enumerate() {
@@ -250,7 +293,7 @@ pub fn train(
             sum_w += lw.map_or(0.0, |l| f64::from(scalar(l.inner())));
             sum += f64::from(scalar(total.clone().inner()));
             let grads = GradientsParams::from_grads(total.backward(), &net);
-            net = opt.step(cfg.lr, net, grads);
+            net = opt.step(learning_rate(cfg, epoch * batches + i, steps), net, grads);
             on_progress(Progress {
                 epoch,
                 batch: i + 1,
@@ -385,6 +428,7 @@ mod tests {
     fn tiny(epochs: usize) -> WrenchRefConfig {
         WrenchRefConfig {
             horizon: 4,
+            executed_steps: 2,
             history_len: 2,
             d_model: 16,
             d_action: 16,
@@ -457,6 +501,12 @@ mod tests {
     fn a_resumed_run_ends_where_an_uninterrupted_one_does_and_loads_back_identically() {
         let root = scratch("resume");
         let data = toy(&root.join("data"), 6);
+        // A constant rate: lengthening a cosine schedule on resume changes the rate of the
+        // epochs already run, so only a constant one can end where the longer run does.
+        let tiny = |epochs| WrenchRefConfig {
+            lr_final_fraction: 1.0,
+            ..tiny(epochs)
+        };
         let device = Device::flex();
         let (mut whole, rw) = train(
             &data,

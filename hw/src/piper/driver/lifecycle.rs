@@ -235,6 +235,7 @@ impl Robot for PiperRobot {
             qd_rad_s: fb.qd_rad_s,
             gripper_m: fb.gripper_m,
             ee_pose: Pose::from_isometry(&self.commander.kinematics().fk(&fb.q_rad)),
+            ee_target: Pose::from_isometry(self.commander.target()),
             tactile,
         })
     }

@@ -1,13 +1,16 @@
 //! `torl train-ref`: trains the learned wrench-aware reference ([`torl_policy::wrench_ref`]) on a
 //! `torl collect` dataset, then measures it on the held-out episodes: the flow losses, the
 //! inference latency of one query on this machine, the open-loop error of its first K actions
-//! against the demonstration's (and against no motion), and how well it predicts the wrench of the
+//! against the demonstration's (per step, against no motion, and where the chunk ends, per
+//! stage), and how well it predicts the wrench of the
 //! next H steps (against holding the current wrench, the trivial predictor).
 //!
 //! The run directory holds `config.json` (first), `checkpoint/` (after every epoch, atomic;
 //! `--resume` continues from it, and may lengthen `epochs`), `model/` (the trained reference),
 //! `curve.png` (losses per epoch), `wrench.png` (measured vs predicted wrench norm on a held-out
 //! episode, and the error over the horizon) and `results.json`.
+
+mod actions;
 
 use crate::plot::{Chart, Series, save_charts};
 use crate::rundir::RunDir;
@@ -101,24 +104,7 @@ pub struct TrainRefResults {
     pub actions: ActionQuality,
 }
 
-/// The first K predicted actions of each held-out query against the demonstration's labels.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ActionQuality {
-    /// Queries.
-    pub queries: usize,
-    /// Mean translation error per step, mm.
-    pub translation_mae_mm: f64,
-    /// The same for predicting no motion, mm.
-    pub zero_motion_mae_mm: f64,
-    /// Mean rotation error per step (the axis-angle difference's norm), mrad.
-    pub rotation_mae_mrad: f64,
-    /// The same for predicting no rotation, mrad.
-    pub zero_rotation_mae_mrad: f64,
-    /// Mean gripper-command error, mm.
-    pub gripper_mae_mm: f64,
-    /// Largest predicted translation step, mm.
-    pub largest_step_mm: f64,
-}
+pub use actions::{ActionQuality, StageEndpoint};
 
 /// The model settings of one training run: `variant`'s defaults with `seed`, then the fields of
 /// `overrides` (any subset of [`WrenchRefConfig`]; nested tables for nested settings; an unknown
@@ -184,7 +170,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     let mut model = WrenchRef::load(&dir.path().join("model"), None, &Device::flex())?;
     curve_png(dir, &report)?;
     let latency = latency(&mut model, &data, &report, cfg)?;
-    let actions = action_quality(&mut model, &data, &report, cfg)?;
+    let actions = actions::action_quality(&mut model, &data, &report, cfg)?;
     let future_wrench = if cfg.reference.switches.future_wrench {
         Some(wrench_quality(&mut model, &data, &report, cfg, dir)?)
     } else {
@@ -206,7 +192,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     Ok(results)
 }
 
-fn rows(data: &Dataset, e: usize) -> &[f32] {
+pub(crate) fn rows(data: &Dataset, e: usize) -> &[f32] {
     &data.episodes[e]
 }
 
@@ -218,7 +204,7 @@ fn wrench_row(rows: &[f32], t: usize) -> [f64; 12] {
 
 /// The model's inputs at row `t` of episode `e`: prefix, current wrench, the J history samples
 /// (oldest first).
-fn inputs(data: &Dataset, e: usize, t: usize, c: &WrenchRefConfig) -> Inputs {
+pub(crate) fn inputs(data: &Dataset, e: usize, t: usize, c: &WrenchRefConfig) -> Inputs {
     let rows = rows(data, e);
     let history = c.history().of_recorded(t, |i| wrench_row(rows, i));
     let instruction = instructions(data, e)[t];
@@ -229,9 +215,13 @@ fn inputs(data: &Dataset, e: usize, t: usize, c: &WrenchRefConfig) -> Inputs {
     )
 }
 
-type Inputs = ([f32; PREFIX_DIM], [f64; 12], Vec<[f64; 12]>);
+pub(crate) type Inputs = ([f32; PREFIX_DIM], [f64; 12], Vec<[f64; 12]>);
 
-fn held_queries(data: &Dataset, report: &TrainReport, every: usize) -> Vec<(usize, usize)> {
+pub(crate) fn held_queries(
+    data: &Dataset,
+    report: &TrainReport,
+    every: usize,
+) -> Vec<(usize, usize)> {
     report
         .heldout_episodes
         .iter()
@@ -265,59 +255,6 @@ fn latency(
         p95_ms: at(0.95),
         queries: ms.len(),
         flow_steps: cfg.reference.flow_steps,
-    })
-}
-
-/// Executed steps per query the action error looks at (K).
-const EXECUTED_STEPS: usize = 10;
-
-fn action_quality(
-    model: &mut WrenchRef,
-    data: &Dataset,
-    report: &TrainReport,
-    cfg: &TrainRefConfig,
-) -> Result<ActionQuality> {
-    let label = column("label").unwrap_or(0..0);
-    let q = held_queries(data, report, cfg.query_every_steps);
-    let (mut err, mut zero, mut grip, mut n, mut largest) = (0.0, 0.0, 0.0, 0usize, 0.0f64);
-    let (mut rot, mut rot_zero) = (0.0, 0.0);
-    for &(e, t) in &q {
-        let r = rows(data, e);
-        let steps = r.len() / ROW_WIDTH;
-        let (p, w, h) = inputs(data, e, t, &cfg.reference);
-        let pred = model.predict(&p, &w, &h)?;
-        for (k, a) in pred.actions.iter().take(EXECUTED_STEPS).enumerate() {
-            let i = t + 1 + k;
-            if i >= steps {
-                break;
-            }
-            let l = &r[i * ROW_WIDTH + label.start..i * ROW_WIDTH + label.end];
-            let gap = |dims: std::ops::Range<usize>| {
-                dims.map(|i| (a[i] - f64::from(l[i])).powi(2))
-                    .sum::<f64>()
-                    .sqrt()
-            };
-            let size = |dims: std::ops::Range<usize>| {
-                dims.map(|i| f64::from(l[i]).powi(2)).sum::<f64>().sqrt()
-            };
-            err += gap(0..3);
-            zero += size(0..3);
-            rot += gap(3..6);
-            rot_zero += size(3..6);
-            grip += (a[6] - f64::from(l[6])).abs();
-            largest = largest.max((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt());
-            n += 1;
-        }
-    }
-    let per = |v: f64| 1e3 * v / n.max(1) as f64;
-    Ok(ActionQuality {
-        queries: q.len(),
-        translation_mae_mm: per(err),
-        zero_motion_mae_mm: per(zero),
-        rotation_mae_mrad: per(rot),
-        zero_rotation_mae_mrad: per(rot_zero),
-        gripper_mae_mm: per(grip),
-        largest_step_mm: 1e3 * largest,
     })
 }
 
