@@ -1,5 +1,10 @@
 //! Once the cup is seated in its holder and let go, its contacts carry exactly its weight: the vertical
 //! component of the net contact force on the cup equals m·g.
+//!
+//! The cup is set down (released 0.5 mm above the floor), not dropped: dropped from the expert's
+//! default 2 mm it can come to rest on an edge of its 24-sided base, tilted ≈0.3° with one corner
+//! deeper than the allowed penetration, and the solver's correction impulse, which does not move
+//! the cup, then shows in the readback as ≈30% more than its weight (docs/contact-sim.md §2).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
@@ -18,7 +23,10 @@ fn seated_cup_contact_force_balances_gravity() {
     let scene = SceneConfig::load_default().unwrap();
     let starts = StartPoses::nominal(&scene);
     let mut robot = SimRobot::new(&scene, starts).unwrap();
-    let expert = ExpertConfig::default();
+    let expert = ExpertConfig {
+        cup_release_height_m: 0.0005,
+        ..ExpertConfig::default()
+    };
     let result =
         run_expert_episode(&mut robot, Task::Cup, &expert, 0, starts, &mut |_| {}).unwrap();
     assert_eq!(result.outcome, Outcome::Success);

@@ -711,18 +711,46 @@ impl World {
         }
     }
 
-    /// Net contact force on a collider (sum of normal forces from every partner), world frame, N.
+    /// Net contact force on a collider from every partner, normal and friction, world frame, N
+    /// (the readback of docs/contact-sim.md §2). The normal part is each point's impulse over the
+    /// step. Friction is the last substep's impulse × substeps: per point for a pair with a
+    /// multibody link (Coulomb friction), once per manifold otherwise (the simplified model
+    /// copies the manifold's value onto every point). Normal forces alone would not balance the
+    /// load of an object leaning on a rim, where friction carries part of it.
     pub fn net_contact_force_n(&self, collider: ColliderHandle) -> [f64; 3] {
-        let dt = self.scene.physics.dt_s as f32;
-        let f: Vector = self
-            .physics
-            .narrow_phase
-            .contact_pairs_with(collider)
-            .map(|p| {
-                let sign = if p.collider2 == collider { 1.0 } else { -1.0 };
-                p.total_impulse() * (sign / dt)
-            })
-            .sum();
+        let dt = self.physics.integration_parameters.dt;
+        let substeps = self.physics.integration_parameters.num_solver_iterations as f32;
+        let on_link = |c: ColliderHandle| {
+            self.physics
+                .colliders
+                .get(c)
+                .and_then(|c| c.parent())
+                .is_some_and(|b| self.physics.multibody_joints.rigid_body_link(b).is_some())
+        };
+        let mut f = Vector::ZERO;
+        for pair in self.physics.narrow_phase.contact_pairs_with(collider) {
+            // Impulses push collider2 along +normal; friction impulses are those on collider1.
+            let (normal_sign, friction_sign) = if pair.collider2 == collider {
+                (1.0, -1.0)
+            } else {
+                (-1.0, 1.0)
+            };
+            let per_point = on_link(pair.collider1) || on_link(pair.collider2);
+            for m in pair.solver_manifolds() {
+                let mut active = m.points.iter().filter(|p| p.data.impulse > 0.0);
+                let mut friction = Vector::ZERO;
+                if per_point {
+                    for p in active.clone() {
+                        friction += p.data.warmstart_tangent_world;
+                    }
+                } else if let Some(p) = active.clone().next() {
+                    friction = p.data.warmstart_tangent_world;
+                }
+                let normal: f32 = active.by_ref().map(|p| p.data.impulse).sum();
+                f += m.data.normal * (normal_sign * normal / dt)
+                    + friction * (friction_sign * substeps / dt);
+            }
+        }
         [f.x as f64, f.y as f64, f.z as f64]
     }
 }
