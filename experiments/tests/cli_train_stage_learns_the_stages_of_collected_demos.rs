@@ -1,4 +1,4 @@
-//! `torl collect` then `torl train-stage` on a few cup demonstrations: the estimator recognises
+//! `torl collect` then `torl train-stage` on ten cup demonstrations: the estimator recognises
 //! the held-out episode's stages from proprioception, wrench and object poses, and the run
 //! directory holds the model, the curve and the figures. Half a dataset is refused.
 
@@ -32,11 +32,20 @@ fn train_stage_learns_the_stages_of_collected_demos() {
     let root = temp_dir("main");
     let data = root.join("data");
     ok(&torl(
-        &["collect", "--task", "cup", "--episodes", "5", "--seed", "3"],
+        &[
+            "collect",
+            "--task",
+            "cup",
+            "--episodes",
+            "10",
+            "--seed",
+            "3",
+        ],
         &[("--out", &data)],
     ));
     let config = root.join("stage.toml");
-    // One held-out episode of five.
+    // Two held-out episodes of ten: with one of five, the figure swung between 0.78 and 0.98
+    // with which episode was held out.
     std::fs::write(&config, "holdout_fraction = 0.2\nepochs = 40\n").unwrap();
     let out = root.join("stage");
     ok(&torl(
@@ -45,7 +54,7 @@ fn train_stage_learns_the_stages_of_collected_demos() {
     ));
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
-    assert_eq!(r["heldout_episodes"], 1);
+    assert_eq!(r["heldout_episodes"], 2);
     let acc = r["heldout_accuracy"].as_f64().unwrap();
     assert!(acc > 0.8, "held-out accuracy {acc}");
     assert!(r["accuracy_by_stage"].get("cup/insert").is_some(), "{r}");
