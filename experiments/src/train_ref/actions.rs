@@ -9,10 +9,10 @@ use super::{held_queries, inputs, rows};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use torl_hw::types::Pose;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::wrench_ref::chunk::endpoint;
+use torl_policy::wrench_ref::data::pose_at;
 use torl_policy::wrench_ref::train::TrainReport;
 
 /// The first K predicted actions of each held-out query against the demonstration's labels.
@@ -64,13 +64,6 @@ fn group(rows: &[f32], t: usize, name: &str) -> Vec<f64> {
         .collect()
 }
 
-fn pose(v: &[f64]) -> Pose {
-    Pose {
-        position_m: [v[0], v[1], v[2]],
-        quaternion_xyzw: [v[3], v[4], v[5], v[6]],
-    }
-}
-
 fn p90(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
@@ -99,10 +92,7 @@ pub(super) fn action_quality(
         let steps = r.len() / ROW_WIDTH;
         let (p, w, h) = inputs(data, e, t, &cfg.reference);
         let pred = model.predict(&p, &w, &h)?;
-        let (measured, commanded) = (
-            pose(&group(r, t, "ee_pose")),
-            pose(&group(r, t, "ee_target")),
-        );
+        let (measured, commanded) = (pose_at(r, t, "ee_pose"), pose_at(r, t, "ee_target"));
         let executed = model.increments(&pred.actions, &measured, &commanded);
         let mut demo: Vec<[f64; 7]> = Vec::new();
         for (k, a) in executed.iter().take(k_exec).enumerate() {

@@ -126,7 +126,8 @@ pub fn wrench_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     centred(&at(t), &cfg.history().of_recorded(t, at))
 }
 
-fn pose_at(rows: &[f32], t: usize, name: &str) -> Pose {
+/// The pose in column group `name` (`ee_pose`, `ee_target`, …) of row `t`.
+pub fn pose_at(rows: &[f32], t: usize, name: &str) -> Pose {
     let v = &row(rows, t)[cols(name)];
     let f = |i: usize| f64::from(v.get(i).copied().unwrap_or(0.0));
     let q = [f(3), f(4), f(5), f(6)];
