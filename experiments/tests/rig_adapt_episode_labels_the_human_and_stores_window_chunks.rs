@@ -66,9 +66,10 @@ impl WindowRouter for Watched {
         obs: &Observation,
         belief: &WorldState,
         stage: Option<Stage>,
-    ) -> anyhow::Result<bool> {
+    ) -> anyhow::Result<Option<ContactWindow>> {
         let r = self.inner.route(obs, belief, stage)?;
-        self.routed.store(r, Ordering::SeqCst);
+        self.routed
+            .store(r == Some(ContactWindow::Latch), Ordering::SeqCst);
         Ok(r)
     }
 }
@@ -86,10 +87,10 @@ fn a_take_over_in_the_window_is_labelled_and_the_cut_chunk_holds() {
     robot.activate().unwrap();
     let obs = robot.read().unwrap();
     let mut reference =
-        scripted::scripted(&cfg, &scene, StartPoses::nominal(&scene), &obs).unwrap();
+        scripted::scripted(&cfg, Task::Latch, &scene, StartPoses::nominal(&scene), &obs).unwrap();
     let routed = Arc::new(AtomicBool::new(false));
     let mut router = Watched {
-        inner: BeliefRouter::new(&scene, ContactWindow::Latch),
+        inner: BeliefRouter::new(&scene, Task::Latch),
         routed: routed.clone(),
     };
     // Steps 4..=6 of the window's first chunk: the human, then holds to the chunk's end.

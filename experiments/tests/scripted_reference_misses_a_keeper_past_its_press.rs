@@ -28,11 +28,12 @@ fn outcome_with_keeper_offset(offset_rad: f64) -> (Outcome, u64) {
     let mut robot = SimRobot::new(&shifted, starts).unwrap();
     reset(&mut robot, starts).unwrap();
     let obs = robot.read().unwrap();
-    let mut reference = scripted(&cfg, &nominal, starts, &obs).unwrap();
+    let mut reference = scripted(&cfg, cfg.stage.task(), &nominal, starts, &obs).unwrap();
     let spec = EpisodeSpec {
         routing: Routing::Oracle,
         config: &cfg,
         layout: &cfg.layout,
+        task: cfg.stage.task(),
         episode: 0,
         starts,
     };

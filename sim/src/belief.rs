@@ -59,7 +59,9 @@ pub struct NominalBelief {
 }
 
 impl NominalBelief {
-    /// Objects at their `starts` poses, as a freshly built world would place them.
+    /// Objects at their `starts` poses, as a freshly built world would place them, on the nominal
+    /// fixtures and objects: the episode's physical variation in `starts` (keeper edge, holder
+    /// registration, egg size) is not perceived ([`StartPoses::perceived`]).
     pub fn new(
         scene: &SceneConfig,
         starts: StartPoses,
@@ -67,7 +69,12 @@ impl NominalBelief {
     ) -> Result<Self, WorldError> {
         let description = RobotDescription::from_urdf_file(&scene.urdf_path())
             .map_err(|e| WorldError::Arm(e.into()))?;
-        let world = World::new(scene, &description, &scene.arm.q_initial_rad, starts)?;
+        let world = World::new(
+            scene,
+            &description,
+            &scene.arm.q_initial_rad,
+            starts.perceived(),
+        )?;
         Ok(NominalBelief {
             config,
             scene: scene.clone(),

@@ -215,6 +215,25 @@ impl Expert {
         }
     }
 
+    /// Starts the first subtask's plan at its lift when `s` shows its object already held (both
+    /// pads on the cup or the egg): a correction taken over with the object in hand carries it
+    /// from where it is instead of re-grasping it. Call before the first chunk.
+    pub fn resume_holding(&mut self, s: &WorldState) {
+        let Some(&subtask) = self.task.subtasks().get(self.subtask) else {
+            return;
+        };
+        let held = match subtask {
+            Subtask::Cup => s.pads_on_cup,
+            Subtask::Egg => s.pads_on_egg,
+            Subtask::Latch => return,
+        };
+        if held.iter().all(|p| *p)
+            && let Some(lift) = legs(subtask).iter().position(|l| *l == Leg::Lift)
+        {
+            self.leg = self.leg.max(lift);
+        }
+    }
+
     /// The configuration.
     pub fn config(&self) -> &ExpertConfig {
         &self.config

@@ -1,6 +1,7 @@
 //! The simulated human operator of online collection (paper §3.2, docs/design.md §6.4). It watches the
 //! privileged state, takes over near failure or unsafe contact after a reaction delay, drives the
-//! expert's correction from the current pose (no jump), and hands back.
+//! expert's correction from the current pose (no jump; an object already in hand is carried on
+//! from where it is, not re-grasped), and hands back.
 //!
 //! The operator only ever acts during online collection; evaluation episodes run without one. Its
 //! correction is the privileged expert, planned from the true state and the true (shifted) scene,
@@ -13,11 +14,21 @@
 //! - **Latch slip**: the pads held the latch handle and lost it before the latch locked, with the
 //!   latch part-way turned.
 //! - **Cup tilt**: the held cup tilts past a fraction of the large-tilt criterion.
+//! - **Cup off the holder**: the held cup is about to reach the holder's rim with its axis further
+//!   from the (true) holder centre than the radial clearance, so it would land on the rim.
+//! - **Egg off the nest**: the held egg is about to reach its holder's seat off its (true) centre
+//!   by more than a set distance, so it would be pushed into the seat while still held.
+//! - **Egg sagging**: the held egg has slid down in the grasp since it was first held (too little
+//!   grip for its size), before it slips out.
+//!
+//! The three "about to" triggers watch the object within a height band above where it lands, as an
+//! operator watching the gap closes would; they never fire on a well-aligned object.
 
 use crate::expert::{Expert, ExpertConfig};
 use crate::scene::SceneConfig;
 use crate::task::{Subtask, Task};
 use crate::world::WorldState;
+use crate::world::fixtures::egg_seated_center_z;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -42,6 +53,15 @@ pub struct OperatorConfig {
     pub cup_tilt_fraction: f64,
     /// Latch angle past which a lost grip counts as a slip, rad. Default 0.05.
     pub latch_slip_min_angle_rad: f64,
+    /// Height band above the rim (cup bottom) or the seat (egg centre) in which a misaligned held
+    /// object triggers a take-over, m. Default 0.015.
+    pub landing_band_m: f64,
+    /// Distance of the held egg from its holder's centre that triggers in the band, m. Default
+    /// 0.0015.
+    pub egg_nest_offset_m: f64,
+    /// Slide of the held egg down the grasp since it was first held that triggers, m. Default
+    /// 0.003.
+    pub egg_sag_m: f64,
 }
 
 impl Default for OperatorConfig {
@@ -54,6 +74,9 @@ impl Default for OperatorConfig {
             egg_force_fraction: 0.7,
             cup_tilt_fraction: 0.6,
             latch_slip_min_angle_rad: 0.05,
+            landing_band_m: 0.015,
+            egg_nest_offset_m: 0.0015,
+            egg_sag_m: 0.003,
         }
     }
 }
@@ -70,6 +93,12 @@ pub enum Trigger {
     LatchSlip,
     /// The held cup is tilting over.
     CupTilt,
+    /// The held cup is about to land on the holder's rim.
+    CupOffHolder,
+    /// The held egg is about to be pushed into its holder off centre.
+    EggOffNest,
+    /// The held egg is sliding down in the grasp.
+    EggSagging,
 }
 
 /// What the operator is doing.
@@ -120,6 +149,8 @@ pub struct Memory {
     pub unsafe_handled_n: f64,
     /// Peak egg force already dealt with, N.
     pub egg_handled_n: f64,
+    /// TCP height above the egg centre when both pads first held it since the last hand-back, m.
+    pub egg_hold_offset_m: Option<f64>,
 }
 
 /// The trigger, if any, for the state `s` (pure). Peak forces trigger only when they rise past
@@ -150,7 +181,37 @@ pub fn trigger(
     if cup_held && s.cup.tilt_rad > config.cup_tilt_fraction * scene.criteria.large_tilt_rad {
         return Some(Trigger::CupTilt);
     }
+    let c = &scene.cup;
+    let above_rim = s.cup.position_m[2] - 0.5 * c.height_m - c.holder_depth_m;
+    let off_holder = dist_xy(&s.cup.position_m, &c.holder_xy_m);
+    let over_holder = c.radius_m + c.holder_clearance_m + c.holder_wall_m + c.holder_chamfer_m;
+    if cup_held
+        && (0.0..config.landing_band_m).contains(&above_rim)
+        && (c.holder_clearance_m..over_holder).contains(&off_holder)
+    {
+        return Some(Trigger::CupOffHolder);
+    }
+    let e = &scene.egg;
+    let egg_held = s.pads_on_egg.iter().all(|p| *p);
+    let above_seat = s.egg.position_m[2] - egg_seated_center_z(e);
+    let off_nest = dist_xy(&s.egg.position_m, &e.holder_xy_m);
+    if egg_held
+        && (0.0..config.landing_band_m).contains(&above_seat)
+        && (config.egg_nest_offset_m..e.seat_radius_m + e.radius_m).contains(&off_nest)
+    {
+        return Some(Trigger::EggOffNest);
+    }
+    if let Some(held) = memory.egg_hold_offset_m
+        && egg_held
+        && s.tcp_position_m[2] - s.egg.position_m[2] > held + config.egg_sag_m
+    {
+        return Some(Trigger::EggSagging);
+    }
     None
+}
+
+fn dist_xy(p: &[f64; 3], c: &[f64; 2]) -> f64 {
+    (p[0] - c[0]).hypot(p[1] - c[1])
 }
 
 fn subtask_task(subtask: Subtask) -> Task {
@@ -201,6 +262,9 @@ impl SimOperator {
         if s.pads_on_latch.iter().all(|p| *p) {
             self.memory.had_latch_grip = true;
         }
+        if s.pads_on_egg.iter().all(|p| *p) && self.memory.egg_hold_offset_m.is_none() {
+            self.memory.egg_hold_offset_m = Some(s.tcp_position_m[2] - s.egg.position_m[2]);
+        }
         match &mut self.mode {
             Mode::Watching => {
                 if let Some(t) = trigger(s, scene, &self.config, &self.memory) {
@@ -221,13 +285,14 @@ impl SimOperator {
                     started_s: s.t_s,
                     ended_s: None,
                 });
-                let expert = Expert::new(
+                let mut expert = Expert::new(
                     self.expert.clone(),
                     scene,
                     subtask_task(subtask),
                     tcp,
                     s.gripper_m,
                 );
+                expert.resume_holding(s);
                 self.mode = Mode::Driving {
                     since_s: s.t_s,
                     expert: Box::new(expert),
@@ -271,6 +336,7 @@ impl SimOperator {
                     had_latch_grip: false,
                     unsafe_handled_n: s.unsafe_peak_force_n,
                     egg_handled_n: s.egg_peak_force_n,
+                    egg_hold_offset_m: None,
                 };
                 None
             }
@@ -348,6 +414,74 @@ mod tests {
         tilt.pads_on_cup = [true, true];
         tilt.cup.tilt_rad = 0.7 * scene.criteria.large_tilt_rad;
         assert_eq!(trigger(&tilt, &scene, &c, &fresh), Some(Trigger::CupTilt));
+    }
+
+    #[test]
+    fn a_held_object_landing_off_its_holder_triggers_and_an_aligned_one_does_not() {
+        let (scene, s) = state();
+        let c = OperatorConfig::default();
+        let fresh = Memory::default();
+        let cup = &scene.cup;
+        let mut held = s.clone();
+        held.pads_on_cup = [true, true];
+        // The cup's bottom 5 mm above the rim.
+        held.cup.position_m[2] = cup.holder_depth_m + 0.5 * cup.height_m + 0.005;
+        let [hx, hy] = cup.holder_xy_m;
+        held.cup.position_m[0] = hx;
+        held.cup.position_m[1] = hy + 0.001;
+        assert_eq!(
+            trigger(&held, &scene, &c, &fresh),
+            None,
+            "within the clearance"
+        );
+        held.cup.position_m[1] = hy + 0.005;
+        assert_eq!(
+            trigger(&held, &scene, &c, &fresh),
+            Some(Trigger::CupOffHolder)
+        );
+        held.cup.position_m[2] += 0.02;
+        assert_eq!(
+            trigger(&held, &scene, &c, &fresh),
+            None,
+            "still high above the rim"
+        );
+        let egg = &scene.egg;
+        let mut e = s.clone();
+        e.pads_on_egg = [true, true];
+        e.egg.position_m = [
+            egg.holder_xy_m[0] + 0.0005,
+            egg.holder_xy_m[1],
+            egg_seated_center_z(egg) + 0.005,
+        ];
+        assert_eq!(
+            trigger(&e, &scene, &c, &fresh),
+            None,
+            "over the seat's centre"
+        );
+        e.egg.position_m[0] = egg.holder_xy_m[0] + 0.003;
+        assert_eq!(trigger(&e, &scene, &c, &fresh), Some(Trigger::EggOffNest));
+    }
+
+    #[test]
+    fn an_egg_sliding_down_the_grasp_triggers() {
+        let (scene, mut s) = state();
+        let c = OperatorConfig::default();
+        s.pads_on_egg = [true, true];
+        s.egg.position_m = [0.2, 0.2, 0.1];
+        s.tcp_position_m = [0.2, 0.2, 0.1];
+        let held = Memory {
+            egg_hold_offset_m: Some(0.0),
+            ..Memory::default()
+        };
+        s.egg.position_m[2] -= 0.002;
+        assert_eq!(trigger(&s, &scene, &c, &held), None, "2 mm of give");
+        s.egg.position_m[2] -= 0.002;
+        assert_eq!(trigger(&s, &scene, &c, &held), Some(Trigger::EggSagging));
+        assert_eq!(
+            trigger(&s, &scene, &c, &Memory::default()),
+            None,
+            "never held"
+        );
     }
 
     #[test]

@@ -49,10 +49,18 @@ impl StartPoses {
             cup_xy_m,
             egg_nest_xy_m,
             sensor_seed: derive(seed, Stream::Sensor, index),
-            latch_lock_offset_rad: match scene.latch.lock_jitter_rad {
-                [lo, hi] if lo < hi => r.random_range(lo..=hi),
-                [lo, _] => lo,
-            },
+            latch_lock_offset_rad: uniform(&mut r, scene.latch.lock_jitter_rad),
+            // Drawn after the earlier fields, so a scene without these variations samples the
+            // same starts as before they existed.
+            cup_holder_offset_xy_m: scene
+                .cup
+                .holder_jitter_xy_m
+                .map(|h| uniform(&mut r, [-h, h])),
+            egg_holder_offset_xy_m: scene
+                .egg
+                .holder_jitter_xy_m
+                .map(|h| uniform(&mut r, [-h, h])),
+            egg_radius_offset_m: uniform(&mut r, scene.egg.radius_jitter_m),
         }
     }
 
@@ -63,8 +71,16 @@ impl StartPoses {
             egg_nest_xy_m: scene.egg.start.center_xy_m,
             sensor_seed: 0,
             latch_lock_offset_rad: 0.0,
+            cup_holder_offset_xy_m: [0.0; 2],
+            egg_holder_offset_xy_m: [0.0; 2],
+            egg_radius_offset_m: 0.0,
         }
     }
+}
+
+/// A uniform draw in `[lo, hi]` (`lo` itself when the range is empty).
+fn uniform(r: &mut impl Rng, [lo, hi]: [f64; 2]) -> f64 {
+    if lo < hi { r.random_range(lo..=hi) } else { lo }
 }
 
 /// The simulated Piper in the latch-box world.
@@ -254,5 +270,61 @@ impl Robot for SimRobot {
 
     fn now_s(&self) -> f64 {
         self.world.time_s()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::scene::default_scene_path;
+
+    fn scene(shift: Option<&str>) -> SceneConfig {
+        SceneConfig::load(&default_scene_path(), shift).unwrap()
+    }
+
+    #[test]
+    fn episode_variations_are_drawn_within_their_ranges_after_the_earlier_fields() {
+        let nominal = scene(None);
+        let all = scene(Some("all_windows"));
+        let mut moved = [false; 3];
+        for i in 0..20 {
+            let (a, b) = (
+                StartPoses::sample(&nominal, 3, i),
+                StartPoses::sample(&all, 3, i),
+            );
+            // The new draws come after the old ones: the same objects' starts.
+            assert_eq!((a.cup_xy_m, a.egg_nest_xy_m), (b.cup_xy_m, b.egg_nest_xy_m));
+            assert_eq!(a.cup_holder_offset_xy_m, [0.0; 2]);
+            assert_eq!(a.egg_radius_offset_m, 0.0);
+            for k in 0..2 {
+                assert!(b.cup_holder_offset_xy_m[k].abs() <= 0.004);
+                assert!(b.egg_holder_offset_xy_m[k].abs() <= 0.002);
+            }
+            assert!((-0.002..=0.002).contains(&b.egg_radius_offset_m));
+            moved[0] |= b.cup_holder_offset_xy_m != [0.0; 2];
+            moved[1] |= b.egg_holder_offset_xy_m != [0.0; 2];
+            moved[2] |= b.egg_radius_offset_m != 0.0;
+        }
+        assert_eq!(moved, [true; 3]);
+    }
+
+    #[test]
+    fn the_episode_scene_moves_the_holders_and_sizes_the_egg_and_perception_sees_none_of_it() {
+        let s = scene(None);
+        let starts = StartPoses {
+            cup_holder_offset_xy_m: [0.003, -0.001],
+            egg_holder_offset_xy_m: [-0.002, 0.001],
+            egg_radius_offset_m: 0.002,
+            ..StartPoses::nominal(&s)
+        };
+        let e = starts.episode_scene(&s);
+        assert!((e.cup.holder_xy_m[0] - s.cup.holder_xy_m[0] - 0.003).abs() < 1e-12);
+        assert!((e.egg.holder_xy_m[1] - s.egg.holder_xy_m[1] - 0.001).abs() < 1e-12);
+        assert!((e.egg.radius_m - s.egg.radius_m - 0.002).abs() < 1e-12);
+        let volume = (e.egg.radius_m / s.egg.radius_m).powi(3);
+        assert!((e.egg.mass_kg / s.egg.mass_kg - volume).abs() < 1e-9);
+        assert_eq!(starts.perceived().episode_scene(&s), s);
+        assert_eq!(starts.perceived().cup_xy_m, starts.cup_xy_m);
     }
 }

@@ -156,6 +156,10 @@ pub struct CupConfig {
     pub holder_segments: usize,
     /// Holder friction coefficient. Default scene: 0.4.
     pub holder_friction: f64,
+    /// Per-episode registration error `[x, y]` of the holder: each episode draws its offset from
+    /// `holder_xy_m` uniformly in ±this, seeded, while the reference still plans with
+    /// `holder_xy_m` (a fixture re-clamped or bumped between episodes), m. Default scene: [0, 0].
+    pub holder_jitter_xy_m: [f64; 2],
 }
 
 /// The hinged latch with keeper and detent.
@@ -220,6 +224,14 @@ pub struct EggConfig {
     pub seat_ball_radius_m: f64,
     /// Number of seat balls. Default scene: 6.
     pub seat_balls: usize,
+    /// Per-episode registration error `[x, y]` of the holder (the nest the egg is placed on): each
+    /// episode draws its offset from `holder_xy_m` uniformly in ±this, seeded; the reference still
+    /// plans with `holder_xy_m`, m. Default scene: [0, 0].
+    pub holder_jitter_xy_m: [f64; 2],
+    /// Per-episode size variation `[lo, hi]` of the egg radius from `radius_m` (eggs differ from
+    /// one to the next; the mass scales with the volume): each episode draws its offset uniformly,
+    /// seeded; the reference still plans its grip for `radius_m`, m. Default scene: [0, 0].
+    pub radius_jitter_m: [f64; 2],
 }
 
 /// Success/failure thresholds of the task predicates (docs/design.md §4.5).
@@ -422,6 +434,14 @@ impl SceneConfig {
             c.holder_segments,
         );
         v.nonneg("cup.holder_friction", c.holder_friction);
+        for (i, h) in c.holder_jitter_xy_m.iter().enumerate() {
+            v.range(
+                &format!("cup.holder_jitter_xy_m[{i}]"),
+                *h,
+                0.0,
+                c.holder_wall_m + c.holder_clearance_m,
+            );
+        }
         let l = &self.latch;
         v.positive("latch.arm_length_m", l.arm_length_m);
         v.positive("latch.arm_height_m", l.arm_height_m);
@@ -459,6 +479,17 @@ impl SceneConfig {
             "must be at least 3",
             e.seat_balls,
         );
+        for (i, h) in e.holder_jitter_xy_m.iter().enumerate() {
+            v.range(&format!("egg.holder_jitter_xy_m[{i}]"), *h, 0.0, e.radius_m);
+        }
+        let [lo, hi] = e.radius_jitter_m;
+        v.range(
+            "egg.radius_jitter_m[0]",
+            lo,
+            e.seat_radius_m - e.radius_m + 1e-3,
+            0.0_f64.min(hi),
+        );
+        v.range("egg.radius_jitter_m[1]", hi, lo.max(0.0), 0.5 * e.radius_m);
     }
 
     fn validate_tactile(&self, v: &mut Validator) {

@@ -113,13 +113,7 @@ pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
             refiner: None,
         });
     };
-    let state_path = dir.join(STATE);
-    let state: AdaptState = fs::read_to_string(&state_path)
-        .with_context(|| format!("cannot read {}", state_path.display()))
-        .and_then(|t| {
-            serde_json::from_str(&t)
-                .with_context(|| format!("checkpoint state {} is corrupt", state_path.display()))
-        })?;
+    let state = read_state(&dir)?;
     let replay = replay_log::read(&run.join(REPLAY_LOG), read_mark(&dir)?)
         .context("cannot load the checkpoint's replay")?;
     let refiner = if cfg.variant.learns() && dir.join(REFINER).is_dir() {
@@ -148,6 +142,41 @@ pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
         state,
         replay,
         refiner,
+    })
+}
+
+/// The learner steps of `run`'s committed checkpoint (None: it has none).
+pub fn learner_steps(run: &Path) -> Result<Option<u64>> {
+    let Some(dir) = complete(run) else {
+        return Ok(None);
+    };
+    Ok(Some(read_state(&dir)?.learner_steps))
+}
+
+fn read_state(dir: &Path) -> Result<AdaptState> {
+    let path = dir.join(STATE);
+    let text =
+        fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("checkpoint state {} is corrupt", path.display()))
+}
+
+/// The refiner of `run`'s committed checkpoint alone (no replay), for evaluating it elsewhere;
+/// `cfg` is the run's own configuration. A refiner of another size or window is refused, naming
+/// the differing field.
+pub fn load_refiner(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Refiner> {
+    let Some(dir) = complete(run) else {
+        bail!(
+            "{} has no checkpoint yet (no refiner to evaluate)",
+            run.display()
+        );
+    };
+    Refiner::load(&dir.join(REFINER), &cfg.refiner, device).with_context(|| {
+        format!(
+            "the refiner in {} does not match its run's {} configuration",
+            dir.display(),
+            cfg.stage.name()
+        )
     })
 }
 

@@ -13,6 +13,7 @@ use torl_sim::expert::ExpertConfig;
 use torl_sim::operator::OperatorConfig;
 use torl_sim::reference::ReferenceConfig;
 use torl_sim::scene::merge_toml;
+use torl_sim::task::{ContactWindow, Task};
 
 /// The online-adaptation variants of the paper's right Table 2.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -73,22 +74,98 @@ impl Variant {
     }
 }
 
-/// The contact window being adapted.
+/// The contact window being adapted: one stage-specific refiner, met in the episodes of its
+/// subtask (paper Appendix A.3, "Key hyperparameters" and "Real-robot data budget").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Window {
-    /// Latch engagement and locking (flip + lock), 4/4-layer refiner.
+    /// Cup insertion (`cup/insert`), 3/3-layer refiner, Cup episodes.
+    Cup,
+    /// Latch engagement and locking (`latch/flip`, `latch/lock`), 4/4-layer refiner, Latch episodes.
     Latch,
+    /// Egg grasping (`egg/grasp`), 3/3-layer refiner, Egg episodes.
+    EggGrasp,
+    /// Egg placement (`egg/place`), 3/3-layer refiner, Egg episodes.
+    EggPlace,
 }
 
 impl Window {
-    /// Every window this testbed refines.
-    pub const ALL: [Window; 1] = [Window::Latch];
+    /// Every window this testbed refines, in the full task's order.
+    pub const ALL: [Window; 4] = [
+        Window::Cup,
+        Window::Latch,
+        Window::EggGrasp,
+        Window::EggPlace,
+    ];
 
     /// The name used on the command line and in run directories.
     pub fn name(self) -> &'static str {
         match self {
+            Window::Cup => "cup",
             Window::Latch => "latch",
+            Window::EggGrasp => "egg-grasp",
+            Window::EggPlace => "egg-place",
+        }
+    }
+
+    /// The ground-truth stages this window's refiner drives.
+    pub fn contact_window(self) -> ContactWindow {
+        match self {
+            Window::Cup => ContactWindow::CupInsert,
+            Window::Latch => ContactWindow::Latch,
+            Window::EggGrasp => ContactWindow::EggGrasp,
+            Window::EggPlace => ContactWindow::EggPlace,
+        }
+    }
+
+    /// The window of a ground-truth contact window.
+    pub fn of(window: ContactWindow) -> Window {
+        match window {
+            ContactWindow::CupInsert => Window::Cup,
+            ContactWindow::Latch => Window::Latch,
+            ContactWindow::EggGrasp => Window::EggGrasp,
+            ContactWindow::EggPlace => Window::EggPlace,
+        }
+    }
+
+    /// The task whose episodes adapt this window (the whole subtask runs; only the window's
+    /// chunks are refined).
+    pub fn task(self) -> Task {
+        match self {
+            Window::Cup => Task::Cup,
+            Window::Latch => Task::Latch,
+            Window::EggGrasp | Window::EggPlace => Task::Egg,
+        }
+    }
+
+    /// The paper's online budget of this window, simulated robot minutes: 23.5 (cup), 40.3
+    /// (latch), 29.2 (egg grasp), 27.8 (egg place).
+    pub fn budget_min(self) -> f64 {
+        match self {
+            Window::Cup => 23.5,
+            Window::Latch => 40.3,
+            Window::EggGrasp => 29.2,
+            Window::EggPlace => 27.8,
+        }
+    }
+
+    /// Hidden layers of the actor and of each critic: 4 for the latch, 3 for the others.
+    pub fn layers(self) -> usize {
+        match self {
+            Window::Latch => 4,
+            Window::Cup | Window::EggGrasp | Window::EggPlace => 3,
+        }
+    }
+
+    /// The shift preset this window meets by default, under which the reference is imperfect for
+    /// a physical reason (docs/design.md §4.6): a mis-registered cup holder, eggs that vary in
+    /// size, a worn keeper, a mis-registered egg nest.
+    pub fn shift(self) -> &'static str {
+        match self {
+            Window::Cup => "misregistered_holder",
+            Window::Latch => "worn_keeper",
+            Window::EggGrasp => "varied_eggs",
+            Window::EggPlace => "misregistered_nest",
         }
     }
 }
@@ -142,11 +219,13 @@ pub struct AdaptConfig {
     /// Run seed; every random stream derives from it. Default 1.
     pub seed: u64,
     /// Online budget in simulated robot minutes (collection episodes only, resets excluded as in
-    /// the paper's Table "data budget"). Default 40.3 (the paper's Latch budget).
+    /// the paper's Table "data budget"). Default: the window's paper budget (40.3 for the latch;
+    /// [`Window::budget_min`]).
     pub budget_min: f64,
     /// Scene file.
     pub scene: PathBuf,
-    /// Shift preset met online and in evaluation. Default `worn_keeper`.
+    /// Shift preset met online and in evaluation. Default: the window's ([`Window::shift`];
+    /// `worn_keeper` for the latch).
     pub shift: String,
     /// Route source. Default oracle.
     pub router: Router,
@@ -210,19 +289,30 @@ impl AdaptConfig {
         }
     }
 
-    /// The defaults for `variant` on `scene`.
+    /// The defaults for `variant` on `scene`, adapting the Latch window.
     pub fn new(variant: Variant, scene: PathBuf) -> Self {
+        Self::for_window(Window::Latch, variant, scene)
+    }
+
+    /// The defaults for `variant` adapting `window` on `scene`: the window's budget, shift and
+    /// refiner depth, the rest shared.
+    pub fn for_window(window: Window, variant: Variant, scene: PathBuf) -> Self {
+        let refiner = RefinerConfig {
+            actor_layers: window.layers(),
+            critic_layers: window.layers(),
+            ..RefinerConfig::default()
+        };
         AdaptConfig {
-            stage: Window::Latch,
+            stage: window,
             variant,
             seed: 1,
-            budget_min: 40.3,
+            budget_min: window.budget_min(),
             scene,
-            shift: "worn_keeper".into(),
+            shift: window.shift().into(),
             router: Router::Oracle,
             learned_router: None,
             eval_trials: 30,
-            refiner: RefinerConfig::default(),
+            refiner,
             layout: ContextLayout::default(),
             action_scale: ActionScale::default(),
             wrench_history_stride_steps: HistorySpec::default().stride_steps,
@@ -393,6 +483,39 @@ mod tests {
             .with_overrides("[learned_router]\nmodel = \"m\"\nmodle = 1\n")
             .unwrap_err();
         assert!(e.contains("modle"), "{e}");
+    }
+
+    #[test]
+    fn each_window_defaults_to_its_budget_shift_and_depth_on_its_task() {
+        let scene = torl_sim::scene::default_scene_path();
+        let shifts = torl_sim::scene::SceneConfig::load(&scene, None)
+            .unwrap()
+            .shift_names();
+        for w in Window::ALL {
+            let c = AdaptConfig::for_window(w, Variant::Full, scene.clone());
+            assert_eq!(c.stage, w);
+            assert_eq!(c.budget_min, w.budget_min());
+            assert!(
+                shifts.contains(&c.shift),
+                "{} has no shift {}",
+                w.name(),
+                c.shift
+            );
+            assert_eq!(c.refiner.actor_layers, w.layers());
+            assert_eq!(Window::of(w.contact_window()), w);
+            assert!(w.task().subtasks().len() == 1);
+        }
+        let latch = AdaptConfig::new(Variant::Full, scene.clone());
+        assert_eq!(
+            (
+                latch.budget_min,
+                latch.shift.as_str(),
+                latch.refiner.critic_layers
+            ),
+            (40.3, "worn_keeper", 4)
+        );
+        let cup = AdaptConfig::for_window(Window::Cup, Variant::Full, scene);
+        assert_eq!((cup.budget_min, cup.refiner.critic_layers), (23.5, 3));
     }
 
     #[test]

@@ -40,12 +40,32 @@ pub struct Watch<'a> {
     pub critics: Option<&'a Refiner>,
 }
 
-/// Who drives inside the contact window.
+/// Who drives inside the contact windows.
 pub enum WindowPolicy<'a> {
-    /// The reference's chunk (warm-up, `ref-only`).
+    /// The adapted window is routed and the reference's chunk runs in it (warm-up, `ref-only`).
     Reference,
-    /// The refiner's actor snapshot.
+    /// The adapted window is routed to the refiner's actor snapshot.
     Refiner(&'a ActorSnapshot),
+    /// Every listed window is routed, to its actor (None: the reference's chunk); the others run
+    /// on the base route. The full task's evaluation with one refiner per window.
+    Windows(&'a [(ContactWindow, Option<&'a ActorSnapshot>)]),
+}
+
+impl<'a> WindowPolicy<'a> {
+    /// The window a chunk on `route` is routed to, with the actor that drives it (None: the
+    /// reference); `None` for the base route. `adapted` is the run's own window.
+    fn drive(
+        &self,
+        adapted: ContactWindow,
+        route: Option<ContactWindow>,
+    ) -> Option<(ContactWindow, Option<&'a ActorSnapshot>)> {
+        let route = route?;
+        match self {
+            WindowPolicy::Reference => (route == adapted).then_some((route, None)),
+            WindowPolicy::Refiner(a) => (route == adapted).then_some((route, Some(*a))),
+            WindowPolicy::Windows(list) => list.iter().find(|(w, _)| *w == route).copied(),
+        }
+    }
 }
 
 /// Collection (operator, exploration noise) or evaluation (neither).
@@ -84,6 +104,8 @@ pub struct EpisodeLog {
     pub route_mismatches: u64,
     /// Queries.
     pub queries: u64,
+    /// Subtasks of the task completed (all of them on success).
+    pub subtasks_done: usize,
     /// The stored chunks (collection only; empty in evaluation).
     pub chunks: Vec<ChunkTransition>,
 }
@@ -110,13 +132,11 @@ pub enum Routing<'a> {
 }
 
 impl<'a> Routing<'a> {
-    /// A fresh router of `window` for one episode.
-    pub fn router(self, window: ContactWindow) -> Box<dyn WindowRouter + 'a> {
+    /// A fresh router for one episode.
+    pub fn router(self) -> Box<dyn WindowRouter + 'a> {
         match self {
-            Routing::Oracle => Box::new(OracleRouter::new(window)),
-            Routing::Learned { estimator, gate } => {
-                Box::new(EstimatorRouter::new(estimator, gate, window))
-            }
+            Routing::Oracle => Box::new(OracleRouter),
+            Routing::Learned { estimator, gate } => Box::new(EstimatorRouter::new(estimator, gate)),
         }
     }
 }
@@ -129,9 +149,11 @@ pub struct EpisodeSpec<'a> {
     pub config: &'a AdaptConfig,
     /// The context layout of this variant.
     pub layout: &'a ContextLayout,
+    /// The task the episode runs: the adapted window's (`config.stage.task()`), or the full task.
+    pub task: Task,
     /// Episode index.
     pub episode: u64,
-    /// The episode's starts (and keeper offset).
+    /// The episode's starts (and their physical variation).
     pub starts: StartPoses,
 }
 
@@ -140,8 +162,9 @@ struct SimAdapt<'a, 'r> {
     core: WindowCore<'a>,
     reference: &'r mut dyn ReferencePolicy,
     router: Box<dyn WindowRouter + 'a>,
-    window: ContactWindow,
-    actor: Option<&'a ActorSnapshot>,
+    /// The run's own window.
+    adapted: ContactWindow,
+    policy: &'a WindowPolicy<'a>,
     noise: Option<(&'r mut ChaCha8Rng, f64)>,
     notes: Option<Option<&'a Refiner>>,
     limit_s: f64,
@@ -172,19 +195,23 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
             self.subtask = st.subtask;
         }
         self.reference.perceive(&perception(&s, self.subtask));
-        let oracle = stage.and_then(|st| st.contact_window()) == Some(self.window);
-        let routed = self.router.route(obs, &s, stage)?;
-        let drive = WindowDrive {
-            actor: self.actor,
+        let route = self.router.route(obs, &s, stage)?;
+        let drive = self.policy.drive(self.adapted, route);
+        let truth = self
+            .policy
+            .drive(self.adapted, stage.and_then(|st| st.contact_window()));
+        let mismatch = drive.map(|(w, _)| w) != truth.map(|(w, _)| w);
+        let drive_with = WindowDrive {
+            actor: drive.and_then(|(_, a)| a),
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
             notes: self.notes,
         };
         Ok(Some(self.core.plan(
             &mut *self.reference,
             obs,
-            routed,
-            oracle,
-            drive,
+            drive.is_some(),
+            mismatch,
+            drive_with,
         )?))
     }
 
@@ -223,16 +250,16 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
 }
 
 /// Runs one episode; see the module docs.
-pub fn run_episode(
+pub fn run_episode<'a>(
     robot: &mut SimRobot,
     reference: &mut dyn ReferencePolicy,
-    spec: &EpisodeSpec<'_>,
-    window_policy: &WindowPolicy<'_>,
+    spec: &EpisodeSpec<'a>,
+    window_policy: &'a WindowPolicy<'a>,
     mode: Mode<'_>,
     watch: Option<Watch<'_>>,
 ) -> Result<EpisodeLog> {
     let cfg = spec.config;
-    let task = Task::Latch;
+    let task = spec.task;
     let scene = robot.world().scene().clone();
     let mut end = TaskEnd::new(task, &scene);
     let (mut operator, noise) = match mode {
@@ -261,12 +288,9 @@ pub fn run_episode(
             cfg.history(),
         ),
         reference,
-        router: spec.routing.router(ContactWindow::Latch),
-        window: ContactWindow::Latch,
-        actor: match window_policy {
-            WindowPolicy::Refiner(actor) => Some(*actor),
-            WindowPolicy::Reference => None,
-        },
+        router: spec.routing.router(),
+        adapted: cfg.stage.contact_window(),
+        policy: window_policy,
         noise,
         notes,
         limit_s: end.limit_s(),
@@ -312,6 +336,14 @@ pub fn run_episode(
         window_chunks: source.core.window_chunks,
         route_mismatches: source.core.route_mismatches,
         queries: source.core.queries,
+        subtasks_done: if run.outcome == Outcome::Success {
+            task.subtasks().len()
+        } else {
+            task.subtasks()
+                .iter()
+                .position(|t| *t == source.subtask)
+                .unwrap_or(0)
+        },
         chunks,
     };
     if let Some(r) = recording {

@@ -25,6 +25,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod diagnostics;
 pub mod episode;
+pub mod evaluate;
 pub mod results;
 pub mod rig;
 pub mod route;
@@ -60,7 +61,7 @@ use torl_sim::SimRobot;
 use torl_sim::operator::SimOperator;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, derive, rng};
-use torl_sim::task::ContactWindow;
+use torl_sim::task::Task;
 use torl_sim::world::StartPoses;
 
 /// The lockstep learner: the refiner on its replay, stepping with the same [`RefinerLearner`]
@@ -200,19 +201,22 @@ fn learned_router(cfg: &AdaptConfig) -> Result<Option<(StageEstimator, GateConfi
     };
     let est = StageEstimator::load(&r.model, &Device::flex())
         .with_context(|| format!("cannot load the stage estimator in {}", r.model.display()))?;
+    let window = cfg.stage.contact_window();
     if !est
         .classes()
         .iter()
-        .any(|c| c.contact_window() == Some(ContactWindow::Latch))
+        .any(|c| c.contact_window() == Some(window))
     {
         bail!(
-            "the stage estimator in {} knows no stage of the latch window (it knows {}); train it on `torl collect --task latch` or full-task demonstrations",
+            "the stage estimator in {} knows no stage of the {} window (it knows {}); train it on `torl collect --task {}` or full-task demonstrations",
             r.model.display(),
+            cfg.stage.name(),
             est.classes()
                 .iter()
                 .map(ToString::to_string)
                 .collect::<Vec<_>>()
-                .join(", ")
+                .join(", "),
+            cfg.stage.task().name()
         );
     }
     Ok(Some((est, r.gate.clone())))
@@ -234,16 +238,29 @@ fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
     })
 }
 
-/// Runs one episode of index `episode` from `starts`.
+/// Which episode to run, and how.
+struct EpisodeRun {
+    task: Task,
+    episode: u64,
+    starts: StartPoses,
+    /// Online collection (operator, exploration noise) rather than evaluation.
+    collect: bool,
+}
+
+/// Runs one episode.
 fn episode(
     w: &mut Worlds,
     cfg: &AdaptConfig,
-    episode: u64,
-    starts: StartPoses,
+    run: &EpisodeRun,
     policy: &WindowPolicy<'_>,
-    collect: bool,
     watch: Option<Watch<'_>>,
 ) -> Result<EpisodeLog> {
+    let EpisodeRun {
+        task,
+        episode,
+        starts,
+        collect,
+    } = *run;
     episode::reset(&mut w.robot, starts)?;
     let obs = w.robot.read().context("reading the first observation")?;
     let mut scripted_ref = None;
@@ -252,7 +269,7 @@ fn episode(
             m.reseed(derive(cfg.seed, Stream::Reference, episode));
             m
         }
-        None => scripted_ref.insert(scripted::scripted(cfg, &w.nominal, starts, &obs)?),
+        None => scripted_ref.insert(scripted::scripted(cfg, task, &w.nominal, starts, &obs)?),
     };
     let spec = EpisodeSpec {
         routing: match &w.learned {
@@ -261,6 +278,7 @@ fn episode(
         },
         config: cfg,
         layout: &cfg.layout,
+        task,
         episode,
         starts,
     };
@@ -302,11 +320,12 @@ fn episode(
     Ok(log)
 }
 
-/// `trials` autonomous trials, `jobs` at a time; `set` picks a disjoint family of start poses.
-/// The first thread uses `w`; the others build their own worlds. A recording needs `jobs = 1`.
+/// `trials` autonomous trials of `task`, `jobs` at a time; `set` picks a disjoint family of start
+/// poses. The first thread uses `w`; the others build their own worlds. A recording needs `jobs = 1`.
 fn evaluate(
     w: &mut Worlds,
     cfg: &AdaptConfig,
+    task: Task,
     policy: &WindowPolicy<'_>,
     (trials, set): (u64, u64),
     jobs: Jobs,
@@ -316,17 +335,19 @@ fn evaluate(
         bail!("a recording shows one episode at a time: evaluate with one job");
     }
     let seed = derive(cfg.seed, Stream::Evaluation, set);
-    let mut e = Evaluation {
-        trials,
-        successes: 0,
-        outcomes: Default::default(),
-    };
+    let mut e = Evaluation::empty(task.subtasks().len());
     let recording = record.is_some();
     let record = Mutex::new(record);
     let make = lend_first(w, || worlds(cfg));
-    let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<(bool, String)> {
+    let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<EpisodeLog> {
         let starts = StartPoses::sample(&w.shifted, seed, i);
-        let log = if recording {
+        let one = EpisodeRun {
+            task,
+            episode: i,
+            starts,
+            collect: false,
+        };
+        if recording {
             // One job (checked above): the lock is never contended.
             let mut record = record
                 .lock()
@@ -335,15 +356,20 @@ fn evaluate(
                 recording: r,
                 critics: *critics,
             });
-            episode(w, cfg, i, starts, policy, false, watch)?
+            episode(w, cfg, &one, policy, watch)
         } else {
-            episode(w, cfg, i, starts, policy, false, None)?
-        };
-        Ok((log.autonomous_success(), log.outcome.label()))
+            episode(w, cfg, &one, policy, None)
+        }
     };
-    for_each_in_order(jobs, 0..trials, make, trial, |_, (success, outcome)| {
-        e.successes += u64::from(success);
-        *e.outcomes.entry(outcome).or_insert(0) += 1;
+    for_each_in_order(jobs, 0..trials, make, trial, |_, log| {
+        e.add(
+            log.autonomous_success(),
+            log.outcome.label(),
+            log.subtasks_done,
+            log.duration_s,
+        );
+        e.queries += log.queries;
+        e.route_mismatches += log.route_mismatches;
         Ok(())
     })?;
     Ok(e)
@@ -435,7 +461,13 @@ pub fn adapt(
                 critics: store.refiner(),
             });
             record_next = false;
-            episode(&mut w, cfg, ep, starts, &policy, true, watch)
+            let one = EpisodeRun {
+                task: cfg.stage.task(),
+                episode: ep,
+                starts,
+                collect: true,
+            };
+            episode(&mut w, cfg, &one, &policy, watch)
                 .with_context(|| format!("online episode {ep}"))?
         };
         state.online_s += log.duration_s;
@@ -502,6 +534,19 @@ pub fn adapt(
         bar.set_message(progress_msg(&state));
     }
     bar.finish_and_clear();
+    // The final refiner is checkpointed: it is what the final evaluation runs and what
+    // `torl evaluate` loads.
+    if store.learner().is_some() {
+        state.wall_s = run_wall0 + started.elapsed().as_secs_f64();
+        let writing = Instant::now();
+        checkpoint::save(
+            dir.path(),
+            &state,
+            store.replay(),
+            store.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
+        )?;
+        checkpoint_write_s = writing.elapsed().as_secs_f64();
+    }
     // The final evaluation uses the final actor, not the last snapshot.
     let final_actor = store.refiner().map(Refiner::actor_snapshot);
     let policy = match (&final_actor, state.warmed_up) {
@@ -512,6 +557,7 @@ pub fn adapt(
     let evaluation = evaluate(
         &mut w,
         cfg,
+        cfg.stage.task(),
         &policy,
         (cfg.eval_trials, u64::MAX),
         jobs,
@@ -582,7 +628,9 @@ fn curve_point(
             _ => WindowPolicy::Reference,
         };
         let set = (state.next_curve_min / cfg.curve_every_min).round() as u64;
-        Some(evaluate(w, cfg, &policy, (cfg.curve_eval_trials, set), jobs, None)?.successes)
+        let task = cfg.stage.task();
+        let trials = (cfg.curve_eval_trials, set);
+        Some(evaluate(w, cfg, task, &policy, trials, jobs, None)?.successes)
     } else {
         None
     };

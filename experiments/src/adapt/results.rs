@@ -127,6 +127,68 @@ pub struct Evaluation {
     pub successes: u64,
     /// Outcome counts.
     pub outcomes: std::collections::BTreeMap<String, u64>,
+    /// Per subtask of the task, in order: trials that completed it (a full-task trial that fails
+    /// in the latch completed the cup).
+    #[serde(default)]
+    pub subtask_successes: Vec<u64>,
+    /// Simulated duration of each successful trial, s, in trial order.
+    #[serde(default)]
+    pub success_durations_s: Vec<f64>,
+    /// Simulated duration of all trials, s.
+    #[serde(default)]
+    pub duration_s: f64,
+    /// Reference queries (route decisions).
+    #[serde(default)]
+    pub queries: u64,
+    /// Queries whose route differed from the true stage's window (0 for the oracle).
+    #[serde(default)]
+    pub route_mismatches: u64,
+}
+
+impl Evaluation {
+    /// No trials yet, for a task of `subtasks` subtasks.
+    pub fn empty(subtasks: usize) -> Self {
+        Evaluation {
+            trials: 0,
+            successes: 0,
+            outcomes: Default::default(),
+            subtask_successes: vec![0; subtasks],
+            success_durations_s: Vec::new(),
+            duration_s: 0.0,
+            queries: 0,
+            route_mismatches: 0,
+        }
+    }
+
+    /// Adds one trial: its autonomous success, outcome label, subtasks completed and duration.
+    pub fn add(&mut self, success: bool, outcome: String, subtasks_done: usize, duration_s: f64) {
+        self.trials += 1;
+        self.duration_s += duration_s;
+        self.successes += u64::from(success);
+        *self.outcomes.entry(outcome).or_insert(0) += 1;
+        for done in self.subtask_successes.iter_mut().take(subtasks_done) {
+            *done += 1;
+        }
+        if success {
+            self.success_durations_s.push(duration_s);
+        }
+    }
+
+    /// Mean duration of the successful trials, s (None without one).
+    pub fn mean_success_s(&self) -> Option<f64> {
+        let n = self.success_durations_s.len();
+        (n > 0).then(|| self.success_durations_s.iter().sum::<f64>() / n as f64)
+    }
+
+    /// Successes per hour of robot time when every trial costs its duration plus `reset_s`.
+    pub fn successes_per_hour(&self, reset_s: f64) -> f64 {
+        let robot_s = self.duration_s + reset_s * self.trials as f64;
+        if robot_s > 0.0 {
+            self.successes as f64 * 3600.0 / robot_s
+        } else {
+            0.0
+        }
+    }
 }
 
 /// `results.json`.

@@ -14,41 +14,37 @@ use torl_sim::scene::SceneConfig;
 use torl_sim::task::{ContactWindow, Progress, Stage, Task, TaskMonitor};
 use torl_sim::world::{ObjectState, WorldState};
 
-/// Decides, at each query, whether the refiner drives the next chunk.
+/// Decides, at each query, which contact window's refiner (if any) drives the next chunk.
 pub trait WindowRouter {
     /// Folds in the observation after a control step (and the first one).
     fn observe(&mut self, obs: &Observation);
-    /// Whether the chunk starting at `obs` goes to the window's refiner. `objects` is what the loop
-    /// knows of the objects (the true state in sim, the reference's belief on the rig); `stage` is
-    /// the true stage where there is one.
+    /// The window whose refiner the chunk starting at `obs` goes to (`None`: the base route, the
+    /// reference's chunk). `objects` is what the loop knows of the objects (the true state in sim,
+    /// the reference's belief on the rig); `stage` is the true stage where there is one.
     fn route(
         &mut self,
         obs: &Observation,
         objects: &WorldState,
         stage: Option<Stage>,
-    ) -> Result<bool>;
+    ) -> Result<Option<ContactWindow>>;
 }
 
 /// The true stage's contact window (the simulator's diagnosis route).
-pub struct OracleRouter {
-    window: ContactWindow,
-}
-
-impl OracleRouter {
-    /// Routes `window` where the true stage is in it.
-    pub fn new(window: ContactWindow) -> Self {
-        OracleRouter { window }
-    }
-}
+pub struct OracleRouter;
 
 impl WindowRouter for OracleRouter {
     fn observe(&mut self, _obs: &Observation) {}
 
-    fn route(&mut self, _: &Observation, _: &WorldState, stage: Option<Stage>) -> Result<bool> {
+    fn route(
+        &mut self,
+        _: &Observation,
+        _: &WorldState,
+        stage: Option<Stage>,
+    ) -> Result<Option<ContactWindow>> {
         let Some(stage) = stage else {
             bail!("the oracle router needs the true stage, which this backend does not have");
         };
-        Ok(stage.contact_window() == Some(self.window))
+        Ok(stage.contact_window())
     }
 }
 
@@ -57,17 +53,15 @@ pub struct EstimatorRouter<'a> {
     estimator: &'a StageEstimator,
     gate: RouteGate<ContactWindow>,
     recent: WrenchHistory,
-    window: ContactWindow,
 }
 
 impl<'a> EstimatorRouter<'a> {
-    /// Routes `window` with `estimator` through a fresh gate.
-    pub fn new(estimator: &'a StageEstimator, gate: &GateConfig, window: ContactWindow) -> Self {
+    /// Routes with `estimator` through a fresh gate.
+    pub fn new(estimator: &'a StageEstimator, gate: &GateConfig) -> Self {
         EstimatorRouter {
             estimator,
             gate: RouteGate::new(gate.clone()),
             recent: WrenchHistory::new(estimator.config().features.history()),
-            window,
         }
     }
 }
@@ -77,7 +71,12 @@ impl WindowRouter for EstimatorRouter<'_> {
         self.recent.push(wrench_of(obs));
     }
 
-    fn route(&mut self, obs: &Observation, objects: &WorldState, _: Option<Stage>) -> Result<bool> {
+    fn route(
+        &mut self,
+        obs: &Observation,
+        objects: &WorldState,
+        _: Option<Stage>,
+    ) -> Result<Option<ContactWindow>> {
         let q = obs.q_rad;
         let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], obs.gripper_m];
         let pose = |o: &ObjectState| {
@@ -101,8 +100,7 @@ impl WindowRouter for EstimatorRouter<'_> {
             .classes()
             .get(p.class)
             .and_then(|s| s.contact_window());
-        let route = self.gate.update(window, f64::from(p.confidence));
-        Ok(route == Some(self.window))
+        Ok(self.gate.update(window, f64::from(p.confidence)))
     }
 }
 
@@ -111,16 +109,14 @@ impl WindowRouter for EstimatorRouter<'_> {
 pub struct BeliefRouter {
     monitor: TaskMonitor,
     scene: SceneConfig,
-    window: ContactWindow,
 }
 
 impl BeliefRouter {
-    /// Routes `window` of the Latch task on the nominal `scene`.
-    pub fn new(scene: &SceneConfig, window: ContactWindow) -> Self {
+    /// Routes the stages of `task` on the nominal `scene`.
+    pub fn new(scene: &SceneConfig, task: Task) -> Self {
         BeliefRouter {
-            monitor: TaskMonitor::new(Task::Latch),
+            monitor: TaskMonitor::new(task),
             scene: scene.clone(),
-            window,
         }
     }
 }
@@ -128,10 +124,15 @@ impl BeliefRouter {
 impl WindowRouter for BeliefRouter {
     fn observe(&mut self, _obs: &Observation) {}
 
-    fn route(&mut self, _: &Observation, belief: &WorldState, _: Option<Stage>) -> Result<bool> {
+    fn route(
+        &mut self,
+        _: &Observation,
+        belief: &WorldState,
+        _: Option<Stage>,
+    ) -> Result<Option<ContactWindow>> {
         Ok(match self.monitor.update(belief, &self.scene) {
-            Progress::Running(stage) => stage.contact_window() == Some(self.window),
-            Progress::Done(_) => false,
+            Progress::Running(stage) => stage.contact_window(),
+            Progress::Done(_) => None,
         })
     }
 }

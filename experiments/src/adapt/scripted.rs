@@ -14,24 +14,23 @@ use torl_sim::world::{StartPoses, WorldState};
 /// [`ScriptedReference`] as a [`ReferencePolicy`].
 pub struct Scripted(ScriptedReference);
 
-/// The scripted Latch reference of one episode: it perceives the objects at `starts` but knows
-/// nothing of the shift (the nominal scene) nor of this episode's keeper offset.
+/// The scripted reference of one episode of `task`: it perceives the objects at
+/// `starts` but knows nothing of the shift (the nominal scene) nor of this episode's physical
+/// variation (keeper edge, fixture registration, egg size).
 pub fn scripted(
     cfg: &AdaptConfig,
+    task: Task,
     nominal: &SceneConfig,
     starts: StartPoses,
     obs: &Observation,
 ) -> Result<Scripted> {
-    let perceived = StartPoses {
-        latch_lock_offset_rad: 0.0,
-        ..starts
-    };
+    let perceived = starts.perceived();
     let belief = NominalBelief::new(nominal, perceived, BeliefConfig::default())
         .context("cannot build the reference's belief")?;
     Ok(Scripted(ScriptedReference::new(
         cfg.reference.clone(),
         &cfg.expert,
-        Task::Latch,
+        task,
         belief,
         obs,
     )))

@@ -185,19 +185,19 @@ impl<'a> WindowCore<'a> {
         self.trace.push(wrench_of(obs));
     }
 
-    /// The boundary at `obs`: query, then the window's chunk when `routed` (`oracle`: whether the
-    /// true stage would have routed it; equal to `routed` where there is no truth).
+    /// The boundary at `obs`: query, then the window's chunk when `routed` (`mismatch`: the true
+    /// stage would have routed it elsewhere; false where there is no truth).
     pub(super) fn plan(
         &mut self,
         reference: &mut dyn ReferencePolicy,
         obs: &Observation,
         routed: bool,
-        oracle: bool,
+        mismatch: bool,
         drive: WindowDrive<'_>,
     ) -> Result<Chunk> {
         let q = query_context(reference, obs, &self.trace, self.layout, self.scale, self.k)?;
         self.queries += 1;
-        self.route_mismatches += u64::from(routed != oracle);
+        self.route_mismatches += u64::from(mismatch);
         // The previous stored chunk's successor is this one (collapsed across non-window steps).
         if routed && let Some(mut t) = self.open.take() {
             t.next_context = q.context.clone();

@@ -22,18 +22,21 @@ pub struct RunSettings {
     /// The contact window to refine.
     #[arg(long, value_parser = choice::<Window>(), default_value = "latch")]
     stage: Window,
-    /// Online budget in simulated robot minutes (resets excluded).
-    #[arg(long, default_value_t = 40.3)]
-    budget_min: f64,
+    /// Online budget in simulated robot minutes (resets excluded). Default: the window's paper
+    /// budget (cup 23.5, latch 40.3, egg-grasp 29.2, egg-place 27.8).
+    #[arg(long)]
+    budget_min: Option<f64>,
     /// Final evaluation trials (autonomous, no updates).
     #[arg(long, default_value_t = 30)]
     eval_trials: u64,
     /// Evaluation trials at each adaptation-curve point (0 = none).
     #[arg(long, default_value_t = 10)]
     curve_eval_trials: u64,
-    /// Shift preset met online and in evaluation.
-    #[arg(long, default_value = "worn_keeper")]
-    shift: String,
+    /// Shift preset met online and in evaluation. Default: the window's (cup
+    /// misregistered_holder, latch worn_keeper, egg-grasp varied_eggs, egg-place
+    /// misregistered_nest).
+    #[arg(long)]
+    shift: Option<String>,
     /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
@@ -62,13 +65,16 @@ impl RunSettings {
         stage_model: Option<PathBuf>,
     ) -> Result<AdaptConfig> {
         let scene = self.scene.clone().map_or_else(find_scene, Ok)?;
-        let mut cfg = AdaptConfig::new(variant, scene);
-        cfg.stage = self.stage;
+        let mut cfg = AdaptConfig::for_window(self.stage, variant, scene);
         cfg.seed = seed;
-        cfg.budget_min = self.budget_min;
+        if let Some(b) = self.budget_min {
+            cfg.budget_min = b;
+        }
         cfg.eval_trials = self.eval_trials;
         cfg.curve_eval_trials = self.curve_eval_trials;
-        cfg.shift = self.shift.clone();
+        if let Some(s) = &self.shift {
+            cfg.shift = s.clone();
+        }
         cfg.router = router;
         cfg.learned_router = stage_model.map(|model| LearnedRouter {
             model,
@@ -139,7 +145,7 @@ pub struct Args {
     backend: RunOn,
     #[command(flatten)]
     piper: PiperArgs,
-    /// Piper: cap each episode at this many seconds (default: the Latch time limit).
+    /// Piper: cap each episode at this many seconds (default: the time limit of the window's task).
     #[arg(long)]
     max_episode_s: Option<f64>,
     #[command(flatten)]
@@ -249,7 +255,7 @@ fn run_piper(a: Args) -> Result<()> {
     let (_, scene) = load_scene(Some(cfg.scene.clone()), None)?;
     let setup = adapt::rig::RigAdaptSetup {
         rig: a.piper.setup()?,
-        time_limit_s: adapt::rig::time_limit_s(&scene, a.max_episode_s),
+        time_limit_s: adapt::rig::time_limit_s(&scene, cfg.stage, a.max_episode_s),
     };
     let (start, dir) = a.run_dir(&format!(
         "adapt-{}-{}-{}",

@@ -8,6 +8,7 @@ pub mod ablate_ref;
 pub mod adapt;
 pub mod bench;
 pub mod collect;
+pub mod evaluate;
 pub mod piper;
 pub mod run;
 pub mod train_ref;
@@ -46,6 +47,11 @@ enum Command {
     /// simulated operator, learn with the intervention-censored critic, evaluate autonomously.
     /// Writes config.json, checkpoint/, episodes.jsonl, curve.csv and results.json.
     Adapt(Box<adapt::Args>),
+    /// A task's autonomous trials (one subtask or the full task) with one `torl adapt` refiner per
+    /// contact window, routed by the true stage or the gated stage estimator: success with its
+    /// interval, failure labels, per-subtask completion, mean time of a success and successes per
+    /// hour. Writes config.json and results.json.
+    Evaluate(Box<evaluate::Args>),
     /// Run online-adaptation variants × seeds as parallel `torl adapt` processes, then write the
     /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
@@ -85,6 +91,7 @@ impl Cli {
             Command::Run(a) => run::run(*a),
             Command::Piper { what } => piper::run(what),
             Command::Adapt(a) => adapt::run(*a),
+            Command::Evaluate(a) => evaluate::run(*a),
             Command::Ablate(a) => ablate::run(*a),
             Command::Collect(a) => collect::run(*a),
             Command::TrainStage(a) => train_stage::run(*a),

@@ -107,7 +107,10 @@ impl Choice for Window {
     }
     fn help(self) -> Option<&'static str> {
         Some(match self {
+            Window::Cup => "Cup insertion into the holder, 3/3-layer refiner, Cup episodes",
             Window::Latch => "Latch engagement and locking (flip + lock), 4/4-layer refiner",
+            Window::EggGrasp => "Egg grasping, 3/3-layer refiner, Egg episodes",
+            Window::EggPlace => "Egg placement on the nest, 3/3-layer refiner, Egg episodes",
         })
     }
 }

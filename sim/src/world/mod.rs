@@ -38,14 +38,45 @@ pub struct StartPoses {
     /// This episode's offset of the keeper edge from the scene's `latch.lock_angle_rad`, rad.
     #[serde(default)]
     pub latch_lock_offset_rad: f64,
+    /// This episode's offset `[x, y]` of the cup holder from the scene's `cup.holder_xy_m`, m.
+    #[serde(default)]
+    pub cup_holder_offset_xy_m: [f64; 2],
+    /// This episode's offset `[x, y]` of the egg holder from the scene's `egg.holder_xy_m`, m.
+    #[serde(default)]
+    pub egg_holder_offset_xy_m: [f64; 2],
+    /// This episode's offset of the egg radius from the scene's `egg.radius_m`, m.
+    #[serde(default)]
+    pub egg_radius_offset_m: f64,
 }
 
 impl StartPoses {
-    /// `scene` with this episode's physical variation applied (the keeper edge).
+    /// `scene` with this episode's physical variation applied: the keeper edge, the holders'
+    /// registration, the egg's size (its mass scaled with its volume).
     pub fn episode_scene(&self, scene: &SceneConfig) -> SceneConfig {
         let mut s = scene.clone();
         s.latch.lock_angle_rad += self.latch_lock_offset_rad;
+        for i in 0..2 {
+            s.cup.holder_xy_m[i] += self.cup_holder_offset_xy_m[i];
+            s.egg.holder_xy_m[i] += self.egg_holder_offset_xy_m[i];
+        }
+        if self.egg_radius_offset_m != 0.0 {
+            let r = scene.egg.radius_m + self.egg_radius_offset_m;
+            s.egg.mass_kg *= (r / scene.egg.radius_m).powi(3);
+            s.egg.radius_m = r;
+        }
         s
+    }
+
+    /// What a planner that sees the objects but not the fixtures' or the objects' physical
+    /// variation perceives: these starts with every episode variation zeroed.
+    pub fn perceived(&self) -> StartPoses {
+        StartPoses {
+            latch_lock_offset_rad: 0.0,
+            cup_holder_offset_xy_m: [0.0; 2],
+            egg_holder_offset_xy_m: [0.0; 2],
+            egg_radius_offset_m: 0.0,
+            ..*self
+        }
     }
 }
 

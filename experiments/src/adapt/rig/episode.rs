@@ -3,7 +3,7 @@
 //! ([`torl_hw::runner::run_episode`]) with the shared window core; then the sealing of the
 //! episode's chunks by the operator's verdict.
 use super::console::Verdict;
-use crate::adapt::config::{AdaptConfig, Router};
+use crate::adapt::config::{AdaptConfig, Router, Window};
 use crate::adapt::learned_router;
 use crate::adapt::route::{BeliefRouter, EstimatorRouter, WindowRouter};
 use crate::adapt::scripted::Scripted;
@@ -53,10 +53,14 @@ impl RigRouting {
     }
 
     /// A fresh router for one episode.
-    pub(super) fn episode(&self, nominal: &SceneConfig) -> Box<dyn WindowRouter + '_> {
+    pub(super) fn episode(
+        &self,
+        nominal: &SceneConfig,
+        window: Window,
+    ) -> Box<dyn WindowRouter + '_> {
         match self {
-            RigRouting::Learned(e, g) => Box::new(EstimatorRouter::new(e, g, ContactWindow::Latch)),
-            RigRouting::Belief => Box::new(BeliefRouter::new(nominal, ContactWindow::Latch)),
+            RigRouting::Learned(e, g) => Box::new(EstimatorRouter::new(e, g)),
+            RigRouting::Belief => Box::new(BeliefRouter::new(nominal, window.task())),
         }
     }
 }
@@ -140,6 +144,8 @@ struct RigAdapt<'a, 'r, 's> {
     core: WindowCore<'a>,
     reference: &'r mut Scripted,
     router: &'r mut dyn WindowRouter,
+    /// The window being adapted (other windows run the reference).
+    window: ContactWindow,
     actor: &'r mut ActorSlot<'s>,
     noise: Option<(&'r mut ChaCha8Rng, f64)>,
     slowest_boundary_s: f64,
@@ -169,7 +175,7 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         }
         let boundary = Instant::now();
         self.actor.refresh();
-        let routed = self.router.route(obs, self.reference.belief(), None)?;
+        let routed = self.router.route(obs, self.reference.belief(), None)? == Some(self.window);
         let drive = WindowDrive {
             actor: self.actor.current.as_ref().map(|(a, _)| a),
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
@@ -177,7 +183,7 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         };
         let chunk = self
             .core
-            .plan(&mut *self.reference, obs, routed, routed, drive)?;
+            .plan(&mut *self.reference, obs, routed, false, drive)?;
         self.slowest_boundary_s = self
             .slowest_boundary_s
             .max(boundary.elapsed().as_secs_f64());
@@ -245,6 +251,7 @@ pub fn run_rig_episode(
         ),
         reference,
         router,
+        window: cfg.stage.contact_window(),
         actor,
         noise: noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
         slowest_boundary_s: 0.0,

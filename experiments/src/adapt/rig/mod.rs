@@ -26,7 +26,7 @@
 mod console;
 mod episode;
 use super::checkpoint;
-use super::config::AdaptConfig;
+use super::config::{AdaptConfig, Window};
 pub use super::route::{BeliefRouter, EstimatorRouter, WindowRouter};
 use super::scripted;
 use super::{AdaptState, EpisodeSummary, Start, refiner_learner, wilson_interval};
@@ -50,7 +50,6 @@ use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
-use torl_sim::task::Task;
 use torl_sim::world::StartPoses;
 
 // ---------------------------------------------------------------------------------------------
@@ -244,7 +243,13 @@ fn judged_episode(
         .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
     let obs = robot.read()?;
-    let mut reference = scripted::scripted(cfg, nominal, StartPoses::nominal(nominal), &obs)?;
+    let mut reference = scripted::scripted(
+        cfg,
+        cfg.stage.task(),
+        nominal,
+        StartPoses::nominal(nominal),
+        &obs,
+    )?;
     let log = run_rig_episode(robot, &mut reference, router, actor, spec, mode);
     let parked = robot.deactivate();
     let log = log?;
@@ -323,7 +328,7 @@ pub fn rig_adapt(
                 0.0
             },
         };
-        let mut router = routing.episode(&nominal);
+        let mut router = routing.episode(&nominal, cfg.stage);
         let mut slot = ActorSlot {
             current: current.take(),
             learner: learner.running(),
@@ -403,7 +408,7 @@ pub fn rig_adapt(
             episode: t,
             time_limit_s: setup.time_limit_s,
         };
-        let mut router = routing.episode(&nominal);
+        let mut router = routing.episode(&nominal, cfg.stage);
         let mut slot = ActorSlot {
             current: final_actor.clone(),
             learner: None,
@@ -490,9 +495,9 @@ fn summary(
     }
 }
 
-/// The Latch task's time limit on `scene`, capped by `cap_s`.
-pub fn time_limit_s(scene: &SceneConfig, cap_s: Option<f64>) -> f64 {
+/// The time limit of `window`'s task on `scene`, capped by `cap_s`.
+pub fn time_limit_s(scene: &SceneConfig, window: Window, cap_s: Option<f64>) -> f64 {
     cap_s
         .unwrap_or(f64::INFINITY)
-        .min(Task::Latch.time_limit_s(scene))
+        .min(window.task().time_limit_s(scene))
 }
