@@ -8,6 +8,7 @@ pub mod bench;
 pub mod collect;
 pub mod jobs;
 pub mod learned_episode;
+pub mod paper_tables;
 pub mod piper_bench;
 pub mod plot;
 pub mod procs;

@@ -115,6 +115,8 @@ pub struct EvaluateRequest {
     pub router: Router,
     /// The estimator for the learned router.
     pub stage_model: Option<PathBuf>,
+    /// The learned reference (`model/` of a `torl train-ref` run), when no refiner names it.
+    pub reference_model: Option<PathBuf>,
 }
 
 /// The settings every refiner of one evaluation must share, since the episode builds one context
@@ -185,6 +187,24 @@ pub fn resolve(req: EvaluateRequest) -> Result<EvaluateConfig> {
         Some((_, c)) => c.clone(),
         None => AdaptConfig::for_window(Window::Latch, Variant::RefOnly, req.scene.clone()),
     };
+    if let Some(dir) = &req.reference_model {
+        let dir = std::path::absolute(dir)?;
+        match (runs.first(), &episodes.reference_model) {
+            (Some((run, _)), given) if given.as_ref() != Some(&dir) => bail!(
+                "the refiners of {} refine {}, not the reference {}",
+                run.display(),
+                given
+                    .as_ref()
+                    .map_or("the scripted reference".into(), |g| g.display().to_string()),
+                dir.display()
+            ),
+            _ => {}
+        }
+        let m = torl_policy::wrench_ref::load_config(&dir)
+            .with_context(|| format!("cannot read the learned reference in {}", dir.display()))?;
+        episodes.layout.z_dim = m.d_model;
+        episodes.reference_model = Some(dir);
+    }
     episodes.scene = req.scene;
     episodes.seed = req.seed;
     episodes.shift = req.shift.unwrap_or_else(|| task_shift(req.task).into());

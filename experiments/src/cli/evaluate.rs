@@ -39,6 +39,10 @@ pub struct Args {
     /// The stage estimator for `--router learned` (`model/` of a `torl train-stage` run).
     #[arg(long)]
     stage_model: Option<PathBuf>,
+    /// The learned reference (`model/` of a `torl train-ref` run) the trials run on, instead of
+    /// the scripted one; the refiners' runs must have refined the same one.
+    #[arg(long)]
+    reference_model: Option<PathBuf>,
     /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
@@ -69,6 +73,7 @@ pub fn run(a: Args) -> Result<()> {
         refiners: a.refiners,
         router: a.router,
         stage_model: a.stage_model,
+        reference_model: a.reference_model,
     })?;
     for r in &cfg.refiners {
         if let Some(end) = r.run_learner_steps

@@ -9,6 +9,7 @@ pub mod adapt;
 pub mod bench;
 pub mod collect;
 pub mod evaluate;
+pub mod paper_tables;
 pub mod piper;
 pub mod run;
 pub mod train_ref;
@@ -56,6 +57,11 @@ enum Command {
     /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
     Ablate(Box<ablate::Args>),
+    /// The paper's Table 1 (online rows) and Table 2 (right) in sim: every variant × window × seed
+    /// adapted with `torl adapt`, then every variant × seed evaluated on Cup, Latch, Egg and the
+    /// full task with `torl evaluate`. Writes table1.md, table2.md, tables.json and status.md
+    /// (which cells are done); the same command again skips done cells and resumes the rest.
+    PaperTables(Box<paper_tables::Args>),
     /// Record expert demonstrations for the learned reference and the stage estimator: full-task
     /// episodes from randomised starts with coverage perturbations the expert corrects. Writes
     /// config.json, dataset.json and episodes/ (one binary file per episode); --resume continues
@@ -93,6 +99,7 @@ impl Cli {
             Command::Adapt(a) => adapt::run(*a),
             Command::Evaluate(a) => evaluate::run(*a),
             Command::Ablate(a) => ablate::run(*a),
+            Command::PaperTables(a) => paper_tables::run(*a),
             Command::Collect(a) => collect::run(*a),
             Command::TrainStage(a) => train_stage::run(*a),
             Command::TrainRef(a) => train_ref::run(*a),
