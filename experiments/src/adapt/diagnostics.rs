@@ -128,6 +128,60 @@ pub struct Diagnostics {
     pub last_100: HumanStats,
     /// Human control over the last 50 episodes.
     pub last_50: HumanStats,
+    /// How far the final actor's chunks are from the reference's on every replay context (None:
+    /// nothing learns).
+    #[serde(default)]
+    pub actor_gap: Option<ActorGap>,
+}
+
+/// The final actor's chunk against the reference's on the same contexts, in robot units: what
+/// the refiner changed, and by how much against the window's precision.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorGap {
+    /// Chunks compared.
+    pub chunks: usize,
+    /// Median distance between the two chunks' endpoints (summed translation steps), mm.
+    pub endpoint_p50_mm: f64,
+    /// 90th percentile of that distance, mm.
+    pub endpoint_p90_mm: f64,
+    /// Median translation of the reference's chunk itself, mm (the scale of the gap).
+    pub reference_travel_p50_mm: f64,
+    /// Mean |actor − reference| of the gripper command over the steps, mm.
+    pub gripper_mean_mm: f64,
+}
+
+/// The gap between chunks `actor` and `reference` (normalised, flat, `k` steps each).
+pub fn actor_gap(actor: &[f32], reference: &[f32], scale: &ActionScale, k: usize) -> ActorGap {
+    let width = k * torl_hw::types::ACTION_DIM;
+    let (mut end, mut travel, mut grip, mut steps) = (Vec::new(), Vec::new(), 0.0, 0usize);
+    for (a, r) in actor.chunks(width).zip(reference.chunks(width)) {
+        let (a, r) = (scale.denormalise_chunk(a), scale.denormalise_chunk(r));
+        let sum = |c: &[[f64; torl_hw::types::ACTION_DIM]]| {
+            c.iter()
+                .fold([0.0; 3], |s, x| [s[0] + x[0], s[1] + x[1], s[2] + x[2]])
+        };
+        let (ea, er) = (sum(&a), sum(&r));
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        end.push(1e3 * norm([ea[0] - er[0], ea[1] - er[1], ea[2] - er[2]]));
+        travel.push(1e3 * norm(er));
+        for (x, y) in a.iter().zip(&r) {
+            grip += 1e3 * (x[6] - y[6]).abs();
+            steps += 1;
+        }
+    }
+    let quantile = |v: &mut Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    ActorGap {
+        chunks: end.len(),
+        endpoint_p50_mm: quantile(&mut end, 0.5),
+        endpoint_p90_mm: quantile(&mut end, 0.9),
+        reference_travel_p50_mm: quantile(&mut travel, 0.5),
+        gripper_mean_mm: grip / steps.max(1) as f64,
+    }
 }
 
 /// Which replay chunks are boundary, clean or human.
@@ -266,6 +320,7 @@ pub fn diagnose(
     let (mut boundary, mut clean) = (GroupValues::default(), GroupValues::default());
     let (mut auc_q_ic, mut auc_q_task) = (None, None);
     let mut hinge = Vec::new();
+    let mut gap = None;
     boundary.chunks = g.boundary.len();
     clean.chunks = g.clean.len();
     if let Some(r) = refiner {
@@ -276,6 +331,12 @@ pub fn diagnose(
         auc_q_ic = auc(&neg(&b.q_ic_logged), &neg(&c.q_ic_logged));
         boundary = b.group;
         clean = c.group;
+        let every: Vec<usize> = (0..replay.len()).collect();
+        if !every.is_empty() {
+            let (c, _, reference) = inputs(replay, &every, scale);
+            let actor = r.act(&c).context("actor on replay contexts")?;
+            gap = Some(actor_gap(&actor, &reference, scale, targets.chunk_len));
+        }
         for (online_min, s) in snapshots {
             hinge.push(HingePoint {
                 online_min: *online_min,
@@ -296,12 +357,27 @@ pub fn diagnose(
         hinge_active: hinge,
         last_100: human_stats(episodes, 100),
         last_50: human_stats(episodes, 50),
+        actor_gap: gap,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_actor_gap_is_measured_in_robot_units() {
+        let scale = ActionScale::default();
+        let k = 2;
+        let step = |dx_m: f64, gripper_m: f64| [dx_m, 0.0, 0.0, 0.0, 0.0, 0.0, gripper_m];
+        let reference = scale.normalise_chunk(&[step(0.001, 0.04), step(0.001, 0.04)]);
+        let actor = scale.normalise_chunk(&[step(0.002, 0.041), step(0.003, 0.043)]);
+        let g = actor_gap(&actor, &reference, &scale, k);
+        assert_eq!(g.chunks, 1);
+        assert!((g.endpoint_p50_mm - 3.0).abs() < 1e-3, "{g:?}");
+        assert!((g.reference_travel_p50_mm - 2.0).abs() < 1e-3);
+        assert!((g.gripper_mean_mm - 2.0).abs() < 1e-3);
+    }
 
     #[test]
     fn auc_counts_pairs_and_ties() {

@@ -226,6 +226,16 @@ pub fn run(a: Args) -> Result<()> {
             .unwrap_or("-".into()),
         d.last_50.interventions_per_episode
     );
+    if let Some(g) = &d.actor_gap {
+        println!(
+            "actor vs reference on {} replay contexts: chunk endpoints {:.1} mm apart (p50; p90 {:.1}) against a reference travel of {:.1} mm; gripper {:.2} mm apart on average",
+            g.chunks,
+            g.endpoint_p50_mm,
+            g.endpoint_p90_mm,
+            g.reference_travel_p50_mm,
+            g.gripper_mean_mm
+        );
+    }
     if r.routing.router == Router::Learned {
         println!(
             "learned router: {} of {} online route decisions differ from the true stage's",
