@@ -4,7 +4,7 @@
 //! Entity paths (the contract for later streams too): `world/<part>` (3-D scene, per-step transforms),
 //! `tactile/{left,right}/taxels` (6 × 8 normal-force image), `tactile/{left,right}/forces` (contact forces
 //! as arrows, world frame), `tactile/{left,right}/wrench/{fx,fy,fz,tx,ty,tz}` (scalars), `stage/true`,
-//! `control/source`, `episode/outcome`, and for online adaptation `critic/{route,q_task,q_ic}`.
+//! `control/source`, `episode/outcome`, and for online adaptation `critic/{route,window,q_task,q_ic}`.
 //! Timelines: `sim_time`, `step`, `chunk`, `episode`.
 
 use anyhow::{Context, Result};
@@ -282,6 +282,8 @@ pub struct ChunkView {
     pub t_s: f64,
     /// Routed to the refiner (else the reference chunk runs).
     pub routed: bool,
+    /// The window whose refiner drives it.
+    pub window: Option<torl_hw::stage::ContactWindow>,
     /// `min Q_task` of the chunk about to run (routed chunks with a critic).
     pub q_task: Option<f32>,
     /// `min Q_ic` of the chunk about to run.
@@ -300,6 +302,13 @@ impl Recorder {
         let route = if c.routed { 1.0 } else { 0.0 };
         self.rec
             .log("critic/route", &rerun::Scalars::single(route))?;
+        let window = c
+            .window
+            .and_then(|w| serde_json::to_value(w).ok())
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_else(|| "base".into());
+        self.rec
+            .log("critic/window", &rerun::TextLog::new(window))?;
         if let Some(q) = c.q_task {
             self.rec
                 .log("critic/q_task", &rerun::Scalars::single(f64::from(q)))?;
@@ -396,6 +405,7 @@ impl EpisodeObserver for RecordingObserver {
             step,
             t_s,
             routed: note.routed,
+            window: note.window,
             q_task: note.q_task,
             q_ic: note.q_ic,
         });

@@ -108,6 +108,7 @@ fn an_adapted_refiner_drives_its_window_at_the_step_the_run_ended() {
         .unwrap();
     assert!(ended > 0, "the tiny run learned nothing");
     assert_eq!(refiner["learner_step"].as_u64().unwrap(), ended);
+    assert_eq!(refiner["warmed_up"], true);
     assert_eq!(c["episodes"]["stage"], "egg-place");
     assert_eq!(json(&out.join("results.json"))["evaluation"]["trials"], 1);
 }

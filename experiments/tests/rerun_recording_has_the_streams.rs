@@ -179,3 +179,23 @@ fn adapt_recording_shows_routes_and_critic_values() {
     assert!(rows.get("/control/source").copied().unwrap_or(0) > route);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn full_task_recording_names_the_window_of_every_chunk() {
+    let rrd = temp("evaluate").with_extension("rrd");
+    let out = temp("evaluate-run");
+    let _ = std::fs::remove_dir_all(&out);
+    let r = torl()
+        .args(["evaluate", "--task", "full", "--trials", "1", "--out"])
+        .arg(&out)
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rows = rows_per_entity(&rrd);
+    let route = rows.get("/critic/route").copied().unwrap_or(0);
+    assert!(route > 0, "no route rows: {rows:?}");
+    assert_eq!(rows.get("/critic/window").copied(), Some(route));
+    let _ = std::fs::remove_dir_all(&out);
+}

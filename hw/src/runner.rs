@@ -55,6 +55,8 @@ pub struct Chunk {
 pub struct ChunkNote {
     /// The chunk was routed to a contact window's refiner.
     pub routed: bool,
+    /// The window whose refiner it was routed to.
+    pub window: Option<crate::stage::ContactWindow>,
     /// `Q_task` of the planned chunk, if a critic valued it.
     pub q_task: Option<f32>,
     /// `Q_ic` of the planned chunk, if an IC critic valued it.

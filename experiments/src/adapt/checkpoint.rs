@@ -145,12 +145,12 @@ pub fn load(run: &Path, cfg: &AdaptConfig, device: &Device) -> Result<Loaded> {
     })
 }
 
-/// The learner steps of `run`'s committed checkpoint (None: it has none).
-pub fn learner_steps(run: &Path) -> Result<Option<u64>> {
-    let Some(dir) = complete(run) else {
-        return Ok(None);
-    };
-    Ok(Some(read_state(&dir)?.learner_steps))
+/// The run state of `run`'s committed checkpoint (None: it has none).
+pub fn state(run: &Path) -> Result<Option<AdaptState>> {
+    match complete(run) {
+        Some(dir) => Ok(Some(read_state(&dir)?)),
+        None => Ok(None),
+    }
 }
 
 fn read_state(dir: &Path) -> Result<AdaptState> {

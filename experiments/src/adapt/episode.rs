@@ -209,7 +209,7 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
         Ok(Some(self.core.plan(
             &mut *self.reference,
             obs,
-            drive.is_some(),
+            drive.map(|(w, _)| w),
             mismatch,
             drive_with,
         )?))

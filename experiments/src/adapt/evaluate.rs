@@ -14,6 +14,7 @@ use super::results::{Evaluation, wilson_interval};
 use super::{checkpoint, evaluate, worlds};
 use crate::jobs::Jobs;
 use crate::rundir::RunDir;
+use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -51,6 +52,9 @@ pub struct RefinerRun {
     pub variant: Variant,
     /// Learner step of the refiner evaluated (its last checkpoint).
     pub learner_step: u64,
+    /// Whether the run got past warm-up; a run that did not ran the reference in its window
+    /// throughout, and so does its window here.
+    pub warmed_up: bool,
     /// Learner steps the run ended at (its results.json), when it has finished.
     pub run_learner_steps: Option<u64>,
 }
@@ -219,11 +223,13 @@ pub fn resolve(req: EvaluateRequest) -> Result<EvaluateConfig> {
     let refiners = runs
         .iter()
         .map(|(dir, cfg)| {
+            let state = checkpoint::state(dir)?;
             Ok(RefinerRun {
                 window: cfg.stage,
                 run: std::path::absolute(dir)?,
                 variant: cfg.variant,
-                learner_step: checkpoint::learner_steps(dir)?.unwrap_or(0),
+                learner_step: state.as_ref().map_or(0, |s| s.learner_steps),
+                warmed_up: state.is_some_and(|s| s.warmed_up),
                 run_learner_steps: finished_learner_steps(dir),
             })
         })
@@ -246,14 +252,20 @@ fn finished_learner_steps(run: &Path) -> Option<u64> {
     v.get("learner_steps")?.as_u64()
 }
 
-/// Runs the evaluation of `cfg` into `dir`.
-pub fn run(cfg: &EvaluateConfig, dir: &RunDir, jobs: Jobs) -> Result<EvaluateResults> {
+/// Runs the evaluation of `cfg` into `dir`; with `recording`, every trial is recorded for rerun
+/// (one job), the route and the window that drives each chunk included.
+pub fn run(
+    cfg: &EvaluateConfig,
+    dir: &RunDir,
+    jobs: Jobs,
+    recording: Option<&Sink>,
+) -> Result<EvaluateResults> {
     dir.write_json("config.json", cfg)?;
     let device = Device::flex();
     let mut actors: Vec<(ContactWindow, Option<ActorSnapshot>)> = Vec::new();
     for r in &cfg.refiners {
         let run_cfg = run_config(&r.run)?;
-        let actor = if run_cfg.variant.learns() {
+        let actor = if run_cfg.variant.learns() && r.warmed_up {
             let refiner = checkpoint::load_refiner(&r.run, &run_cfg, &device)?;
             Some(refiner.actor_snapshot())
         } else {
@@ -265,6 +277,13 @@ pub fn run(cfg: &EvaluateConfig, dir: &RunDir, jobs: Jobs) -> Result<EvaluateRes
         actors.iter().map(|(w, a)| (*w, a.as_ref())).collect();
     let policy = WindowPolicy::Windows(&list);
     let mut w = worlds(&cfg.episodes)?;
+    let mut recorder = match recording {
+        Some(sink) => Some(RecordingObserver {
+            recorder: Recorder::open(sink)?,
+            error: None,
+        }),
+        None => None,
+    };
     let e = evaluate(
         &mut w,
         &cfg.episodes,
@@ -272,8 +291,11 @@ pub fn run(cfg: &EvaluateConfig, dir: &RunDir, jobs: Jobs) -> Result<EvaluateRes
         &policy,
         (cfg.trials, u64::MAX),
         jobs,
-        None,
+        recorder.as_mut().map(|r| (r, None)),
     )?;
+    if let Some(r) = recorder {
+        r.recorder.finish()?;
+    }
     let subtasks = cfg
         .task
         .subtasks()

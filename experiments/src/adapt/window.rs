@@ -17,6 +17,7 @@ use anyhow::{Context, Result};
 use nalgebra::Isometry3;
 use rand_chacha::ChaCha8Rng;
 use torl_hw::runner::{Chunk, ChunkNote, ChunkRun};
+use torl_hw::stage::ContactWindow;
 use torl_hw::types::{ACTION_DIM, Action, ControlSource, Observation, Pose, WRENCH_DIM};
 use torl_policy::history::{HistorySpec, WrenchHistory};
 use torl_policy::{Executed, ReferencePolicy};
@@ -185,16 +186,18 @@ impl<'a> WindowCore<'a> {
         self.trace.push(wrench_of(obs));
     }
 
-    /// The boundary at `obs`: query, then the window's chunk when `routed` (`mismatch`: the true
-    /// stage would have routed it elsewhere; false where there is no truth).
+    /// The boundary at `obs`: query, then the window's chunk when `route` names the window it is
+    /// routed to (`mismatch`: the true stage would have routed it elsewhere; false where there is
+    /// no truth).
     pub(super) fn plan(
         &mut self,
         reference: &mut dyn ReferencePolicy,
         obs: &Observation,
-        routed: bool,
+        route: Option<ContactWindow>,
         mismatch: bool,
         drive: WindowDrive<'_>,
     ) -> Result<Chunk> {
+        let routed = route.is_some();
         let q = query_context(reference, obs, &self.trace, self.layout, self.scale, self.k)?;
         self.queries += 1;
         self.route_mismatches += u64::from(mismatch);
@@ -210,7 +213,7 @@ impl<'a> WindowCore<'a> {
             (q.a_ref.clone(), Executed::Reference)
         };
         let note = match drive.notes {
-            Some(critics) => Some(self.note(critics, &q, &planned, routed)?),
+            Some(critics) => Some(self.note(critics, &q, &planned, route)?),
             None => None,
         };
         self.current = Some((q, by, routed));
@@ -230,10 +233,10 @@ impl<'a> WindowCore<'a> {
         critics: Option<&Refiner>,
         q: &Query,
         planned: &[[f64; ACTION_DIM]],
-        routed: bool,
+        route: Option<ContactWindow>,
     ) -> Result<ChunkNote> {
         let (mut q_task, mut q_ic) = (None, None);
-        if let (Some(critics), true) = (critics, routed) {
+        if let (Some(critics), true) = (critics, route.is_some()) {
             let a = self.scale.normalise_chunk(planned);
             q_task = critics.q_task(&q.context, &a)?.first().copied();
             if critics.config().ic == IcMode::On {
@@ -241,7 +244,8 @@ impl<'a> WindowCore<'a> {
             }
         }
         Ok(ChunkNote {
-            routed,
+            routed: route.is_some(),
+            window: route,
             q_task,
             q_ic,
         })

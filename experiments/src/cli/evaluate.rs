@@ -8,6 +8,7 @@ use torl_experiments::adapt::config::Router;
 use torl_experiments::adapt::evaluate::{self, EvaluateRequest};
 use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::RunDir;
+use torl_experiments::viz;
 use torl_sim::scene::find_scene;
 use torl_sim::task::Task;
 
@@ -50,6 +51,10 @@ pub struct Args {
     /// number.
     #[arg(long)]
     jobs: Option<usize>,
+    /// Save a rerun recording of every trial to this .rrd file (scene, pads, wrenches, true stage,
+    /// control source, route and the window whose refiner drives each chunk); one job.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
     /// Output directory (default: a fresh runs/evaluate-<task>-N).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -60,9 +65,13 @@ pub fn run(a: Args) -> Result<()> {
     if a.router == Router::Belief {
         anyhow::bail!("--router belief is the rig's router; in sim use oracle or learned");
     }
-    let jobs = match a.jobs {
-        Some(n) => Jobs::new(n).context("--jobs must be at least 1")?,
-        None => Jobs::cores(),
+    let jobs = match (a.jobs, &a.rrd) {
+        (Some(n), Some(_)) if n > 1 => {
+            anyhow::bail!("--rrd records one trial at a time: leave --jobs out or set --jobs 1")
+        }
+        (_, Some(_)) => Jobs::ONE,
+        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
+        (None, None) => Jobs::cores(),
     };
     let cfg = evaluate::resolve(EvaluateRequest {
         task: a.task,
@@ -87,7 +96,8 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let dir = RunDir::create(a.out.as_deref(), &format!("evaluate-{}", a.task.name()))?;
-    let r = evaluate::run(&cfg, &dir, jobs)?;
+    let sink = a.rrd.map(viz::Sink::File);
+    let r = evaluate::run(&cfg, &dir, jobs, sink.as_ref())?;
     let pct = |i: [f64; 2]| format!("95% CI {:.0}–{:.0}%", 100.0 * i[0], 100.0 * i[1]);
     println!(
         "{} under {}: {}/{} successes ({:.0}%, {}); mean time of a success {}; {:.1} successes per hour (reset {:.0} s a trial)",

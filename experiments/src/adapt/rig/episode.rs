@@ -175,7 +175,10 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         }
         let boundary = Instant::now();
         self.actor.refresh();
-        let routed = self.router.route(obs, self.reference.belief(), None)? == Some(self.window);
+        let route = self
+            .router
+            .route(obs, self.reference.belief(), None)?
+            .filter(|w| *w == self.window);
         let drive = WindowDrive {
             actor: self.actor.current.as_ref().map(|(a, _)| a),
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
@@ -183,7 +186,7 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         };
         let chunk = self
             .core
-            .plan(&mut *self.reference, obs, routed, false, drive)?;
+            .plan(&mut *self.reference, obs, route, false, drive)?;
         self.slowest_boundary_s = self
             .slowest_boundary_s
             .max(boundary.elapsed().as_secs_f64());
