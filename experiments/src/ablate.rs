@@ -57,29 +57,34 @@ fn jobs(cfg: &AblateConfig, out: &Path) -> Vec<Job> {
     v
 }
 
-/// The `torl adapt` step of `job`: its configuration file, resumed where the run has started.
-fn step(job: &Job) -> procs::Job {
+/// The `torl adapt` child of the run in `dir` named `name`: its configuration file
+/// ([`RUN_CONFIG`]), one evaluation thread (grids run their children side by side), resumed where
+/// the run has started; done when its `results.json` exists.
+pub fn adapt_child(dir: &Path, name: String) -> procs::Job {
     let mut args: Vec<String> = vec![
         "adapt".into(),
         "--config".into(),
-        job.dir.join(RUN_CONFIG).display().to_string(),
+        dir.join(RUN_CONFIG).display().to_string(),
         "--out".into(),
-        job.dir.display().to_string(),
-        // The grid runs its jobs side by side; each run evaluates on one thread.
+        dir.display().to_string(),
         "--jobs".into(),
         "1".into(),
     ];
-    if start_of(&job.dir).is_resume() {
+    if start_of(dir).is_resume() {
         args.push("--resume".into());
     }
     procs::Job {
-        name: format!("{}-s{}", job.variant.name(), job.seed),
-        log: job.dir.with_extension("log"),
+        name,
+        log: dir.with_extension("log"),
         steps: vec![procs::Step {
             args,
-            done: job.dir.join("results.json"),
+            done: dir.join("results.json"),
         }],
     }
+}
+
+fn step(job: &Job) -> procs::Job {
+    adapt_child(&job.dir, format!("{}-s{}", job.variant.name(), job.seed))
 }
 
 /// Writes the configuration of every unfinished run of the grid into its directory: `settings`

@@ -14,7 +14,7 @@
 //! started adaptations and starts the rest, and `status.md` says which cells are done. The tables
 //! are written from the done cells after every phase, with the missing ones marked.
 
-use crate::ablate::{RUN_CONFIG, mean_ci};
+use crate::ablate::{RUN_CONFIG, adapt_child, mean_ci};
 use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::evaluate::{EvaluateResults, task_windows};
 use crate::adapt::wilson_interval;
@@ -102,29 +102,11 @@ fn eval_cells(cfg: &TablesConfig, out: &Path) -> Vec<EvalCell> {
 }
 
 fn adapt_job(c: &AdaptCell) -> procs::Job {
-    let mut args: Vec<String> = vec![
-        "adapt".into(),
-        "--config".into(),
-        c.dir.join(RUN_CONFIG).display().to_string(),
-        "--out".into(),
-        c.dir.display().to_string(),
-        "--jobs".into(),
-        "1".into(),
-    ];
-    if start_of(&c.dir).is_resume() {
-        args.push("--resume".into());
-    }
-    procs::Job {
-        name: c
-            .dir
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into()),
-        log: c.dir.with_extension("log"),
-        steps: vec![procs::Step {
-            args,
-            done: c.dir.join("results.json"),
-        }],
-    }
+    let name = c
+        .dir
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into());
+    adapt_child(&c.dir, name)
 }
 
 fn eval_job(cfg: &TablesConfig, c: &EvalCell, adapts: &[AdaptCell]) -> procs::Job {

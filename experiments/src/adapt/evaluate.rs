@@ -8,10 +8,11 @@
 //! evaluation episodes (one runner), routed by the true stage or by the stage estimator through the
 //! route gate, each routed chunk driven by its window's actor.
 
+use super::checkpoint;
 use super::config::{AdaptConfig, LearnedRouter, Router, Variant, Window};
 use super::episode::WindowPolicy;
 use super::results::{Evaluation, wilson_interval};
-use super::{checkpoint, evaluate, worlds};
+use super::trials::{evaluate, worlds};
 use crate::jobs::Jobs;
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};

@@ -30,6 +30,7 @@ pub mod results;
 pub mod rig;
 pub mod route;
 pub mod scripted;
+mod trials;
 pub mod window;
 
 use results::write_outputs;
@@ -37,31 +38,23 @@ pub use results::{
     AdaptResults, AdaptState, CurvePoint, EpisodeSummary, Evaluation, RoutingSummary,
     wilson_interval,
 };
+pub(crate) use trials::learned_router;
+use trials::{EpisodeRun, Worlds, episode, evaluate, worlds};
 
-use crate::jobs::{Jobs, Lent, for_each_in_order, lend_first};
+use crate::jobs::Jobs;
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
-use episode::{EpisodeLog, EpisodeSpec, Mode, Routing, Watch, WindowPolicy};
+use episode::{Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::sync::Mutex;
 use std::time::Instant;
-use torl_hw::robot::Robot;
-use torl_policy::ReferencePolicy;
-use torl_policy::stage::StageEstimator;
 use torl_policy::start::Start;
-use torl_policy::wrench_ref::WrenchRef;
 use torl_rl::Device;
 use torl_rl::background::{Learn, RefinerLearner, Schedule, scheduled_step};
 use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::{ChunkTransition, Replay};
-use torl_rl::routing::GateConfig;
-use torl_sim::SimRobot;
-use torl_sim::operator::SimOperator;
-use torl_sim::scene::SceneConfig;
-use torl_sim::seed::{Stream, derive, rng};
-use torl_sim::task::Task;
+use torl_sim::seed::{Stream, rng};
 use torl_sim::world::StartPoses;
 
 /// The lockstep learner: the refiner on its replay, stepping with the same [`RefinerLearner`]
@@ -155,6 +148,18 @@ impl Store {
         self.learner().map(|l| &l.learner.refiner)
     }
 
+    /// Checkpoints `state` with this store's replay and learner; returns the write's wall time, s.
+    fn checkpoint(&self, dir: &RunDir, state: &AdaptState) -> Result<f64> {
+        let writing = Instant::now();
+        checkpoint::save(
+            dir.path(),
+            state,
+            self.replay(),
+            self.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
+        )?;
+        Ok(writing.elapsed().as_secs_f64())
+    }
+
     fn push(&mut self, chunk: ChunkTransition) -> Result<()> {
         match self {
             Store::Replay(r) => r.push(chunk)?,
@@ -162,217 +167,6 @@ impl Store {
         }
         Ok(())
     }
-}
-
-/// The world, the scenes, the router and the learned reference of a run.
-struct Worlds {
-    robot: SimRobot,
-    nominal: SceneConfig,
-    shifted: SceneConfig,
-    /// The learned router's estimator and gate.
-    learned: Option<(StageEstimator, GateConfig)>,
-    /// The learned reference (None: the scripted one, built per episode).
-    reference: Option<WrenchRef>,
-}
-
-/// Loads the learned reference of `cfg` and checks it fits the run's context.
-fn learned_reference(cfg: &AdaptConfig) -> Result<Option<WrenchRef>> {
-    let Some(dir) = &cfg.reference_model else {
-        return Ok(None);
-    };
-    let m = WrenchRef::load(dir, None, &Device::flex())
-        .with_context(|| format!("cannot load the learned reference in {}", dir.display()))?;
-    let (h, z) = (m.config().horizon, m.config().d_model);
-    if h < cfg.refiner.targets.chunk_len || z != cfg.layout.z_dim {
-        bail!(
-            "the learned reference in {} (horizon {h}, token z of {z}) does not fit this run (chunks of {}, z of {})",
-            dir.display(),
-            cfg.refiner.targets.chunk_len,
-            cfg.layout.z_dim
-        );
-    }
-    Ok(Some(m))
-}
-
-/// Loads the learned router's estimator and checks it can name the run's window.
-fn learned_router(cfg: &AdaptConfig) -> Result<Option<(StageEstimator, GateConfig)>> {
-    let Some(r) = &cfg.learned_router else {
-        return Ok(None);
-    };
-    let est = StageEstimator::load(&r.model, &Device::flex())
-        .with_context(|| format!("cannot load the stage estimator in {}", r.model.display()))?;
-    let window = cfg.stage.contact_window();
-    if !est
-        .classes()
-        .iter()
-        .any(|c| c.contact_window() == Some(window))
-    {
-        bail!(
-            "the stage estimator in {} knows no stage of the {} window (it knows {}); train it on `torl collect --task {}` or full-task demonstrations",
-            r.model.display(),
-            cfg.stage.name(),
-            est.classes()
-                .iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join(", "),
-            cfg.stage.task().name()
-        );
-    }
-    Ok(Some((est, r.gate.clone())))
-}
-
-fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
-    let nominal = SceneConfig::load(&cfg.scene, None)
-        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
-    let shifted = SceneConfig::load(&cfg.scene, Some(&cfg.shift))
-        .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
-    let robot = SimRobot::new(&shifted, StartPoses::nominal(&shifted))
-        .context("cannot build the simulator")?;
-    Ok(Worlds {
-        robot,
-        nominal,
-        shifted,
-        learned: learned_router(cfg)?,
-        reference: learned_reference(cfg)?,
-    })
-}
-
-/// Which episode to run, and how.
-struct EpisodeRun {
-    task: Task,
-    episode: u64,
-    starts: StartPoses,
-    /// Online collection (operator, exploration noise) rather than evaluation.
-    collect: bool,
-}
-
-/// Runs one episode.
-fn episode(
-    w: &mut Worlds,
-    cfg: &AdaptConfig,
-    run: &EpisodeRun,
-    policy: &WindowPolicy<'_>,
-    watch: Option<Watch<'_>>,
-) -> Result<EpisodeLog> {
-    let EpisodeRun {
-        task,
-        episode,
-        starts,
-        collect,
-    } = *run;
-    episode::reset(&mut w.robot, starts)?;
-    let obs = w.robot.read().context("reading the first observation")?;
-    let mut scripted_ref = None;
-    let reference: &mut dyn ReferencePolicy = match w.reference.as_mut() {
-        Some(m) => {
-            m.reseed(derive(cfg.seed, Stream::Reference, episode));
-            m
-        }
-        None => scripted_ref.insert(scripted::scripted(cfg, task, &w.nominal, starts, &obs)?),
-    };
-    let spec = EpisodeSpec {
-        routing: match &w.learned {
-            Some((estimator, gate)) => Routing::Learned { estimator, gate },
-            None => Routing::Oracle,
-        },
-        config: cfg,
-        layout: &cfg.layout,
-        task,
-        episode,
-        starts,
-    };
-    let log = if collect {
-        let mut operator = SimOperator::new(
-            cfg.operator.clone(),
-            cfg.expert.clone(),
-            rng(cfg.seed, Stream::Operator, episode),
-        );
-        let mut noise = rng(cfg.seed, Stream::Exploration, episode);
-        let noise_std = if cfg.variant.learns() {
-            cfg.exploration_std
-        } else {
-            0.0
-        };
-        episode::run_episode(
-            &mut w.robot,
-            reference,
-            &spec,
-            policy,
-            Mode::Collect {
-                operator: &mut operator,
-                noise: &mut noise,
-                noise_std,
-            },
-            watch,
-        )?
-    } else {
-        episode::run_episode(
-            &mut w.robot,
-            reference,
-            &spec,
-            policy,
-            Mode::Evaluate,
-            watch,
-        )?
-    };
-    w.robot.deactivate().context("deactivating the simulator")?;
-    Ok(log)
-}
-
-/// `trials` autonomous trials of `task`, `jobs` at a time; `set` picks a disjoint family of start
-/// poses. The first thread uses `w`; the others build their own worlds. A recording needs `jobs = 1`.
-fn evaluate(
-    w: &mut Worlds,
-    cfg: &AdaptConfig,
-    task: Task,
-    policy: &WindowPolicy<'_>,
-    (trials, set): (u64, u64),
-    jobs: Jobs,
-    record: Option<(&mut RecordingObserver, Option<&Refiner>)>,
-) -> Result<Evaluation> {
-    if record.is_some() && jobs != Jobs::ONE {
-        bail!("a recording shows one episode at a time: evaluate with one job");
-    }
-    let seed = derive(cfg.seed, Stream::Evaluation, set);
-    let mut e = Evaluation::empty(task.subtasks().len());
-    let recording = record.is_some();
-    let record = Mutex::new(record);
-    let make = lend_first(w, || worlds(cfg));
-    let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<EpisodeLog> {
-        let starts = StartPoses::sample(&w.shifted, seed, i);
-        let one = EpisodeRun {
-            task,
-            episode: i,
-            starts,
-            collect: false,
-        };
-        if recording {
-            // One job (checked above): the lock is never contended.
-            let mut record = record
-                .lock()
-                .map_err(|_| anyhow::anyhow!("the recording failed in another trial"))?;
-            let watch = record.as_mut().map(|(r, critics)| Watch {
-                recording: r,
-                critics: *critics,
-            });
-            episode(w, cfg, &one, policy, watch)
-        } else {
-            episode(w, cfg, &one, policy, None)
-        }
-    };
-    for_each_in_order(jobs, 0..trials, make, trial, |_, log| {
-        e.add(
-            log.autonomous_success(),
-            log.outcome.label(),
-            log.subtasks_done,
-            log.duration_s,
-        );
-        e.queries += log.queries;
-        e.route_mismatches += log.route_mismatches;
-        Ok(())
-    })?;
-    Ok(e)
 }
 
 fn bar(budget_min: f64) -> ProgressBar {
@@ -521,14 +315,7 @@ pub fn adapt(
         }
         if save {
             state.wall_s = run_wall0 + started.elapsed().as_secs_f64();
-            let writing = Instant::now();
-            checkpoint::save(
-                dir.path(),
-                &state,
-                store.replay(),
-                store.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
-            )?;
-            checkpoint_write_s = writing.elapsed().as_secs_f64();
+            checkpoint_write_s = store.checkpoint(dir, &state)?;
         }
         bar.set_position((state.online_s / 6.0).min(budget_s / 6.0) as u64);
         bar.set_message(progress_msg(&state));
@@ -538,14 +325,7 @@ pub fn adapt(
     // `torl evaluate` loads.
     if store.learner().is_some() {
         state.wall_s = run_wall0 + started.elapsed().as_secs_f64();
-        let writing = Instant::now();
-        checkpoint::save(
-            dir.path(),
-            &state,
-            store.replay(),
-            store.learner().map(|l| (&l.learner.refiner, &l.snapshot)),
-        )?;
-        checkpoint_write_s = writing.elapsed().as_secs_f64();
+        checkpoint_write_s = store.checkpoint(dir, &state)?;
     }
     // The final evaluation uses the final actor, not the last snapshot.
     let final_actor = store.refiner().map(Refiner::actor_snapshot);

@@ -11,7 +11,6 @@ use torl_experiments::adapt::{
     self,
     config::{AdaptConfig, LearnedRouter, Router, Variant, Window},
 };
-use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_experiments::viz;
 use torl_sim::scene::{SceneConfig, find_scene};
@@ -180,14 +179,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.max_episode_s.is_some() {
         anyhow::bail!("--max-episode-s needs --backend piper");
     }
-    let jobs = match (a.jobs, &a.rrd) {
-        (Some(n), Some(_)) if n > 1 => {
-            anyhow::bail!("--rrd records one trial at a time: leave --jobs out or set --jobs 1")
-        }
-        (_, Some(_)) => Jobs::ONE,
-        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
-        (None, None) => Jobs::cores(),
-    };
+    let jobs = super::episode_jobs(a.jobs, a.rrd.as_deref())?;
     let cfg = a.config()?;
     if cfg.router == Router::Belief {
         anyhow::bail!(

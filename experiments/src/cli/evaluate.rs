@@ -2,11 +2,10 @@
 //! (the paper's subtask and full-task rows), and what it prints.
 
 use super::values::choice;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use std::path::PathBuf;
 use torl_experiments::adapt::config::Router;
 use torl_experiments::adapt::evaluate::{self, EvaluateRequest};
-use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::RunDir;
 use torl_experiments::viz;
 use torl_sim::scene::find_scene;
@@ -65,14 +64,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.router == Router::Belief {
         anyhow::bail!("--router belief is the rig's router; in sim use oracle or learned");
     }
-    let jobs = match (a.jobs, &a.rrd) {
-        (Some(n), Some(_)) if n > 1 => {
-            anyhow::bail!("--rrd records one trial at a time: leave --jobs out or set --jobs 1")
-        }
-        (_, Some(_)) => Jobs::ONE,
-        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
-        (None, None) => Jobs::cores(),
-    };
+    let jobs = super::episode_jobs(a.jobs, a.rrd.as_deref())?;
     let cfg = evaluate::resolve(EvaluateRequest {
         task: a.task,
         shift: a.shift,

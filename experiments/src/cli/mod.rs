@@ -147,6 +147,20 @@ fn check_max_episode_s(m: Option<f64>) -> Result<()> {
     Ok(())
 }
 
+/// The episodes run at once for `--jobs` and `--rrd`: a recording shows one at a time, so it
+/// takes one job and refuses more; otherwise `--jobs`, or one per core.
+fn episode_jobs(jobs: Option<usize>, rrd: Option<&Path>) -> Result<torl_experiments::jobs::Jobs> {
+    use torl_experiments::jobs::Jobs;
+    Ok(match (jobs, rrd) {
+        (Some(n), Some(_)) if n > 1 => {
+            anyhow::bail!("--rrd records one trial at a time: leave --jobs out or set --jobs 1")
+        }
+        (_, Some(_)) => Jobs::ONE,
+        (Some(n), None) => Jobs::new(n).context("--jobs must be at least 1")?,
+        (None, None) => Jobs::cores(),
+    })
+}
+
 /// `--jobs`, or the number of cores.
 fn jobs_or_cores(jobs: Option<usize>) -> usize {
     jobs.unwrap_or_else(|| {
