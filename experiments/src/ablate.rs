@@ -210,10 +210,17 @@ pub struct VariantRow {
 /// `ablation.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Aggregate {
+    /// The window every run adapted.
+    #[serde(default = "latch")]
+    pub window: Window,
     /// Seeds per variant.
     pub seeds: u64,
     /// One row per variant.
     pub rows: Vec<VariantRow>,
+}
+
+fn latch() -> Window {
+    Window::Latch
 }
 
 fn opt_mean(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -256,6 +263,7 @@ fn aggregate(cfg: &AblateConfig, all: &[Job]) -> Result<Aggregate> {
         });
     }
     Ok(Aggregate {
+        window: cfg.window,
         seeds: cfg.seeds,
         rows,
     })
@@ -276,9 +284,10 @@ fn opt3(v: Option<f64>) -> String {
 /// The markdown table.
 pub fn markdown(a: &Aggregate) -> String {
     let mut s = format!(
-        "# Latch online adaptation: {} seed(s) per variant\n\n\
+        "# {} online adaptation: {} seed(s) per variant\n\n\
          | variant | final success % (mean ± 95% CI) | per seed % | AUC(−Q_ic) | AUC(−Q_task) | boundary / clean chunks | interventions/ep (last 50) | intervention-free (last 50) | wall s/run |\n\
          |---|---|---|---|---|---|---|---|---|\n",
+        a.window.name(),
         a.seeds
     );
     for r in &a.rows {
@@ -340,7 +349,7 @@ fn curves_png(path: &Path, a: &Aggregate) -> Result<()> {
     };
     let charts = [
         Chart {
-            title: "Latch success rate".into(),
+            title: format!("{} success rate", a.window.name()),
             x_label: "online min".into(),
             y_label: "success".into(),
             series: series(&success),

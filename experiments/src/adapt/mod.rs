@@ -356,6 +356,7 @@ pub fn adapt(
     )?;
     let wall_s = run_wall0 + started.elapsed().as_secs_f64();
     let results = AdaptResults {
+        window: cfg.stage,
         variant: cfg.variant.name().into(),
         seed: cfg.seed,
         final_success: evaluation.successes as f64 / evaluation.trials.max(1) as f64,

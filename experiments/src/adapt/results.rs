@@ -194,6 +194,9 @@ impl Evaluation {
 /// `results.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AdaptResults {
+    /// The window adapted (runs from before other windows existed adapted the latch).
+    #[serde(default = "latch")]
+    pub window: config::Window,
     /// The variant.
     pub variant: String,
     /// Run seed.
@@ -239,6 +242,10 @@ pub struct RoutingSummary {
     pub queries: u64,
     /// Queries whose route differed from the true stage's window (0 for the oracle).
     pub mismatches: u64,
+}
+
+fn latch() -> config::Window {
+    config::Window::Latch
 }
 
 /// 95% Wilson score interval of `k` successes in `n` trials.
@@ -310,7 +317,7 @@ fn curve_png(path: &std::path::Path, r: &AdaptResults) -> Result<()> {
     };
     let charts = [
         Chart {
-            title: format!("Latch {} seed {}", r.variant, r.seed),
+            title: format!("{} {} seed {}", r.window.name(), r.variant, r.seed),
             x_label: "online min".into(),
             y_label: "success".into(),
             series: vec![line("eval trials", eval, 0), line("online", online, 1)],
