@@ -57,10 +57,10 @@ fn jobs(cfg: &AblateConfig, out: &Path) -> Vec<Job> {
     v
 }
 
-/// The `torl adapt` child of the run in `dir` named `name`: its configuration file
-/// ([`RUN_CONFIG`]), one evaluation thread (grids run their children side by side), resumed where
-/// the run has started; done when its `results.json` exists.
-pub fn adapt_child(dir: &Path, name: String) -> procs::Job {
+/// The `torl adapt` step of the run in `dir`: its configuration file ([`RUN_CONFIG`]), one
+/// evaluation thread (grids run their children side by side), resumed where the run has started;
+/// done when its `results.json` exists.
+pub fn adapt_step(dir: &Path) -> procs::Step {
     let mut args: Vec<String> = vec![
         "adapt".into(),
         "--config".into(),
@@ -73,18 +73,18 @@ pub fn adapt_child(dir: &Path, name: String) -> procs::Job {
     if start_of(dir).is_resume() {
         args.push("--resume".into());
     }
-    procs::Job {
-        name,
-        log: dir.with_extension("log"),
-        steps: vec![procs::Step {
-            args,
-            done: dir.join("results.json"),
-        }],
+    procs::Step {
+        args,
+        done: dir.join("results.json"),
     }
 }
 
 fn step(job: &Job) -> procs::Job {
-    adapt_child(&job.dir, format!("{}-s{}", job.variant.name(), job.seed))
+    procs::Job {
+        name: format!("{}-s{}", job.variant.name(), job.seed),
+        log: job.dir.with_extension("log"),
+        steps: vec![adapt_step(&job.dir)],
+    }
 }
 
 /// Writes the configuration of every unfinished run of the grid into its directory: `settings`

@@ -10,11 +10,13 @@
 //!    in `<out>/eval/<variant>-s<seed>/<task>/`, with that variant's and seed's refiners of the
 //!    task's windows, the seed's trial starts (the same for every variant), under the task's shift.
 //!
-//! A cell is done when its `results.json` exists; the same command again skips done cells, resumes
-//! started adaptations and starts the rest, and `status.md` says which cells are done. The tables
-//! are written from the done cells after every phase, with the missing ones marked.
+//! Each variant × seed is one chain of processes, its adaptations and then its evaluations (log:
+//! `<out>/<variant>-s<seed>.log`), `--jobs` chains at once. A cell is done when its `results.json`
+//! exists; the same command again skips done cells, resumes started adaptations and starts the
+//! rest, and `status.md` says which cells are done. The tables are written from the done cells at
+//! the start and at the end, with the missing ones marked "not run".
 
-use crate::ablate::{RUN_CONFIG, adapt_child, mean_ci};
+use crate::ablate::{RUN_CONFIG, adapt_step, mean_ci};
 use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::evaluate::{EvaluateResults, task_windows};
 use crate::adapt::wilson_interval;
@@ -101,15 +103,7 @@ fn eval_cells(cfg: &TablesConfig, out: &Path) -> Vec<EvalCell> {
     v
 }
 
-fn adapt_job(c: &AdaptCell) -> procs::Job {
-    let name = c
-        .dir
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into());
-    adapt_child(&c.dir, name)
-}
-
-fn eval_job(cfg: &TablesConfig, c: &EvalCell, adapts: &[AdaptCell]) -> procs::Job {
+fn eval_step(cfg: &TablesConfig, c: &EvalCell, adapts: &[AdaptCell]) -> procs::Step {
     let mut args: Vec<String> = vec![
         "evaluate".into(),
         "--task".into(),
@@ -132,14 +126,44 @@ fn eval_job(cfg: &TablesConfig, c: &EvalCell, adapts: &[AdaptCell]) -> procs::Jo
             args.extend(["--refiner".into(), a.dir.display().to_string()]);
         }
     }
-    procs::Job {
-        name: format!("eval {} {}-s{}", c.task.name(), c.variant.name(), c.seed),
-        log: c.dir.with_extension("log"),
-        steps: vec![procs::Step {
-            args,
-            done: c.dir.join("results.json"),
-        }],
+    procs::Step {
+        args,
+        done: c.dir.join("results.json"),
     }
+}
+
+/// One process chain per variant and seed: its adaptations, then its evaluations (so a variant's
+/// cells fill in as soon as its own refiners exist).
+fn chains(
+    cfg: &TablesConfig,
+    out: &Path,
+    adapts: &[AdaptCell],
+    evals: &[EvalCell],
+) -> Vec<procs::Job> {
+    let mut jobs = Vec::new();
+    for seed in 1..=cfg.seeds {
+        for &variant in &cfg.variants {
+            let mine = |v: Variant, s: u64| v == variant && s == seed;
+            let mut steps: Vec<procs::Step> = adapts
+                .iter()
+                .filter(|c| mine(c.variant, c.seed))
+                .map(|c| adapt_step(&c.dir))
+                .collect();
+            steps.extend(
+                evals
+                    .iter()
+                    .filter(|c| mine(c.variant, c.seed))
+                    .map(|c| eval_step(cfg, c, adapts)),
+            );
+            let name = format!("{}-s{seed}", variant.name());
+            jobs.push(procs::Job {
+                log: out.join(format!("{name}.log")),
+                name,
+                steps,
+            });
+        }
+    }
+    jobs
 }
 
 /// Runs (or continues) the tables in `dir` with `jobs` processes at once; `settings` resolves the
@@ -202,31 +226,20 @@ pub fn tables(
         )?;
         Ok(t)
     };
-    let bar = |n: usize, what: &str| {
-        let b = ProgressBar::new(n as u64);
-        if let Ok(style) = ProgressStyle::with_template(&format!(
-            "{{bar:30}} {{pos}}/{{len}} {what}  {{msg}}  {{elapsed}}"
-        )) {
-            b.set_style(style);
-        }
-        b
-    };
-    let b = bar(adapts.len(), "adaptations");
-    let steps: Vec<procs::Job> = adapts.iter().map(adapt_job).collect();
-    let failed = procs::run_jobs(&exe, &steps, jobs, &b)?;
-    b.finish_and_clear();
-    if !failed.is_empty() {
-        write(&failed)?;
-        bail!("adaptations failed: {}", failed.join(", "));
-    }
+    // What is done before this invocation runs anything (after a kill: what survived it).
     write(&[])?;
-    let b = bar(evals.len(), "evaluations");
-    let steps: Vec<procs::Job> = evals.iter().map(|c| eval_job(cfg, c, &adapts)).collect();
-    let failed = procs::run_jobs(&exe, &steps, jobs, &b)?;
-    b.finish_and_clear();
+    let jobs_list = chains(cfg, dir.path(), &adapts, &evals);
+    let bar = ProgressBar::new(jobs_list.len() as u64);
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:30} {pos}/{len} variant × seed chains  {msg}  {elapsed}")
+    {
+        bar.set_style(style);
+    }
+    let failed = procs::run_jobs(&exe, &jobs_list, jobs, &bar)?;
+    bar.finish_and_clear();
     let t = write(&failed)?;
     if !failed.is_empty() {
-        bail!("evaluations failed: {}", failed.join(", "));
+        bail!("cells failed: {}", failed.join(", "));
     }
     Ok(t)
 }
