@@ -346,8 +346,10 @@ pub fn adapt(
     if let Some(r) = recorder {
         r.recorder.finish()?;
     }
+    // A refiner that never got past warm-up never drove; its untrained critics and actor say
+    // nothing.
     let diagnostics = diagnostics::diagnose(
-        store.refiner(),
+        store.refiner().filter(|_| state.warmed_up),
         store.replay(),
         &snapshots,
         &state.episodes,
