@@ -107,18 +107,28 @@ fn write_run_configs(
                 c.stage.name()
             );
         }
-        texts.push(
-            c.to_toml()
-                .map_err(|e| anyhow::anyhow!("cannot write the settings: {e}"))?,
-        );
+        texts.push((job.dir.clone(), c));
     }
-    for (job, text) in all.iter().zip(texts) {
-        if job.dir.join("results.json").exists() {
+    write_unfinished(&texts)
+}
+
+/// Writes each run's complete configuration into its directory ([`RUN_CONFIG`]) unless the run
+/// has finished (a finished run keeps the file it ran with). All are serialised before any is
+/// written, so a bad setting writes nothing.
+pub fn write_unfinished(runs: &[(PathBuf, AdaptConfig)]) -> Result<()> {
+    let mut texts = Vec::new();
+    for (dir, c) in runs {
+        let text = c
+            .to_toml()
+            .map_err(|e| anyhow::anyhow!("cannot write the settings of {}: {e}", dir.display()))?;
+        texts.push((dir, text));
+    }
+    for (dir, text) in texts {
+        if dir.join("results.json").exists() {
             continue;
         }
-        std::fs::create_dir_all(&job.dir)
-            .with_context(|| format!("cannot create {}", job.dir.display()))?;
-        write_atomic(&job.dir.join(RUN_CONFIG), text.as_bytes())?;
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_atomic(&dir.join(RUN_CONFIG), text.as_bytes())?;
     }
     Ok(())
 }

@@ -16,7 +16,7 @@
 //! rest, and `status.md` says which cells are done. The tables are written from the done cells at
 //! the start and at the end, with the missing ones marked "not run".
 
-use crate::ablate::{RUN_CONFIG, adapt_step, mean_ci};
+use crate::ablate::{adapt_step, mean_ci, write_unfinished};
 use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::evaluate::{EvaluateResults, task_windows};
 use crate::adapt::wilson_interval;
@@ -191,23 +191,12 @@ pub fn tables(
     dir.write_json("tables_config.json", cfg)?;
     let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let adapts = adapt_cells(cfg, dir.path());
-    // Every unfinished run's settings, resolved first so a bad setting fails before any run.
-    let mut texts = Vec::new();
-    for c in &adapts {
-        let a = settings(c.window, c.variant, c.seed)?;
-        texts.push(
-            a.to_toml()
-                .map_err(|e| anyhow::anyhow!("cannot write the settings: {e}"))?,
-        );
-    }
-    for (c, text) in adapts.iter().zip(texts) {
-        if c.dir.join("results.json").exists() {
-            continue;
-        }
-        std::fs::create_dir_all(&c.dir)
-            .with_context(|| format!("cannot create {}", c.dir.display()))?;
-        write_atomic(&c.dir.join(RUN_CONFIG), text.as_bytes())?;
-    }
+    // Every run's settings, resolved first so a bad setting fails before any run.
+    let runs = adapts
+        .iter()
+        .map(|c| Ok((c.dir.clone(), settings(c.window, c.variant, c.seed)?)))
+        .collect::<Result<Vec<_>>>()?;
+    write_unfinished(&runs)?;
     let evals = eval_cells(cfg, dir.path());
     for c in &evals {
         if let Some(parent) = c.dir.parent() {

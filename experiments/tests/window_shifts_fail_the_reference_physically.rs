@@ -1,8 +1,9 @@
 //! Each window's shift fails the scripted reference for a physical reason, through the same
 //! chunk-level loop `torl adapt` runs (evaluation mode, no operator), and the simulated operator
 //! rescues what it sees coming (collection mode). The episode variations are fixed here, not
-//! sampled: a cup holder registered 4 mm off in +x and −y (toward the side the cup hangs in the
-//! grasp; the chamfer absorbs the same error in other directions), an egg holder 2 mm off, an egg 2 mm under
+//! sampled: a keeper edge past or short of the reference's press, a cup holder registered 4 mm off
+//! in +x and −y (toward the side the cup hangs in the grasp; the chamfer absorbs the same error in
+//! other directions), an egg holder 2 mm off, an egg 2 mm under
 //! its nominal radius.
 
 #![allow(clippy::unwrap_used)]
@@ -75,6 +76,27 @@ fn holder_4mm_off(s: &mut StartPoses) {
 
 fn nest_2mm_off(s: &mut StartPoses) {
     s.egg_holder_offset_xy_m = [0.002, 0.002];
+}
+
+#[test]
+fn the_reference_misses_a_keeper_past_its_press_and_locks_one_short_of_it() {
+    let near = episode(Window::Latch, |s| s.latch_lock_offset_rad = -0.05, false);
+    assert_eq!(near.outcome, Outcome::Success);
+    assert!(
+        near.window_chunks >= 3,
+        "the flip and lock took {} chunks",
+        near.window_chunks
+    );
+    assert!(near.chunks.is_empty(), "evaluation stores nothing");
+    let far = episode(Window::Latch, |s| s.latch_lock_offset_rad = 0.11, false);
+    assert!(
+        matches!(
+            far.outcome,
+            Outcome::LatchMissedLockingEdge | Outcome::LatchIncompleteLock | Outcome::LatchRebound
+        ),
+        "a keeper 0.11 rad past the nominal edge: {:?}",
+        far.outcome
+    );
 }
 
 #[test]
