@@ -89,6 +89,8 @@ fn every_cell_is_filled_with_the_variants_own_refiners() {
     assert!(refiners("ref-only-s1/full").is_empty());
     let t = json(&g.join("tables.json"));
     assert_eq!(t["rows"].as_array().unwrap().len(), 2);
+    let png = std::fs::read(g.join("ft_success_vs_throughput.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
 }
 
 #[test]

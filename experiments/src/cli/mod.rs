@@ -59,7 +59,8 @@ enum Command {
     Ablate(Box<ablate::Args>),
     /// The paper's Table 1 (online rows) and Table 2 (right) in sim: every variant × window × seed
     /// adapted with `torl adapt`, then every variant × seed evaluated on Cup, Latch, Egg and the
-    /// full task with `torl evaluate`. Writes table1.md, table2.md, tables.json and status.md
+    /// full task with `torl evaluate`. Writes table1.md, table2.md, ft_success_vs_throughput.png,
+    /// tables.json and status.md
     /// (which cells are done); the same command again skips done cells and resumes the rest.
     PaperTables(Box<paper_tables::Args>),
     /// Record expert demonstrations for the learned reference and the stage estimator: full-task
