@@ -33,13 +33,7 @@ const WALL: [&str; 4] = [
 /// the tiny config in it.
 fn root() -> &'static Path {
     static ROOT: OnceLock<PathBuf> = OnceLock::new();
-    ROOT.get_or_init(|| {
-        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-adapt");
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        std::fs::write(d.join("tiny.toml"), TINY).unwrap();
-        d
-    })
+    ROOT.get_or_init(|| common::scratch_with_tiny("cli-adapt", TINY))
 }
 
 fn adapt(out: &Path, extra: &[&str]) -> Command {

@@ -17,13 +17,7 @@ curve_every_min = 5\nbatch_size = 8\n[refiner]\nhidden = 32\nactor_layers = 2\nc
 
 fn root() -> &'static Path {
     static ROOT: OnceLock<PathBuf> = OnceLock::new();
-    ROOT.get_or_init(|| {
-        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-evaluate");
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        std::fs::write(d.join("tiny.toml"), TINY).unwrap();
-        d
-    })
+    ROOT.get_or_init(|| common::scratch_with_tiny("cli-evaluate", TINY))
 }
 
 fn torl(args: &[&str]) -> Command {

@@ -18,13 +18,7 @@ snapshot_every = 10\ncurve_every_min = 5\ncurve_eval_trials = 0\nbatch_size = 8\
 
 fn root() -> &'static Path {
     static ROOT: OnceLock<PathBuf> = OnceLock::new();
-    ROOT.get_or_init(|| {
-        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-paper-tables");
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        std::fs::write(d.join("tiny.toml"), TINY).unwrap();
-        d
-    })
+    ROOT.get_or_init(|| common::scratch_with_tiny("cli-paper-tables", TINY))
 }
 
 fn tables(trials: &str) -> Command {

@@ -34,3 +34,15 @@ pub fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     walk(dir, dir, &mut out);
     out
 }
+
+/// A fresh scratch directory `name` under the target directory (cleared first), holding the
+/// learner settings `tiny` as `tiny.toml`.
+// Each test target compiles this module; not every one needs a scratch directory.
+#[allow(dead_code)]
+pub fn scratch_with_tiny(name: &str, tiny: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("tiny.toml"), tiny).unwrap();
+    d
+}
