@@ -10,7 +10,6 @@
 
 use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::{AdaptResults, CurvePoint};
-use crate::plot::{Chart, PALETTE, Series, save_charts};
 use crate::procs;
 use crate::rundir::{RunDir, start_of, write_atomic};
 use anyhow::{Context, Result, bail};
@@ -157,7 +156,7 @@ pub fn ablate(
     let agg = aggregate(cfg, &all)?;
     dir.write_json("ablation.json", &agg)?;
     write_atomic(&dir.path().join("ablation.md"), markdown(&agg).as_bytes())?;
-    curves_png(&dir.path().join("curves.png"), &agg)?;
+    crate::figures::draw_supported(dir.path())?;
     Ok(agg)
 }
 
@@ -322,58 +321,9 @@ pub fn markdown(a: &Aggregate) -> String {
     }
     s.push_str(
         "\nFinal success: autonomous trials (no operator, no noise, no updates) after the online budget. \
-         Curves: `curves.png` (mean over seeds).\n",
+         Curves: `curves_<window>.png` (mean and 95% band over seeds; `torl figures` redraws them).\n",
     );
     s
-}
-
-/// Success-rate and throughput curves, mean over seeds per variant.
-fn curves_png(path: &Path, a: &Aggregate) -> Result<()> {
-    let mean_curve = |r: &VariantRow, f: &dyn Fn(&CurvePoint) -> f64| -> Vec<(f64, f64)> {
-        let n = r.curves.iter().map(Vec::len).min().unwrap_or(0);
-        (0..n)
-            .map(|i| {
-                let ys: Vec<f64> = r.curves.iter().map(|c| f(&c[i])).collect();
-                (
-                    r.curves[0][i].online_min,
-                    ys.iter().sum::<f64>() / ys.len() as f64,
-                )
-            })
-            .collect()
-    };
-    let series = |f: &dyn Fn(&CurvePoint) -> f64| -> Vec<Series> {
-        a.rows
-            .iter()
-            .enumerate()
-            .map(|(i, r)| Series {
-                label: r.variant.clone(),
-                points: mean_curve(r, f),
-                color: PALETTE[i % PALETTE.len()],
-                thickness: 3,
-            })
-            .collect()
-    };
-    let success = |p: &CurvePoint| match p.eval_successes {
-        Some(k) if p.eval_trials > 0 => k as f64 / p.eval_trials as f64,
-        _ => p.online_success_rate,
-    };
-    let charts = [
-        Chart {
-            title: format!("{} success rate", a.window.name()),
-            x_label: "online min".into(),
-            y_label: "success".into(),
-            series: series(&success),
-            y_range: Some((0.0, 1.0)),
-        },
-        Chart {
-            title: "Throughput".into(),
-            x_label: "online min".into(),
-            y_label: "successes per 10 min".into(),
-            series: series(&|p: &CurvePoint| p.throughput_per_10_min),
-            y_range: None,
-        },
-    ];
-    save_charts(path, &charts, 640, 420)
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ pub mod ablate_ref;
 pub mod adapt;
 pub mod bench;
 pub mod collect;
+pub mod figures;
 pub mod jobs;
 pub mod learned_episode;
 pub mod paper_tables;

@@ -20,7 +20,6 @@ use crate::ablate::{adapt_step, mean_ci, write_unfinished};
 use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::adapt::evaluate::{EvaluateResults, task_windows};
 use crate::adapt::wilson_interval;
-use crate::plot::{Chart, PALETTE, Series, save_charts};
 use crate::procs;
 use crate::rundir::{RunDir, start_of, write_atomic};
 use anyhow::{Context, Result, bail};
@@ -214,7 +213,7 @@ pub fn tables(
             &dir.path().join("status.md"),
             status(&adapts, &evals, failed).as_bytes(),
         )?;
-        reliability_png(&dir.path().join("ft_success_vs_throughput.png"), &t)?;
+        crate::figures::draw_supported(dir.path())?;
         Ok(t)
     };
     // What is done before this invocation runs anything (after a kill: what survived it).
@@ -244,7 +243,8 @@ pub struct Cell {
     pub trials: u64,
     /// Mean success rate over the done seeds.
     pub mean: f64,
-    /// 95% t-interval half-width over seeds (NaN for one seed).
+    /// 95% t-interval half-width over seeds (NaN for one seed, written as `null`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub ci95: f64,
     /// 95% Wilson interval of the pooled successes.
     pub wilson: [f64; 2],
@@ -252,6 +252,11 @@ pub struct Cell {
     pub mean_success_s: Option<f64>,
     /// Mean successes per hour of robot time.
     pub successes_per_hour: f64,
+}
+
+/// Reads a float that JSON holds as `null` when it was NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// `tables.json`: per variant, one cell per task (None: no seed done).
@@ -423,52 +428,6 @@ pub fn table2(t: &Tables) -> String {
         ));
     }
     s
-}
-
-/// The paper's full-task reliability figure: full-task success (the vertical arm its pooled
-/// Wilson interval) against successes per hour of robot time, one marker per method.
-fn reliability_png(path: &Path, t: &Tables) -> Result<()> {
-    let points: Vec<(&str, &Cell)> = t
-        .rows
-        .iter()
-        .filter_map(|(v, cells)| cells[3].as_ref().map(|c| (v.as_str(), c)))
-        .collect();
-    if points.is_empty() {
-        return Ok(());
-    }
-    let max_x = points
-        .iter()
-        .map(|(_, c)| c.successes_per_hour)
-        .fold(1.0, f64::max);
-    let arm = 0.03 * max_x;
-    let series = points
-        .iter()
-        .enumerate()
-        .map(|(i, (v, c))| {
-            let (x, y) = (c.successes_per_hour, c.mean);
-            Series {
-                label: (*v).to_owned(),
-                // A cross: the horizontal arm marks the point, the vertical one spans the interval.
-                points: vec![
-                    (x - arm, y),
-                    (x + arm, y),
-                    (x, y),
-                    (x, c.wilson[0]),
-                    (x, c.wilson[1]),
-                ],
-                color: PALETTE[i % PALETTE.len()],
-                thickness: 3,
-            }
-        })
-        .collect();
-    let chart = Chart {
-        title: format!("Full task, {} seed(s)", t.seeds),
-        x_label: "successes per hour of robot time".into(),
-        y_label: "full-task success".into(),
-        series,
-        y_range: Some((0.0, 1.0)),
-    };
-    save_charts(path, &[chart], 640, 420)
 }
 
 fn status(adapts: &[AdaptCell], evals: &[EvalCell], failed: &[String]) -> String {

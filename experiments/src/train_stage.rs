@@ -3,12 +3,15 @@
 //! many mismatches sit next to a true stage change, and the route switches per episode at the
 //! reference's query cadence with and without the route gate.
 //!
-//! The run directory holds `config.json` (first), `model/` (the estimator), `curve.png` (loss and
-//! held-out accuracy per epoch) and `results.json`.
+//! The run directory holds `config.json` (first), `model/` (the estimator),
+//! `training_curve.json` and `curve.png` (loss and held-out accuracy per epoch),
+//! `heldout_stages.json` and `stages.png` (predicted against true stage along the longest
+//! held-out episodes) and `results.json`.
 
-use crate::plot::{Chart, Series, save_charts};
+use crate::figures::stages::{HELDOUT_STAGES, HeldoutStages};
+use crate::figures::{CurvePanel, TRAINING_CURVE, TrainingCurve};
 use crate::rundir::RunDir;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -18,6 +21,10 @@ use torl_policy::dataset::Dataset;
 use torl_policy::stage::{HeldoutEpisode, StageEstimatorConfig, train};
 use torl_rl::Device;
 use torl_rl::routing::{GateConfig, RouteGate};
+use torl_sim::robot::CONTROL_PERIOD_S;
+
+/// Held-out episodes drawn in the stage figure.
+const HELDOUT_STAGE_EPISODES: usize = 3;
 use torl_sim::task::{ContactWindow, Stage};
 
 /// Everything `train-stage` depends on (`config.json`).
@@ -141,43 +148,40 @@ pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageRes
         let s = switches(e, classes, cfg.chunk_len, &cfg.gate);
         sums.iter_mut().zip(s).for_each(|(a, b)| *a += b);
     }
-    let epochs: Vec<f64> = (1..=report.epochs.len()).map(|e| e as f64).collect();
-    let series = |label: &str, v: Vec<f64>, color| Series {
-        label: label.into(),
-        points: epochs.iter().copied().zip(v).collect(),
-        color,
-        thickness: 2,
-    };
-    save_charts(
-        &dir.path().join("curve.png"),
-        &[
-            Chart {
-                title: "training loss (cross-entropy)".into(),
-                x_label: "epoch".into(),
-                y_label: "loss".into(),
-                series: vec![series(
-                    "train",
-                    report.epochs.iter().map(|e| e.loss).collect(),
-                    [31, 119, 180],
-                )],
+    let curve = TrainingCurve {
+        panels: vec![
+            CurvePanel {
+                title: "training loss".into(),
+                y_label: "cross-entropy (nats)".into(),
                 y_range: None,
-            },
-            Chart {
-                title: "held-out per-step accuracy".into(),
-                x_label: "epoch".into(),
-                y_label: "accuracy".into(),
-                series: vec![series(
-                    "held out",
-                    report.epochs.iter().map(|e| e.heldout_accuracy).collect(),
-                    [214, 39, 40],
+                series: vec![(
+                    "train".into(),
+                    report.epochs.iter().map(|e| e.loss).collect(),
                 )],
+            },
+            CurvePanel {
+                title: "held-out per-step accuracy".into(),
+                y_label: "accuracy".into(),
                 y_range: Some((0.0, 1.0)),
+                series: vec![(
+                    "held out".into(),
+                    report.epochs.iter().map(|e| e.heldout_accuracy).collect(),
+                )],
             },
         ],
-        640,
-        400,
-    )
-    .context("writing curve.png")?;
+    };
+    dir.write_json(TRAINING_CURVE, &curve)?;
+    // The longest held-out episodes (full-task ones where the data has them), in their order.
+    let mut longest: Vec<usize> = (0..report.heldout.len()).collect();
+    longest.sort_by_key(|&i| std::cmp::Reverse(report.heldout[i].truth.len()));
+    longest.truncate(HELDOUT_STAGE_EPISODES);
+    longest.sort_unstable();
+    let stages = HeldoutStages {
+        classes: classes.iter().map(ToString::to_string).collect(),
+        dt_s: CONTROL_PERIOD_S,
+        episodes: longest.iter().map(|&i| report.heldout[i].clone()).collect(),
+    };
+    dir.write_json(HELDOUT_STAGES, &stages)?;
     let results = TrainStageResults {
         heldout_accuracy: report.heldout_accuracy,
         accuracy_by_stage: by_stage(&report.heldout, classes),
@@ -194,6 +198,7 @@ pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageRes
         train_wall_s,
     };
     dir.write_json("results.json", &results)?;
+    crate::figures::draw_supported(dir.path())?;
     Ok(results)
 }
 

@@ -69,7 +69,8 @@ fn ablate_writes_each_run_s_settings_skips_finished_runs_and_resumes_the_others(
     for f in [
         "ablation.md",
         "ablation.json",
-        "curves.png",
+        "curves_latch.png",
+        "curves_latch.svg",
         "ablate_config.json",
     ] {
         assert!(out.join(f).is_file(), "missing {f}");

@@ -242,6 +242,11 @@ pub fn adapt(
     };
     bar.set_position((state.online_s / 6.0) as u64);
     bar.set_message(progress_msg(&state));
+    // The curve starts at 0 online minutes: the reference alone, before any learning.
+    if state.curve.is_empty() && state.episodes_done == 0 && cfg.curve_eval_trials > 0 {
+        let point = curve_point(&mut w, cfg, &state, 0.0, &store, jobs)?;
+        add_curve_point(dir, &mut state, &store, &mut snapshots, point, &bar)?;
+    }
     while state.online_s < budget_s {
         let ep = state.episodes_done;
         let starts = StartPoses::sample(&w.shifted, cfg.seed, ep);
@@ -285,25 +290,9 @@ pub fn adapt(
         ));
         let mut save = false;
         while state.online_s / 60.0 >= state.next_curve_min {
-            let point = curve_point(&mut w, cfg, &state, store.replay(), store.learner(), jobs)?;
-            // One line per curve point, also when stdout is a log file (the bar is then hidden).
-            let line = format!(
-                "{:6.1} online min  {:>6} updates  {:>5} chunks  online success {:5.1}%  eval {}/{}  throughput {:.1}/10 min",
-                point.online_min,
-                point.learner_steps,
-                point.replay_chunks,
-                100.0 * point.online_success_rate,
-                point.eval_successes.map_or("-".into(), |k| k.to_string()),
-                point.eval_trials,
-                point.throughput_per_10_min
-            );
-            bar.suspend(|| println!("{line}"));
-            state.curve.push(point);
-            if let Some(r) = store.refiner() {
-                let s = r.actor_snapshot();
-                checkpoint::save_curve_actor(dir.path(), state.next_curve_min, &s)?;
-                snapshots.push((state.next_curve_min, s));
-            }
+            let at_min = state.next_curve_min;
+            let point = curve_point(&mut w, cfg, &state, at_min, &store, jobs)?;
+            add_curve_point(dir, &mut state, &store, &mut snapshots, point, &bar)?;
             state.next_curve_min += cfg.curve_every_min;
             record_next = true;
             save = true;
@@ -388,15 +377,49 @@ pub fn adapt(
     Ok(results)
 }
 
+/// Records `point`: prints its line (also when stdout is a log file and the bar is hidden),
+/// appends it to the curve, and keeps the actor of the moment for the hinge diagnostic.
+fn add_curve_point(
+    dir: &RunDir,
+    state: &mut AdaptState,
+    store: &Store,
+    snapshots: &mut Vec<(f64, ActorSnapshot)>,
+    point: CurvePoint,
+    bar: &ProgressBar,
+) -> Result<()> {
+    let line = format!(
+        "{:6.1} online min  {:>6} updates  {:>5} chunks  online success {:5.1}%  eval {}/{}  throughput {:.1}/10 min",
+        point.online_min,
+        point.learner_steps,
+        point.replay_chunks,
+        100.0 * point.online_success_rate,
+        point.eval_successes.map_or("-".into(), |k| k.to_string()),
+        point.eval_trials,
+        point.throughput_per_10_min
+    );
+    bar.suspend(|| println!("{line}"));
+    if let Some(r) = store.refiner() {
+        let s = r.actor_snapshot();
+        checkpoint::save_curve_actor(dir.path(), point.online_min, &s)?;
+        snapshots.push((point.online_min, s));
+    }
+    state.curve.push(point);
+    Ok(())
+}
+
+/// The curve point at `at_min` online minutes: online success and throughput over the episodes
+/// of the last `curve_window_min` (none at 0 min), and `curve_eval_trials` autonomous trials of
+/// the current policy.
 fn curve_point(
     w: &mut Worlds,
     cfg: &AdaptConfig,
     state: &AdaptState,
-    replay: &Replay,
-    learner: Option<&Learner>,
+    at_min: f64,
+    store: &Store,
     jobs: Jobs,
 ) -> Result<CurvePoint> {
-    let from_min = state.next_curve_min - cfg.curve_window_min;
+    let (replay, learner) = (store.replay(), store.learner());
+    let from_min = at_min - cfg.curve_window_min;
     let recent: Vec<&EpisodeSummary> = state
         .episodes
         .iter()
@@ -410,7 +433,7 @@ fn curve_point(
             Some(l) if state.warmed_up => WindowPolicy::Refiner(&l.snapshot),
             _ => WindowPolicy::Reference,
         };
-        let set = (state.next_curve_min / cfg.curve_every_min).round() as u64;
+        let set = (at_min / cfg.curve_every_min).round() as u64;
         let task = cfg.stage.task();
         let trials = (cfg.curve_eval_trials, set);
         Some(evaluate(w, cfg, task, &policy, trials, jobs, None)?.successes)
@@ -418,7 +441,7 @@ fn curve_point(
         None
     };
     Ok(CurvePoint {
-        online_min: state.next_curve_min,
+        online_min: at_min,
         learner_steps: state.learner_steps,
         replay_chunks: replay.len(),
         window_episodes: recent.len(),

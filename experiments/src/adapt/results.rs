@@ -59,7 +59,8 @@ impl EpisodeSummary {
     }
 }
 
-/// One point of the adaptation curve.
+/// One point of the adaptation curve. The first is at 0 online minutes (the reference alone,
+/// evaluated before any episode; it has no online episodes, so its online rates read 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CurvePoint {
     /// Online simulated minutes.
@@ -70,7 +71,7 @@ pub struct CurvePoint {
     pub replay_chunks: usize,
     /// Online episodes in the last `curve_window_min`.
     pub window_episodes: usize,
-    /// Autonomous successes / episodes over that window.
+    /// Autonomous successes / episodes over that window (0 without episodes).
     pub online_success_rate: f64,
     /// Autonomous successes per 10 minutes of robot time plus the assumed reset time per trial.
     pub throughput_per_10_min: f64,
@@ -289,47 +290,7 @@ pub(super) fn write_outputs(
         ));
     }
     dir.write("curve.csv", csv.as_bytes())?;
-    curve_png(&dir.path().join("curve.png"), results)?;
     dir.write_json("results.json", results)?;
+    crate::figures::adaptation_run(dir.path(), results)?;
     Ok(())
-}
-
-/// This run's adaptation curve: success (evaluation trials and online) and throughput.
-fn curve_png(path: &std::path::Path, r: &AdaptResults) -> Result<()> {
-    use crate::plot::{Chart, PALETTE, Series, save_charts};
-    let pts = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(f64, f64)> {
-        r.curve
-            .iter()
-            .filter_map(|p| f(p).map(|y| (p.online_min, y)))
-            .collect()
-    };
-    let eval = pts(&|p| {
-        p.eval_successes
-            .filter(|_| p.eval_trials > 0)
-            .map(|k| k as f64 / p.eval_trials as f64)
-    });
-    let online = pts(&|p| Some(p.online_success_rate));
-    let line = |label: &str, points, i: usize| Series {
-        label: label.into(),
-        points,
-        color: PALETTE[i],
-        thickness: 3,
-    };
-    let charts = [
-        Chart {
-            title: format!("{} {} seed {}", r.window.name(), r.variant, r.seed),
-            x_label: "online min".into(),
-            y_label: "success".into(),
-            series: vec![line("eval trials", eval, 0), line("online", online, 1)],
-            y_range: Some((0.0, 1.0)),
-        },
-        Chart {
-            title: "Throughput".into(),
-            x_label: "online min".into(),
-            y_label: "successes per 10 min".into(),
-            series: vec![line("online", pts(&|p| Some(p.throughput_per_10_min)), 1)],
-            y_range: None,
-        },
-    ];
-    save_charts(path, &charts, 640, 420)
 }

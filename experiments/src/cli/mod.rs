@@ -9,6 +9,7 @@ pub mod adapt;
 pub mod bench;
 pub mod collect;
 pub mod evaluate;
+pub mod figures;
 pub mod paper_tables;
 pub mod piper;
 pub mod run;
@@ -54,7 +55,7 @@ enum Command {
     /// hour. Writes config.json and results.json.
     Evaluate(Box<evaluate::Args>),
     /// Run online-adaptation variants × seeds as parallel `torl adapt` processes, then write the
-    /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves.png. Re-running the same
+    /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves_<window>.png/.svg. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
     Ablate(Box<ablate::Args>),
     /// The paper's Table 1 (online rows) and Table 2 (right) in sim: every variant × window × seed
@@ -70,20 +71,26 @@ enum Command {
     Collect(Box<collect::Args>),
     /// Train the stage estimator on a `torl collect` dataset and measure it on held-out
     /// episodes: per-step accuracy (per stage), mismatches next to stage changes, route switches
-    /// per episode with and without the route gate. Writes config.json, model/, curve.png and
-    /// results.json.
+    /// per episode with and without the route gate. Writes config.json, model/, curve.png, stages.png and
+    /// results.json (and the data behind each figure).
     TrainStage(Box<train_stage::Args>),
     /// Train the learned wrench-aware reference (paper §3.1: wrench-history token, late fusion,
     /// soft MoE, zero-initialised bypass, joint action-wrench flow matching) on a `torl collect`
     /// dataset, or one of its ablations / baselines; then measure the held-out losses, the query
     /// latency and the future-wrench prediction. Writes config.json, checkpoint/ (every epoch;
-    /// --resume), model/, curve.png, wrench.png and results.json.
+    /// --resume), model/, curve.png, wrench*.png and results.json (and the data behind each figure).
     TrainRef(Box<train_ref::Args>),
     /// The reference ablation (paper Table 2 left) and offline baselines (Table 1): every variant
     /// × training seed trained with `train-ref`, then run on each task for the same trials under
     /// the same shift; writes ablation.md (successes out of the trials, mean ± 95% CI over seeds)
     /// and ablation.json. Re-running resumes.
     AblateRef(Box<ablate_ref::Args>),
+    /// Redraw every figure a run or grid directory supports, from its files only (no re-running):
+    /// adaptation curves (one line per variant, mean and 95% band over seeds), IC diagnostics,
+    /// full-task success against throughput, training curves, the reference's predicted vs
+    /// measured wrench, the stage estimator along held-out episodes, and the wrench through a cup
+    /// insertion from a `torl run --trace` file. PNG and SVG side by side.
+    Figures(figures::Args),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -105,6 +112,7 @@ impl Cli {
             Command::TrainStage(a) => train_stage::run(*a),
             Command::TrainRef(a) => train_ref::run(*a),
             Command::AblateRef(a) => ablate_ref::run(*a),
+            Command::Figures(a) => figures::run(a),
             Command::Bench { what } => bench::run(what),
         }
     }

@@ -7,12 +7,16 @@
 //!
 //! The run directory holds `config.json` (first), `checkpoint/` (after every epoch, atomic;
 //! `--resume` continues from it, and may lengthen `epochs`), `model/` (the trained reference),
-//! `curve.png` (losses per epoch), `wrench.png` (measured vs predicted wrench norm on a held-out
-//! episode, and the error over the horizon) and `results.json`.
+//! `training_curve.json` and `curve.png` (losses per epoch), `reference_wrench.json` and its
+//! figures (`wrench`: measured vs predicted wrench norm on a held-out episode and the error over
+//! the horizon; `wrench_segments`: one latch, cup and egg contact segment; `wrench_latch_left`:
+//! the 6-D left-fingertip wrench on the latch segment; see [`crate::figures`]) and
+//! `results.json`.
 
 mod actions;
 
-use crate::plot::{Chart, Series, save_charts};
+use crate::figures::wrench::{REFERENCE_WRENCH, ReferenceWrench, WrenchSegment};
+use crate::figures::{CurvePanel, TRAINING_CURVE, TrainingCurve};
 use crate::rundir::RunDir;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -28,6 +32,7 @@ use torl_policy::wrench_ref::data::{instructions, prefix_of};
 use torl_policy::wrench_ref::net::PREFIX_DIM;
 use torl_policy::wrench_ref::train::{EpochStats, TrainReport, train};
 use torl_rl::Device;
+use torl_sim::robot::CONTROL_PERIOD_S;
 use torl_sim::scene::merge_toml;
 
 /// Everything `train-ref` depends on (`config.json`).
@@ -168,7 +173,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
     model.save(&dir.path().join("model"))?;
     // Measured as the loop runs it: loaded back from disk, on the CPU.
     let mut model = WrenchRef::load(&dir.path().join("model"), None, &Device::flex())?;
-    curve_png(dir, &report)?;
+    training_curve(dir, &report)?;
     let latency = latency(&mut model, &data, &report, cfg)?;
     let actions = actions::action_quality(&mut model, &data, &report, cfg)?;
     let future_wrench = if cfg.reference.switches.future_wrench {
@@ -189,6 +194,7 @@ pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<Tra
         actions,
     };
     dir.write_json("results.json", &results)?;
+    crate::figures::draw_supported(dir.path())?;
     Ok(results)
 }
 
@@ -262,6 +268,23 @@ fn norm(w: &[f64; 12]) -> f64 {
     w.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
+/// The subtask and contact stage of each wrench segment the figures show, in the paper's order.
+const SEGMENT_STAGES: [(&str, &str); 3] = [
+    ("latch", "latch/flip"),
+    ("cup", "cup/insert"),
+    ("egg", "egg/grasp"),
+];
+
+fn stage_at<'d>(data: &'d Dataset, rows: &[f32], t: usize) -> Option<&'d str> {
+    let c = column("stage")?;
+    let i = rows[t * ROW_WIDTH + c.start];
+    data.manifest.stages.get(i as usize).map(String::as_str)
+}
+
+fn left(w: &[f64; 12]) -> [f64; 6] {
+    std::array::from_fn(|i| w[i])
+}
+
 fn wrench_quality(
     model: &mut WrenchRef,
     data: &Dataset,
@@ -274,7 +297,8 @@ fn wrench_quality(
     let (mut pred_all, mut meas_all) = (Vec::new(), Vec::new());
     let q = held_queries(data, report, cfg.query_every_steps);
     let first = report.heldout_episodes.first().copied();
-    let (mut measured_series, mut predicted_series) = (Vec::new(), Vec::new());
+    let mut predictions = Vec::new();
+    let mut segments: Vec<WrenchSegment> = Vec::new();
     for &(e, t) in &q {
         let r = rows(data, e);
         let n = r.len() / ROW_WIDTH;
@@ -293,23 +317,38 @@ fn wrench_quality(
             hold += (norm(&w) - m).abs();
             pred_all.push(pn);
             meas_all.push(m);
-            line.push((i as f64 * 0.05, pn));
+            line.push(pn);
         }
-        if Some(e) == first {
-            predicted_series.push(Series {
-                label: String::new(),
-                points: line,
-                color: [214, 39, 40],
-                thickness: 1,
+        let segment =
+            stage_at(data, r, t).and_then(|s| SEGMENT_STAGES.iter().find(|(_, stage)| *stage == s));
+        if let Some(&(subtask, stage)) = segment
+            && t + h < n
+            && pred.wrench.len() >= h
+            && !segments.iter().any(|g| g.subtask == subtask)
+        {
+            let measured: Vec<[f64; 12]> = (1..=h).map(|k| wrench_row(r, t + k)).collect();
+            segments.push(WrenchSegment {
+                subtask: subtask.into(),
+                stage: stage.into(),
+                episode: e,
+                query_step: t,
+                predicted_norm_n: pred.wrench[..h].iter().map(norm).collect(),
+                measured_norm_n: measured.iter().map(norm).collect(),
+                predicted_left: pred.wrench[..h].iter().map(left).collect(),
+                measured_left: measured.iter().map(left).collect(),
             });
         }
+        if Some(e) == first {
+            predictions.push((t, line));
+        }
     }
-    if let Some(e) = first {
+    segments.sort_by_key(|s| SEGMENT_STAGES.iter().position(|(sub, _)| *sub == s.subtask));
+    let measured_norm_n = first.map_or_else(Vec::new, |e| {
         let r = rows(data, e);
-        measured_series = (0..r.len() / ROW_WIDTH)
-            .map(|t| (t as f64 * 0.05, norm(&wrench_row(r, t))))
-            .collect();
-    }
+        (0..r.len() / ROW_WIDTH)
+            .map(|t| norm(&wrench_row(r, t)))
+            .collect()
+    });
     let count: usize = abs.iter().map(|a| a.1).sum();
     let total: f64 = abs.iter().map(|a| a.0).sum();
     let mae_k: Vec<(usize, f64)> = abs
@@ -330,58 +369,16 @@ fn wrench_quality(
             .collect(),
         correlation: correlation(&pred_all, &meas_all),
     };
-    let mut series = vec![
-        Series {
-            label: "measured".into(),
-            points: measured_series,
-            color: [31, 119, 180],
-            thickness: 2,
-        },
-        Series {
-            label: "predicted at each query".into(),
-            points: Vec::new(),
-            color: [214, 39, 40],
-            thickness: 1,
-        },
-    ];
-    series.extend(predicted_series);
-    let hold_line = quality.hold_mae_n;
-    let top = mae_k.iter().map(|(_, v)| *v).fold(hold_line, f64::max) * 1.15;
-    save_charts(
-        &dir.path().join("wrench.png"),
-        &[
-            Chart {
-                title: format!("held-out episode {}: wrench norm", first.map_or(0, |e| e)),
-                x_label: "time (s)".into(),
-                y_label: "norm of w (N)".into(),
-                series,
-                y_range: None,
-            },
-            Chart {
-                title: "error of the predicted norm over the horizon".into(),
-                x_label: "steps ahead".into(),
-                y_label: "MAE (N)".into(),
-                series: vec![
-                    Series {
-                        label: "model".into(),
-                        points: mae_k.iter().map(|(k, v)| (*k as f64, *v)).collect(),
-                        color: [214, 39, 40],
-                        thickness: 2,
-                    },
-                    Series {
-                        label: "hold current (all steps)".into(),
-                        points: vec![(1.0, hold_line), (h as f64, hold_line)],
-                        color: [127, 127, 127],
-                        thickness: 2,
-                    },
-                ],
-                y_range: Some((0.0, top)),
-            },
-        ],
-        640,
-        400,
-    )
-    .context("writing wrench.png")?;
+    let figure_data = ReferenceWrench {
+        dt_s: CONTROL_PERIOD_S,
+        episode: first.unwrap_or(0),
+        measured_norm_n,
+        predictions,
+        mae_by_step_n: mae_k,
+        hold_mae_n: quality.hold_mae_n,
+        segments,
+    };
+    dir.write_json(REFERENCE_WRENCH, &figure_data)?;
     Ok(quality)
 }
 
@@ -401,61 +398,31 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
     }
 }
 
-fn curve_png(dir: &RunDir, report: &TrainReport) -> Result<()> {
-    let x: Vec<f64> = report.epochs.iter().map(|e| e.epoch as f64 + 1.0).collect();
-    let series = |label: &str, v: Vec<f32>, color| Series {
-        label: label.into(),
-        points: x
-            .iter()
-            .copied()
-            .zip(v.into_iter().map(f64::from))
-            .collect(),
-        color,
-        thickness: 2,
-    };
+/// The losses per epoch, as `training_curve.json`.
+fn training_curve(dir: &RunDir, report: &TrainReport) -> Result<()> {
     let e = &report.epochs;
-    save_charts(
-        &dir.path().join("curve.png"),
-        &[
-            Chart {
+    let of = |f: fn(&EpochStats) -> f32| e.iter().map(|s| f64::from(f(s))).collect::<Vec<f64>>();
+    let curve = TrainingCurve {
+        panels: vec![
+            CurvePanel {
                 title: "flow-matching loss".into(),
-                x_label: "epoch".into(),
-                y_label: "loss".into(),
-                series: vec![
-                    series(
-                        "train",
-                        e.iter().map(|e| e.train_loss).collect(),
-                        [31, 119, 180],
-                    ),
-                    series(
-                        "held out",
-                        e.iter().map(|e| e.heldout_loss).collect(),
-                        [214, 39, 40],
-                    ),
-                ],
+                y_label: "loss (standardised units)".into(),
                 y_range: None,
+                series: vec![
+                    ("train".into(), of(|s| s.train_loss)),
+                    ("held out".into(), of(|s| s.heldout_loss)),
+                ],
             },
-            Chart {
+            CurvePanel {
                 title: "held-out loss: action vs wrench entries".into(),
-                x_label: "epoch".into(),
-                y_label: "loss".into(),
-                series: vec![
-                    series(
-                        "action",
-                        e.iter().map(|e| e.heldout_action_loss).collect(),
-                        [44, 160, 44],
-                    ),
-                    series(
-                        "wrench",
-                        e.iter().map(|e| e.heldout_wrench_loss).collect(),
-                        [148, 103, 189],
-                    ),
-                ],
+                y_label: "loss (standardised units)".into(),
                 y_range: None,
+                series: vec![
+                    ("action".into(), of(|s| s.heldout_action_loss)),
+                    ("wrench".into(), of(|s| s.heldout_wrench_loss)),
+                ],
             },
         ],
-        640,
-        400,
-    )
-    .context("writing curve.png")
+    };
+    dir.write_json(TRAINING_CURVE, &curve)
 }
