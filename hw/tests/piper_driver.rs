@@ -460,3 +460,82 @@ fn the_command_loop_ticks_at_200_hz_on_the_system_clock() {
     drop(robot);
     assert_eq!(handle.state().quick_stops, 1);
 }
+
+/// A command frame from another master: `id` with its first data byte `b0`.
+fn foreign(id: u16, b0: u8) -> torl_hw::piper::codec::Frame {
+    torl_hw::piper::codec::Frame {
+        id,
+        data: [b0, 0, 0, 0, 0, 0, 0, 0],
+    }
+}
+
+/// Injects `frame` as another master's while the driver streams; returns the reaction time and
+/// the joint targets the arm held when the frame arrived and when it stopped.
+fn foreign_master_stops_streaming(frame: torl_hw::piper::codec::Frame) -> (Duration, String) {
+    let mut r = active(at_ready());
+    let _ = hold_for(&mut r, 0.2);
+    let injected = r.clock.now();
+    r.arm.set_faults(Faults {
+        foreign_frames: vec![frame],
+        ..Faults::default()
+    });
+    let period = r.robot.spec().control_period_s;
+    let mut refused = None;
+    for _ in 0..20 {
+        let step = r.robot.write(&Action::hold(0.05)).and_then(|_| r.robot.advance(period));
+        if let Err(e) = step {
+            refused = Some(e);
+            break;
+        }
+    }
+    let reaction = quick_stop_after(&mut r, injected, Duration::from_secs(1));
+    assert!(refused.is_some(), "writes went on after another master appeared");
+    let stats = r.robot.stats();
+    assert_eq!(stats.bus_masters.foreign_command_frames, 1);
+    assert_eq!(stats.first_foreign_command.map(|f| f.id), Some(frame.id));
+    let fault = stats.fault.unwrap().to_string();
+    (reaction, fault)
+}
+
+#[test]
+fn a_foreign_joint_command_on_the_bus_quick_stops_within_two_ticks() {
+    let (reaction, fault) = foreign_master_stops_streaming(foreign(0x155, 0x10));
+    eprintln!(
+        "foreign 0x155: quick stop {:.1} ms after it reached the bus: {fault}",
+        ms(reaction)
+    );
+    // The frame reaches the driver with the next feedback (≤ 1 ms), the stop goes out on the
+    // next tick.
+    assert!(reaction <= 2 * TICK, "{reaction:?}");
+    assert!(fault.contains("0x155") && fault.contains("leader arm"), "{fault}");
+}
+
+#[test]
+fn a_foreign_motor_enable_on_the_bus_quick_stops_within_two_ticks() {
+    let (reaction, fault) = foreign_master_stops_streaming(foreign(0x471, 0x07));
+    eprintln!(
+        "foreign 0x471: quick stop {:.1} ms after it reached the bus: {fault}",
+        ms(reaction)
+    );
+    assert!(reaction <= 2 * TICK, "{reaction:?}");
+    assert!(fault.contains("0x471") && fault.contains("enable"), "{fault}");
+}
+
+#[test]
+fn another_master_seen_before_activation_refuses_to_start_and_moves_nothing() {
+    let mut r = rig(at_ready(), PiperConfig::default());
+    r.robot.configure().unwrap();
+    r.arm.set_faults(Faults {
+        foreign_frames: vec![foreign(0x151, 0x01)],
+        ..Faults::default()
+    });
+    let period = r.robot.spec().control_period_s;
+    for _ in 0..4 {
+        let _ = r.robot.advance(period);
+    }
+    let sent_before = r.robot.stats().frames_sent;
+    let err = r.robot.activate().unwrap_err().to_string();
+    assert!(err.contains("refusing to activate") && err.contains("0x151"), "{err}");
+    assert_eq!(r.robot.stats().frames_sent, sent_before, "nothing was sent");
+    assert!(r.arm.first_quick_stop().is_none());
+}

@@ -1,9 +1,13 @@
-//! The tactile UDP link over a real loopback socket: round trip, freshness, malformed packets.
+//! The tactile UDP link over a real loopback socket: round trip, freshness, malformed packets,
+//! and the intake's faults pinned: a second sender on the same port, a replayed and a reordered
+//! packet, a wrong key. In each the refused sample never reaches the driver's side
+//! (`latest`), and the time from the refused packet to the counter saying so is measured.
 
 use std::time::{Duration, Instant};
 use torl_hw::tactile_udp::{
-    SyntheticGripConfig, TAXEL_COUNT, TactilePacket, TactileSender, TactileSource,
-    TactileUdpConfig, UdpTactileSource,
+    IntakeConfig, IntakeCounters, Notice, PacketKey, SyntheticGripConfig, TAXEL_COUNT,
+    TactileMonitor, TactilePacket, TactileSender, TactileSource, TactileUdpConfig,
+    UdpTactileSource, encode_packet,
 };
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
@@ -28,7 +32,7 @@ fn as_sent(wrench: [f64; 12]) -> [f64; 12] {
 fn link(
     config: TactileUdpConfig,
 ) -> Result<(UdpTactileSource, TactileSender), Box<dyn std::error::Error>> {
-    let source = UdpTactileSource::bind("127.0.0.1:0", config)?;
+    let source = UdpTactileSource::bind("127.0.0.1:0", config, IntakeConfig::default())?;
     let sender = TactileSender::connect(&source.local_addr().to_string())?;
     Ok((source, sender))
 }
@@ -55,6 +59,7 @@ fn loopback_round_trip_with_and_without_taxels() -> TestResult {
 
     let with_taxels = TactilePacket {
         stamp_s: 43.0,
+        seq: None,
         wrench: [0.5; 12],
         taxels_n: Some(vec![[0.25, -0.5, 1.0]; TAXEL_COUNT]),
     };
@@ -87,7 +92,7 @@ fn malformed_packets_are_counted_and_dropped() -> TestResult {
     wait_for_packets(&source, 1)?;
     sender.send_bytes(b"not a tactile packet")?;
     sender.send_bytes(&[])?;
-    let mut bad_version = torl_hw::tactile_udp::encode_packet(&good)?;
+    let mut bad_version = encode_packet(&good, None)?;
     bad_version[4] = 9;
     sender.send_bytes(&bad_version)?;
     let marker = SyntheticGripConfig::default().packet(2.0, 0.01);
@@ -100,5 +105,122 @@ fn malformed_packets_are_counted_and_dropped() -> TestResult {
         as_sent(marker.wrench),
         "the valid packets still count"
     );
+    Ok(())
+}
+
+/// Waits until `pred` holds on the monitor's counters; returns how long that took.
+fn until(m: &TactileMonitor, pred: impl Fn(&IntakeCounters) -> bool) -> Result<Duration, String> {
+    let t0 = Instant::now();
+    while !pred(&m.counters()) {
+        if t0.elapsed() > Duration::from_secs(2) {
+            return Err(format!("counters never got there: {:?}", m.counters()));
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(t0.elapsed())
+}
+
+fn marked(level: f64, seq: Option<u64>) -> TactilePacket {
+    TactilePacket {
+        stamp_s: 1.0,
+        seq,
+        wrench: [level; 12],
+        taxels_n: None,
+    }
+}
+
+#[test]
+fn a_second_sender_on_the_port_is_dropped_and_announced_once() -> TestResult {
+    let (mut source, first) = link(TactileUdpConfig::default())?;
+    let monitor = source.monitor();
+    first.send(&marked(1.0, None))?;
+    wait_for_packets(&source, 1)?;
+    let first_addr = first.local_addr()?;
+    assert_eq!(monitor.peer(), Some(first_addr));
+    assert_eq!(monitor.take_notices(), vec![Notice::Locked(first_addr)]);
+    let second = TactileSender::connect(&source.local_addr().to_string())?;
+    for _ in 0..5 {
+        second.send(&marked(99.0, None))?;
+    }
+    let reaction = until(&monitor, |c| c.foreign == 5)?;
+    assert_eq!(
+        source.latest(1.0).ok_or("no fresh frame")?.wrench,
+        [1.0; 12]
+    );
+    let notices = monitor.take_notices();
+    assert_eq!(notices.len(), 1, "{notices:?}");
+    assert!(
+        notices[0].to_string().contains("second sender"),
+        "{}",
+        notices[0]
+    );
+    first.send(&marked(2.0, None))?;
+    wait_for_packets(&source, 2)?;
+    assert_eq!(
+        source.latest(1.0).ok_or("no fresh frame")?.wrench,
+        [2.0; 12]
+    );
+    eprintln!("second sender: 5 datagrams dropped within {reaction:?}");
+    Ok(())
+}
+
+#[test]
+fn replayed_and_reordered_packets_are_refused_and_counted() -> TestResult {
+    let (mut source, sender) = link(TactileUdpConfig::default())?;
+    let monitor = source.monitor();
+    let send =
+        |level: f64, seq: u64| sender.send_bytes(&encode_packet(&marked(level, Some(seq)), None)?);
+    send(0.0, 0)?;
+    send(3.0, 3)?;
+    wait_for_packets(&source, 2)?;
+    assert_eq!(monitor.counters().lost, 2);
+    send(2.0, 2)?; // late: older than the sample in use
+    send(3.5, 3)?; // a replay of the newest
+    let reaction = until(&monitor, |c| c.reordered == 1 && c.replayed == 1)?;
+    assert_eq!(
+        source.latest(1.0).ok_or("no fresh frame")?.wrench,
+        [3.0; 12]
+    );
+    let c = monitor.counters();
+    assert_eq!((c.accepted, c.lost, c.reordered, c.replayed), (2, 1, 1, 1));
+    eprintln!("replay and reorder refused within {reaction:?}");
+    Ok(())
+}
+
+#[test]
+fn with_a_key_only_tagged_packets_from_the_keyholder_count() -> TestResult {
+    let key = PacketKey::new(b"the rig's shared secret").ok_or("short key")?;
+    let mut source = UdpTactileSource::bind(
+        "127.0.0.1:0",
+        TactileUdpConfig::default(),
+        IntakeConfig {
+            peer: None,
+            key: Some(key.clone()),
+        },
+    )?;
+    let monitor = source.monitor();
+    let target = source.local_addr().to_string();
+    let wrong = TactileSender::connect_from(
+        &target,
+        None,
+        Some(PacketKey::new(b"some other secret key").ok_or("short key")?),
+    )?;
+    let plain = TactileSender::connect(&target)?;
+    wrong.send(&marked(9.0, None))?;
+    plain.send(&marked(8.0, None))?;
+    let reaction = until(&monitor, |c| c.unauthenticated == 2)?;
+    assert!(
+        source.latest(1.0).is_none(),
+        "an unauthenticated sample got through"
+    );
+    assert_eq!(monitor.peer(), None, "nobody took the lock");
+    let good = TactileSender::connect_from(&target, None, Some(key))?;
+    good.send(&marked(1.0, None))?;
+    wait_for_packets(&source, 1)?;
+    assert_eq!(
+        source.latest(1.0).ok_or("no fresh frame")?.wrench,
+        [1.0; 12]
+    );
+    eprintln!("wrong key and untagged refused within {reaction:?}");
     Ok(())
 }

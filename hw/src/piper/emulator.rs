@@ -160,6 +160,9 @@ pub struct Faults {
     /// Probability, 0..=1, that each outgoing frame is dropped, independently, drawn from the
     /// RNG seeded with [`EmulatorConfig::seed`] (values outside 0..=1 are clamped).
     pub drop_probability: f64,
+    /// Command frames another master puts on the bus: delivered to the host with the next
+    /// feedback, once each, and obeyed by the arm, as a real follower would.
+    pub foreign_frames: Vec<Frame>,
 }
 
 /// A snapshot of the emulated arm, for tests.
@@ -425,7 +428,14 @@ impl PiperEmulator {
         if slow_due {
             out.extend(self.slow_frames());
         }
-        self.filter(out)
+        let mut out = self.filter(out);
+        let foreign = std::mem::take(&mut self.faults.foreign_frames);
+        for f in &foreign {
+            // The follower obeys whoever sends; its replies are not modelled here.
+            let _ = self.handle(f, t_s);
+        }
+        out.extend(foreign);
+        out
     }
 
     /// A snapshot of the arm.

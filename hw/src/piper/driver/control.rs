@@ -239,7 +239,10 @@ impl LoopShell {
             match self.config.send_mode {
                 SendMode::Live => {
                     self.bus.send(f)?;
-                    lock(&self.shared).frames_sent += 1;
+                    let now = self.clock.now();
+                    let mut s = lock(&self.shared);
+                    s.frames_sent += 1;
+                    s.state.master.sent(f, now);
                 }
                 SendMode::DryRun => {
                     self.bus.note_unsent(f)?;
@@ -256,9 +259,11 @@ impl LoopShell {
             emergency: EmergencyStop::QuickStop,
         })
         .unwrap_or_default();
+        let now = self.clock.now();
         for f in &frames {
             // The bus may be what failed; there is nothing else to try.
             let _ = self.bus.send(f);
+            lock(&self.shared).state.master.sent(f, now);
         }
         lock(&self.shared).frames_sent += frames.len() as u64;
     }

@@ -3,6 +3,7 @@
 //! park before the final quick stop (`deactivate`, drop). Every wait goes through the driver's
 //! clock, so on a simulated clock the loop runs its ticks inside these waits.
 
+use super::tick::PiperFault;
 use super::super::codec::{Command, EmergencyStop, MotorSelect, MoveMode};
 use super::config::SendMode;
 use super::control::lock;
@@ -161,6 +162,13 @@ impl Robot for PiperRobot {
     /// back, selects CAN command mode + MOVE J and starts streaming a hold of the current pose.
     fn activate(&mut self) -> Result<(), RobotError> {
         require("activate", Lifecycle::Inactive, self.state)?;
+        // Never start streaming beside another master.
+        if let Some(f) = lock(&self.shared).state.master.first() {
+            return Err(fault(format!(
+                "refusing to activate: {}",
+                PiperFault::foreign_master(&f)
+            )));
+        }
         self.stop.store(false, Ordering::SeqCst);
         let q = self.fresh_q()?;
         let (status, was_stopped) = {

@@ -36,6 +36,7 @@ mod config;
 mod control;
 mod feedback;
 mod lifecycle;
+pub mod master;
 mod tick;
 
 pub use config::{PIPER_JOINT_LIMITS_RAD, PiperConfig, SendMode};
@@ -79,6 +80,10 @@ pub struct DriverStats {
     pub quick_stop_at: Option<Duration>,
     /// The fault that stopped the loop, if any.
     pub fault: Option<PiperFault>,
+    /// Command frames on the bus that this driver did not send (another master), and echoes.
+    pub bus_masters: master::MasterCounters,
+    /// The first foreign command frame, if any.
+    pub first_foreign_command: Option<master::ForeignCommand>,
 }
 
 /// What `torl piper check` prints: the arm's identity and state, read without moving it.
@@ -102,6 +107,8 @@ pub struct ArmReport {
     pub gripper_m: f64,
     /// Feedback frames received while checking.
     pub frames: u64,
+    /// Command frames from another master seen while checking (and echoes of the driver's own).
+    pub bus_masters: master::MasterCounters,
 }
 
 /// The AgileX Piper behind the [`crate::robot::Robot`] trait.
@@ -222,6 +229,8 @@ impl PiperRobot {
                 LoopMode::Stopped(f) => Some(f.clone()),
                 LoopMode::Listen | LoopMode::Stream => None,
             },
+            bus_masters: s.state.master.counters(),
+            first_foreign_command: s.state.master.first(),
         }
     }
 
@@ -259,6 +268,7 @@ impl PiperRobot {
             q_rad: fb.q_rad,
             gripper_m: fb.gripper_m,
             frames: fb.frames,
+            bus_masters: s.state.master.counters(),
         })
     }
 

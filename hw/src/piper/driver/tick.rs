@@ -9,6 +9,7 @@
 use super::super::codec::{self, Command, CtrlMode, Frame, GripperCode, MitMode, MoveMode};
 use super::config::PiperConfig;
 use super::feedback::{ArmFeedback, STATUS_NORMAL, arm_status_name};
+use super::master::MasterGuard;
 use crate::types::ARM_DOF;
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -41,6 +42,36 @@ pub enum PiperFault {
     /// The bus failed.
     #[error("CAN bus: {0}")]
     Bus(String),
+    /// A command frame this driver did not send arrived: another master on the follower's bus.
+    #[error(
+        "another master on the follower's bus: command frame 0x{id:03X} [{data}] that torl did not \
+         send ({cause}); quick stop. One master per bus: disconnect it, or put a leader arm on its \
+         own interface (--leader-can)"
+    )]
+    ForeignMaster {
+        /// Its identifier.
+        id: u16,
+        /// Its data bytes, hex.
+        data: String,
+        /// Who most likely sent it.
+        cause: &'static str,
+    },
+}
+
+impl PiperFault {
+    /// The fault for a foreign command frame.
+    pub fn foreign_master(f: &super::master::ForeignCommand) -> PiperFault {
+        PiperFault::ForeignMaster {
+            id: f.id,
+            data: f
+                .data
+                .iter()
+                .map(|b| format!("{b:02X}"))
+                .collect::<Vec<_>>()
+                .join(" "),
+            cause: super::master::likely_cause(f.id),
+        }
+    }
 }
 
 /// The health check of one tick: the fault to stop on, if any. Pure, for tests.
@@ -167,6 +198,8 @@ pub(crate) struct ControlState {
     pub(crate) holds: u64,
     /// Clock time of the first quick stop since the last activate.
     pub(crate) quick_stop_at: Option<Duration>,
+    /// Who else commands the arm.
+    pub(crate) master: MasterGuard,
 }
 
 impl Default for ControlState {
@@ -179,6 +212,7 @@ impl Default for ControlState {
             outbox: VecDeque::new(),
             holds: 0,
             quick_stop_at: None,
+            master: MasterGuard::default(),
         }
     }
 }
@@ -186,6 +220,7 @@ impl Default for ControlState {
 impl ControlState {
     /// Folds one frame received at clock time `at` into the feedback.
     pub(crate) fn receive(&mut self, frame: &Frame, at: Duration) {
+        self.master.received(frame, at);
         self.fb.apply(frame, at);
     }
 
@@ -210,6 +245,15 @@ impl ControlState {
         };
         if stop_requested && !matches!(self.mode, LoopMode::Stopped(_)) {
             self.stop(PiperFault::Interrupted, now);
+            out.quick_stop = true;
+            return out;
+        }
+        // Another master while streaming: stop at once. While listening nothing is commanded;
+        // `activate` refuses to start with the foreign frame on record.
+        if self.mode == LoopMode::Stream
+            && let Some(f) = self.master.take_unhandled()
+        {
+            self.stop(PiperFault::foreign_master(&f), now);
             out.quick_stop = true;
             return out;
         }
