@@ -146,9 +146,12 @@ pub struct CheckpointBench {
     pub whole_rewrite_s: f64,
 }
 
-/// A chunk shaped like a Latch-window chunk of `torl adapt` (context, K = 10 steps, wrench
-/// history and prediction), with values that vary per chunk.
-fn synthetic_chunk(i: usize) -> torl_rl::replay::ChunkTransition {
+/// The context width of the Latch window's refiner with the full variant's layout.
+const LATCH_CONTEXT_DIM: usize = 329;
+
+/// A chunk shaped like a Latch-window chunk of `torl adapt` (a `context_dim` context, K = 10
+/// steps, wrench history and prediction), with values that vary per chunk.
+pub(crate) fn synthetic_chunk(i: usize, context_dim: usize) -> torl_rl::replay::ChunkTransition {
     use torl_hw::types::ControlSource;
     let x = |k: usize| ((i * 7919 + k * 104_729) % 10_007) as f64 / 10_007.0 - 0.5;
     let row7 = |k: usize| std::array::from_fn::<f64, 7, _>(|j| x(k * 7 + j));
@@ -156,7 +159,7 @@ fn synthetic_chunk(i: usize) -> torl_rl::replay::ChunkTransition {
     torl_rl::replay::ChunkTransition {
         episode: (i / 7) as u64,
         chunk: (i % 7) as u64,
-        context: (0..329).map(|k| x(k) as f32).collect(),
+        context: (0..context_dim).map(|k| x(k) as f32).collect(),
         reference: (0..10).map(row7).collect(),
         executed: (10..20).map(row7).collect(),
         proprio: (0..7).map(x).collect(),
@@ -166,7 +169,9 @@ fn synthetic_chunk(i: usize) -> torl_rl::replay::ChunkTransition {
         rewards: vec![0.0; 10],
         terminated: false,
         truncated: false,
-        next_context: (329..658).map(|k| x(k) as f32).collect(),
+        next_context: (context_dim..2 * context_dim)
+            .map(|k| x(k) as f32)
+            .collect(),
         sources: vec![ControlSource::Policy; 10],
     }
 }
@@ -186,11 +191,11 @@ pub fn bench_checkpoint(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut before = Replay::new();
     for i in 0..chunks - new_chunks {
-        before.push(synthetic_chunk(i))?;
+        before.push(synthetic_chunk(i, LATCH_CONTEXT_DIM))?;
     }
     let mut all = before.clone();
     for i in chunks - new_chunks..chunks {
-        all.push(synthetic_chunk(i))?;
+        all.push(synthetic_chunk(i, LATCH_CONTEXT_DIM))?;
     }
     let log = dir.join("replay.jsonl");
     let _ = std::fs::remove_file(&log);

@@ -15,6 +15,7 @@ pub mod plot;
 pub mod procs;
 pub mod rig;
 pub mod run;
+pub mod soak;
 pub mod rundir;
 pub mod train_ref;
 pub mod train_stage;

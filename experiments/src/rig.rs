@@ -29,8 +29,10 @@ use torl_hw::piper::emulated_piper;
 use torl_hw::piper::emulator::{EmulatorConfig, EmulatorHandle};
 use torl_hw::rig::RigConfig;
 use torl_hw::robot::Robot;
+use torl_hw::piper::driver::master::MasterCounters;
 use torl_hw::tactile_udp::{
-    SyntheticGripConfig, TactileSender, TactileUdpConfig, UdpTactileSource,
+    IntakeConfig, IntakeCounters, PacketKey, SyntheticGripConfig, TactileMonitor, TactileSender,
+    TactileUdpConfig, UdpTactileSource,
 };
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::StepRecord;
@@ -61,6 +63,11 @@ pub struct RigSetup {
     pub can_log: Option<PathBuf>,
     /// Bind the tactile UDP input here (the emulator feeds a local one by default).
     pub tactile_udp: Option<String>,
+    /// The only tactile sender heard; `None`: the first valid one, announced.
+    pub tactile_peer: Option<std::net::SocketAddr>,
+    /// The file holding the key tactile packets must be tagged with (the key itself is never
+    /// written to `config.json`).
+    pub tactile_key: Option<PathBuf>,
     /// The leader arm's SocketCAN interface (human take-over), if any.
     pub leader_can: Option<String>,
     /// The driver's settings.
@@ -111,6 +118,29 @@ pub struct RigResults {
     pub watchdog_holds: u64,
     /// Control steps whose observation carried a fresh tactile sample.
     pub steps_with_tactile: u64,
+    /// The tactile input: who was heard and what was refused (`None` without one).
+    pub tactile: Option<TactileReport>,
+    /// Command frames on the follower's bus from another master (and echoes of the driver's own).
+    pub bus_masters: MasterCounters,
+}
+
+/// The tactile input's account of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TactileReport {
+    /// The sender heard.
+    pub peer: Option<String>,
+    /// What the intake accepted and refused.
+    pub counters: IntakeCounters,
+}
+
+impl TactileReport {
+    /// The report of `monitor` now.
+    pub fn of(monitor: &TactileMonitor) -> TactileReport {
+        TactileReport {
+            peer: monitor.peer().map(|p| p.to_string()),
+            counters: monitor.counters(),
+        }
+    }
 }
 
 /// The driver, and whatever keeps its far side alive.
@@ -121,6 +151,8 @@ pub struct Rig {
     pub arm: RigConfig,
     /// The emulator, when `--piper-emulator`.
     pub emulator: Option<EmulatorHandle>,
+    /// The tactile input's counters and notices, when there is one.
+    pub tactile: Option<TactileMonitor>,
     // Kept alive for its thread: the emulated pads' UDP stream.
     _tactile_feed: Option<TactileFeed>,
 }
@@ -171,6 +203,7 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
         robot,
         arm: arm.clone(),
         emulator,
+        tactile: None,
         _tactile_feed: None,
     };
     let addr = match (&setup.tactile_udp, &rig.emulator) {
@@ -179,15 +212,26 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
         (None, None) => None,
     };
     if let Some(addr) = addr {
-        let source = UdpTactileSource::bind(&addr, TactileUdpConfig::default())
+        let key = setup
+            .tactile_key
+            .as_deref()
+            .map(PacketKey::from_file)
+            .transpose()?;
+        let intake = IntakeConfig {
+            peer: setup.tactile_peer,
+            key: key.clone(),
+        };
+        let source = UdpTactileSource::bind(&addr, TactileUdpConfig::default(), intake)
             .with_context(|| format!("cannot open the tactile input on {addr}"))?;
         let local = source.local_addr();
         if let Some(emu) = &rig.emulator {
             rig._tactile_feed = Some(TactileFeed::spawn(
                 Box::new(emu.gripper_reader()),
                 &local.to_string(),
+                key,
             )?);
         }
+        rig.tactile = Some(source.monitor());
         rig.robot = rig.robot.with_tactile(Box::new(source));
     }
     Ok(rig)
@@ -213,8 +257,12 @@ struct TactileFeed {
 const TACTILE_FEED_PERIOD: Duration = Duration::from_millis(10);
 
 impl TactileFeed {
-    fn spawn(stroke_m: Box<dyn Fn() -> f64 + Send>, target: &str) -> Result<TactileFeed> {
-        let sender = TactileSender::connect(target)?;
+    fn spawn(
+        stroke_m: Box<dyn Fn() -> f64 + Send>,
+        target: &str,
+        key: Option<PacketKey>,
+    ) -> Result<TactileFeed> {
+        let sender = TactileSender::connect_from(target, None, key)?;
         let quit = Arc::new(AtomicBool::new(false));
         let q = Arc::clone(&quit);
         let model = SyntheticGripConfig::default();
@@ -243,13 +291,36 @@ impl Drop for TactileFeed {
     }
 }
 
-/// `torl piper check`: connect, read firmware and state, move nothing.
-pub fn check(setup: &RigSetup, arm: &RigConfig) -> Result<ArmReport> {
+/// What `torl piper check` reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CheckReport {
+    /// The arm (with the command frames of other masters seen).
+    #[serde(flatten)]
+    pub arm: ArmReport,
+    /// The tactile input over the listening time (`None` without one).
+    pub tactile: Option<TactileReport>,
+}
+
+/// `torl piper check`: connect, read firmware and state, listen to the tactile input for
+/// `listen`, move nothing.
+pub fn check(setup: &RigSetup, arm: &RigConfig, listen: Duration) -> Result<CheckReport> {
     let mut rig = open_rig(setup, arm)?;
     rig.robot
         .configure()
         .context("cannot bring up the arm (nothing was moved)")?;
-    Ok(rig.robot.report()?)
+    if rig.tactile.is_some() {
+        std::thread::sleep(listen);
+    }
+    let tactile = rig.tactile.as_ref().map(|m| {
+        for n in m.take_notices() {
+            eprintln!("{n}");
+        }
+        TactileReport::of(m)
+    });
+    Ok(CheckReport {
+        arm: rig.robot.report()?,
+        tactile,
+    })
 }
 
 /// The human take-over: keyboard switch on stdin, actions from the leader arm.
@@ -349,6 +420,8 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         frames_sent: stats.frames_sent,
         watchdog_holds: stats.watchdog_holds,
         steps_with_tactile,
+        tactile: rig.tactile.as_ref().map(TactileReport::of),
+        bus_masters: stats.bus_masters,
     };
     dir.write_json("results.json", &summary)?;
     Ok(summary)
@@ -380,8 +453,12 @@ fn rig_episode(
         control_period_s: robot.spec().control_period_s,
     };
     let mut trace_error = None;
+    let monitor = rig.tactile.clone();
     let mut on_step = |rec: &StepRecord| {
         *steps_with_tactile += u64::from(rec.wrench.is_some());
+        for n in monitor.iter().flat_map(TactileMonitor::take_notices) {
+            eprintln!("{n}");
+        }
         if let (Some(w), None) = (trace.as_mut(), &trace_error) {
             let line = serde_json::to_string(rec).map_err(std::io::Error::other);
             if let Err(e) = line.and_then(|l| writeln!(w, "{l}")) {

@@ -88,7 +88,12 @@ impl Learner {
 }
 
 /// The learner of `cfg` on `replay`: batch `n` is sampled with the stream `(seed, Replay, n)`.
-fn refiner_learner(refiner: Refiner, replay: Replay, cfg: &AdaptConfig) -> RefinerLearner {
+/// The refiner learning on `replay` with `cfg`'s batch, action scale and replay stream.
+pub(crate) fn refiner_learner(
+    refiner: Refiner,
+    replay: Replay,
+    cfg: &AdaptConfig,
+) -> RefinerLearner {
     let seed = cfg.seed;
     RefinerLearner::new(
         refiner,

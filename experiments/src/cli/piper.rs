@@ -15,16 +15,50 @@ pub enum What {
     Check {
         #[command(flatten)]
         link: LinkArgs,
+        #[command(flatten)]
+        tactile: TactileArgs,
+        /// With a tactile input: how long to listen to it, s.
+        #[arg(long, default_value_t = 1.0)]
+        listen_s: f64,
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+    },
+    /// A long run on the emulator: the 200 Hz loop, the tactile input and the background learner
+    /// of a Latch refiner together, sampled every --sample-s: resident memory, loop lateness and
+    /// overruns, tactile age and loss, learner rate. Writes soak.csv, soak.png/.svg and
+    /// results.json (memory growth per hour after warm-up, lateness at the start and the end).
+    Soak {
+        /// Length, wall minutes.
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        /// Time between samples, s.
+        #[arg(long, default_value_t = 60.0)]
+        sample_s: f64,
+        /// Samples before this are warm-up (left out of the memory-growth fit), minutes.
+        #[arg(long, default_value_t = 5.0)]
+        warmup_min: f64,
+        /// Run directory (default: a fresh runs/soak-N).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
 /// Runs `torl piper <what>`.
 pub fn run(what: What) -> Result<()> {
     match what {
-        What::Check { link, json } => check(&link, json),
+        What::Check {
+            link,
+            tactile,
+            listen_s,
+            json,
+        } => check(&link, &tactile, listen_s, json),
+        What::Soak {
+            minutes,
+            sample_s,
+            warmup_min,
+            out,
+        } => soak(minutes, sample_s, warmup_min, out.as_deref()),
     }
 }
 
@@ -36,10 +70,8 @@ pub struct PiperArgs {
     /// Piper: send nothing; log what would be sent (with --can-log) and count it.
     #[arg(long)]
     dry_run: bool,
-    /// Piper: bind the tactile UDP input here (e.g. 0.0.0.0:9870; packet layout in hw/src/tactile_udp.rs).
-    /// The emulator feeds a local one when not given.
-    #[arg(long)]
-    tactile_udp: Option<String>,
+    #[command(flatten)]
+    tactile: TactileArgs,
     /// Piper: SocketCAN interface of a leader arm for human take-over (keyboard `t`/`h` + Enter switch).
     #[arg(long)]
     leader_can: Option<String>,
@@ -51,13 +83,15 @@ pub struct PiperArgs {
 
 impl PiperArgs {
     /// The flags that only mean something on the rig, and whether each was given.
-    fn rig_only_flags(&self) -> [(&'static str, bool); 7] {
+    fn rig_only_flags(&self) -> [(&'static str, bool); 9] {
         [
             ("--piper-emulator", self.link.piper_emulator),
             ("--replay", self.link.replay.is_some()),
             ("--can-log", self.link.can_log.is_some()),
             ("--dry-run", self.dry_run),
-            ("--tactile-udp", self.tactile_udp.is_some()),
+            ("--tactile-udp", self.tactile.udp.is_some()),
+            ("--tactile-peer", self.tactile.peer.is_some()),
+            ("--tactile-key", self.tactile.key.is_some()),
             ("--leader-can", self.leader_can.is_some()),
             ("--piper-config", self.piper_config.is_some()),
         ]
@@ -88,6 +122,16 @@ impl PiperArgs {
         if self.dry_run {
             driver.send_mode = SendMode::DryRun;
         }
+        if let (Some(leader), rig::Link::Can(follower)) = (&self.leader_can, self.link.link())
+            && *leader == follower
+        {
+            anyhow::bail!(
+                "--leader-can {leader} is the follower's interface: the leader arm sends joint \
+                 commands, so on the follower's bus the arm would obey two masters. Wire the \
+                 leader to its own CAN interface"
+            );
+        }
+        let (peer, key) = self.tactile.checked(self.link.piper_emulator)?;
         if let Some(log) = &self.link.can_log {
             std::fs::File::create(log)
                 .with_context(|| format!("cannot write the CAN log {}", log.display()))?;
@@ -95,7 +139,9 @@ impl PiperArgs {
         Ok(rig::RigSetup {
             link: self.link.link(),
             can_log: self.link.can_log.clone(),
-            tactile_udp: self.tactile_udp.clone(),
+            tactile_udp: self.tactile.udp.clone(),
+            tactile_peer: peer,
+            tactile_key: key,
             leader_can: self.leader_can.clone(),
             driver,
         })
@@ -108,6 +154,53 @@ impl PiperArgs {
         } else {
             "piper"
         }
+    }
+}
+
+/// The rig's tactile input.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TactileArgs {
+    /// Piper: listen for the pad bridge's tactile UDP packets (layout in hw/src/tactile_udp/mod.rs).
+    /// Without a value: on loopback, 127.0.0.1:9870, reachable only from this machine; give an
+    /// address to listen elsewhere (e.g. 0.0.0.0:9870, best with --tactile-peer and
+    /// --tactile-key). The emulator feeds a local one when not given.
+    #[arg(long = "tactile-udp", value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = torl_hw::tactile_udp::DEFAULT_BIND)]
+    udp: Option<String>,
+    /// Piper: the only tactile sender heard, IP:port (the bridge's source address). Default: the
+    /// first sender of a valid packet, announced; anyone else is counted and dropped.
+    #[arg(long = "tactile-peer", value_name = "IP:PORT")]
+    peer: Option<String>,
+    /// Piper: a file holding the key the bridge tags its packets with (HMAC-SHA256, at least 16
+    /// bytes); packets without a valid tag are refused.
+    #[arg(long = "tactile-key", value_name = "FILE")]
+    key: Option<PathBuf>,
+}
+
+impl TactileArgs {
+    /// The peer and key file, checked before anything is opened: a malformed peer or an
+    /// unreadable or short key is one clear error.
+    fn checked(
+        &self,
+        emulator: bool,
+    ) -> Result<(Option<std::net::SocketAddr>, Option<PathBuf>)> {
+        let peer = self
+            .peer
+            .as_deref()
+            .map(torl_hw::tactile_udp::parse_peer)
+            .transpose()?;
+        if let Some(key) = &self.key {
+            torl_hw::tactile_udp::PacketKey::from_file(key)?;
+        }
+        if self.udp.is_none() && !emulator && (peer.is_some() || self.key.is_some()) {
+            anyhow::bail!("--tactile-peer and --tactile-key need --tactile-udp");
+        }
+        if self.udp.is_none() && emulator && peer.is_some() {
+            anyhow::bail!(
+                "--tactile-peer names a pad bridge; the emulator's pads send from their own port"
+            );
+        }
+        Ok((peer, self.key.clone()))
     }
 }
 
@@ -149,18 +242,25 @@ fn load_piper_config(path: &Path) -> Result<PiperConfig> {
     Ok(config)
 }
 
-fn check(link: &LinkArgs, json: bool) -> Result<()> {
+fn check(link: &LinkArgs, tactile: &TactileArgs, listen_s: f64, json: bool) -> Result<()> {
+    if !(listen_s.is_finite() && listen_s >= 0.0) {
+        anyhow::bail!("--listen-s must be a finite number of seconds ≥ 0, got {listen_s}");
+    }
+    let (peer, key) = tactile.checked(link.piper_emulator)?;
     let arm = torl_hw::rig::RigConfig::default();
     let setup = rig::RigSetup {
         link: link.link(),
         can_log: link.can_log.clone(),
-        tactile_udp: None,
+        tactile_udp: tactile.udp.clone(),
+        tactile_peer: peer,
+        tactile_key: key,
         leader_can: None,
         driver: Default::default(),
     };
-    let r = rig::check(&setup, &arm)?;
+    let report = rig::check(&setup, &arm, std::time::Duration::from_secs_f64(listen_s))?;
+    let r = &report.arm;
     if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
             "firmware {}\nstatus {} (control mode {})\nlimit errors on joints {:?}, comms errors on joints {:?}\nenabled J1..J6 {:?}\nq {:.4?} rad, gripper {:.4} m ({} frames)",
@@ -174,6 +274,67 @@ fn check(link: &LinkArgs, json: bool) -> Result<()> {
             r.gripper_m,
             r.frames
         );
+        let m = r.bus_masters;
+        println!(
+            "command frames from another master on the bus: {} (echoes of our own: {})",
+            m.foreign_command_frames, m.echoed_command_frames
+        );
+        if let Some(t) = &report.tactile {
+            let c = t.counters;
+            println!(
+                "tactile input: sender {}; {} accepted, refused {} foreign, {} malformed, {} \
+                 unauthenticated, {} replayed, {} reordered; {} lost, {} version-1",
+                t.peer.as_deref().unwrap_or("none yet"),
+                c.accepted,
+                c.foreign,
+                c.malformed,
+                c.unauthenticated,
+                c.replayed,
+                c.reordered,
+                c.lost,
+                c.unsequenced
+            );
+        }
     }
+    Ok(())
+}
+
+fn soak(minutes: f64, sample_s: f64, warmup_min: f64, out: Option<&Path>) -> Result<()> {
+    for (flag, v) in [("--minutes", minutes), ("--sample-s", sample_s)] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{flag} must be a finite number > 0, got {v}");
+        }
+    }
+    let scene = torl_sim::scene::find_scene()?;
+    let learner = torl_experiments::adapt::config::AdaptConfig::for_window(
+        torl_experiments::adapt::config::Window::Latch,
+        torl_experiments::adapt::config::Variant::Full,
+        scene,
+    )
+    .resolve()
+    .map_err(anyhow::Error::msg)?;
+    let cfg = torl_experiments::soak::SoakConfig {
+        minutes,
+        sample_s,
+        warmup_min,
+        gripper_period_s: 10.0,
+        learner,
+    };
+    let dir = torl_experiments::rundir::RunDir::create(out, "soak")?;
+    println!("run directory: {}", dir.path().display());
+    let arm = torl_hw::rig::RigConfig::default();
+    let r = torl_experiments::soak::soak(&cfg, &arm, &dir)?;
+    println!(
+        "memory growth after warm-up {} MiB/h (replay {} MiB/h); lateness p99/max first {:.3}/{:.3} ms, last {:.3}/{:.3} ms; {:.1} overruns/h; tactile loss {:.2e}; {} learner steps",
+        r.rss_growth_mib_per_h.map_or("–".into(), |v| format!("{v:.2}")),
+        r.replay_growth_mib_per_h.map_or("–".into(), |v| format!("{v:.2}")),
+        r.lateness_first_last_ms[0][0],
+        r.lateness_first_last_ms[0][1],
+        r.lateness_first_last_ms[1][0],
+        r.lateness_first_last_ms[1][1],
+        r.overruns_per_h,
+        r.tactile_loss_fraction,
+        r.learner_steps
+    );
     Ok(())
 }

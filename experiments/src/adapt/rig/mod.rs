@@ -112,6 +112,10 @@ pub struct RigAdaptResults {
     pub slowest_boundary_ms: f64,
     /// Ticks on which the driver's watchdog held.
     pub watchdog_holds: u64,
+    /// The tactile input: who was heard and what was refused (`None` without one).
+    pub tactile: Option<crate::rig::TactileReport>,
+    /// Command frames on the follower's bus from another master (and echoes of the driver's own).
+    pub bus_masters: torl_hw::piper::driver::master::MasterCounters,
 }
 
 /// The learner of a rig run: on its thread while episodes run, at hand between them.
@@ -453,6 +457,8 @@ pub fn rig_adapt(
         human_step_ratio: human as f64 / steps.max(1) as f64,
         slowest_boundary_ms: slowest_s * 1e3,
         watchdog_holds: rig.robot.stats().watchdog_holds,
+        tactile: rig.tactile.as_ref().map(crate::rig::TactileReport::of),
+        bus_masters: rig.robot.stats().bus_masters,
     };
     dir.write_json("results.json", &results)?;
     Ok(results)
