@@ -24,12 +24,12 @@ use torl_hw::intervention::{
 };
 use torl_hw::kinematics::ArmKinematics;
 use torl_hw::piper::bus::{BusError, CanBus, LoggingBus, ReplayBus};
+use torl_hw::piper::driver::master::MasterCounters;
 use torl_hw::piper::driver::{ArmReport, DriverStats, LoopTiming, PiperConfig, PiperRobot};
 use torl_hw::piper::emulated_piper;
 use torl_hw::piper::emulator::{EmulatorConfig, EmulatorHandle};
 use torl_hw::rig::RigConfig;
 use torl_hw::robot::Robot;
-use torl_hw::piper::driver::master::MasterCounters;
 use torl_hw::tactile_udp::{
     IntakeConfig, IntakeCounters, PacketKey, SyntheticGripConfig, TactileMonitor, TactileSender,
     TactileUdpConfig, UdpTactileSource,

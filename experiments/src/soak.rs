@@ -145,7 +145,10 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
         driver: Default::default(),
     };
     let mut rig = open_rig(&setup, arm)?;
-    let monitor = rig.tactile.clone().context("the emulator has no tactile feed")?;
+    let monitor = rig
+        .tactile
+        .clone()
+        .context("the emulator has no tactile feed")?;
     let learner_cfg = &cfg.learner;
     let device = Device::flex();
     let learner = crate::adapt::refiner_learner(
@@ -156,8 +159,12 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
     let background = BackgroundLearner::spawn(learner, learner_cfg.schedule())
         .context("cannot start the learner thread")?;
     let robot = &mut rig.robot;
-    robot.configure().context("cannot bring up the emulated arm")?;
-    robot.activate().context("cannot activate the emulated arm")?;
+    robot
+        .configure()
+        .context("cannot bring up the emulated arm")?;
+    robot
+        .activate()
+        .context("cannot activate the emulated arm")?;
     robot
         .move_to_joints(&arm.start_pose_rad)
         .context("cannot reach the start pose")?;
@@ -217,9 +224,10 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
                 tactile_lost: counters.lost.saturating_sub(last_counters.lost),
                 learner_updates_per_s: (learner_steps - last_steps) as f64 / dt.max(1e-9),
             });
+            // One line per sample on stdout (the record if the run is killed); the files are
+            // written at the end, so no file sync ever stalls the control loop.
             let s = samples.last().map(soak_line).unwrap_or_default();
             println!("{s}");
-            write_csv(dir, &samples)?;
             (last_counters, last_steps, last_at) = (counters, learner_steps, now);
             (age_max_s, without) = (0.0, 0);
             next_sample += Duration::from_secs_f64(cfg.sample_s);
@@ -234,11 +242,18 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
         .filter(|s| s.minute >= cfg.warmup_min)
         .collect();
     let per_h = |f: &dyn Fn(&SoakSample) -> f64| {
-        slope(&after.iter().map(|s| (s.minute / 60.0, f(s))).collect::<Vec<_>>())
+        slope(
+            &after
+                .iter()
+                .map(|s| (s.minute / 60.0, f(s)))
+                .collect::<Vec<_>>(),
+        )
     };
     let hours = t0.elapsed().as_secs_f64() / 3600.0;
     let total = monitor.counters();
-    let edge = |s: Option<&SoakSample>| s.map_or([f64::NAN; 2], |s| [s.lateness_p99_ms, s.lateness_max_ms]);
+    let edge = |s: Option<&SoakSample>| {
+        s.map_or([f64::NAN; 2], |s| [s.lateness_p99_ms, s.lateness_max_ms])
+    };
     let results = SoakResults {
         config: cfg.clone(),
         rss_growth_mib_per_h: per_h(&|s| s.rss_mib),
@@ -250,6 +265,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
         learner_steps: learner.refiner.learner_step(),
         samples,
     };
+    write_csv(dir, &results.samples)?;
     dir.write_json("results.json", &results)?;
     figure(&results).save(&dir.path().join("soak"))?;
     Ok(results)
@@ -303,14 +319,17 @@ pub fn figure(r: &SoakResults) -> Figure {
     let line = |label: &str, i: usize, f: &dyn Fn(&SoakSample) -> f64| {
         Line::new(label, color(i), pts(f)).marked()
     };
-    let memory = Chart::new("resident memory", x(), Axis::from_zero("MiB"))
-        .line(line("RSS", 0, &|s| s.rss_mib));
+    let memory =
+        Chart::new("resident memory", x(), Axis::from_zero("MiB"))
+            .line(line("RSS", 0, &|s| s.rss_mib));
     let lateness = Chart::new("200 Hz command loop", x(), Axis::from_zero("lateness (ms)"))
         .line(line("p50", 0, &|s| s.lateness_p50_ms))
         .line(line("p99", 1, &|s| s.lateness_p99_ms))
         .line(line("max", 3, &|s| s.lateness_max_ms));
     let tactile = Chart::new("tactile input", x(), Axis::from_zero("ms, or packets"))
-        .line(line("oldest sample seen (ms)", 0, &|s| s.tactile_age_max_ms))
+        .line(line("oldest sample seen (ms)", 0, &|s| {
+            s.tactile_age_max_ms
+        }))
         .line(line("packets lost", 3, &|s| s.tactile_lost as f64));
     let learner = Chart::new("background learner", x(), Axis::from_zero("updates per s"))
         .line(line("learner", 2, &|s| s.learner_updates_per_s));

@@ -482,14 +482,20 @@ fn foreign_master_stops_streaming(frame: torl_hw::piper::codec::Frame) -> (Durat
     let period = r.robot.spec().control_period_s;
     let mut refused = None;
     for _ in 0..20 {
-        let step = r.robot.write(&Action::hold(0.05)).and_then(|_| r.robot.advance(period));
+        let step = r
+            .robot
+            .write(&Action::hold(0.05))
+            .and_then(|_| r.robot.advance(period));
         if let Err(e) = step {
             refused = Some(e);
             break;
         }
     }
     let reaction = quick_stop_after(&mut r, injected, Duration::from_secs(1));
-    assert!(refused.is_some(), "writes went on after another master appeared");
+    assert!(
+        refused.is_some(),
+        "writes went on after another master appeared"
+    );
     let stats = r.robot.stats();
     assert_eq!(stats.bus_masters.foreign_command_frames, 1);
     assert_eq!(stats.first_foreign_command.map(|f| f.id), Some(frame.id));
@@ -507,7 +513,10 @@ fn a_foreign_joint_command_on_the_bus_quick_stops_within_two_ticks() {
     // The frame reaches the driver with the next feedback (≤ 1 ms), the stop goes out on the
     // next tick.
     assert!(reaction <= 2 * TICK, "{reaction:?}");
-    assert!(fault.contains("0x155") && fault.contains("leader arm"), "{fault}");
+    assert!(
+        fault.contains("0x155") && fault.contains("leader arm"),
+        "{fault}"
+    );
 }
 
 #[test]
@@ -518,7 +527,10 @@ fn a_foreign_motor_enable_on_the_bus_quick_stops_within_two_ticks() {
         ms(reaction)
     );
     assert!(reaction <= 2 * TICK, "{reaction:?}");
-    assert!(fault.contains("0x471") && fault.contains("enable"), "{fault}");
+    assert!(
+        fault.contains("0x471") && fault.contains("enable"),
+        "{fault}"
+    );
 }
 
 #[test]
@@ -535,7 +547,10 @@ fn another_master_seen_before_activation_refuses_to_start_and_moves_nothing() {
     }
     let sent_before = r.robot.stats().frames_sent;
     let err = r.robot.activate().unwrap_err().to_string();
-    assert!(err.contains("refusing to activate") && err.contains("0x151"), "{err}");
+    assert!(
+        err.contains("refusing to activate") && err.contains("0x151"),
+        "{err}"
+    );
     assert_eq!(r.robot.stats().frames_sent, sent_before, "nothing was sent");
     assert!(r.arm.first_quick_stop().is_none());
 }

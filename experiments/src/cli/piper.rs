@@ -180,10 +180,7 @@ pub struct TactileArgs {
 impl TactileArgs {
     /// The peer and key file, checked before anything is opened: a malformed peer or an
     /// unreadable or short key is one clear error.
-    fn checked(
-        &self,
-        emulator: bool,
-    ) -> Result<(Option<std::net::SocketAddr>, Option<PathBuf>)> {
+    fn checked(&self, emulator: bool) -> Result<(Option<std::net::SocketAddr>, Option<PathBuf>)> {
         let peer = self
             .peer
             .as_deref()
@@ -326,8 +323,10 @@ fn soak(minutes: f64, sample_s: f64, warmup_min: f64, out: Option<&Path>) -> Res
     let r = torl_experiments::soak::soak(&cfg, &arm, &dir)?;
     println!(
         "memory growth after warm-up {} MiB/h (replay {} MiB/h); lateness p99/max first {:.3}/{:.3} ms, last {:.3}/{:.3} ms; {:.1} overruns/h; tactile loss {:.2e}; {} learner steps",
-        r.rss_growth_mib_per_h.map_or("–".into(), |v| format!("{v:.2}")),
-        r.replay_growth_mib_per_h.map_or("–".into(), |v| format!("{v:.2}")),
+        r.rss_growth_mib_per_h
+            .map_or("–".into(), |v| format!("{v:.2}")),
+        r.replay_growth_mib_per_h
+            .map_or("–".into(), |v| format!("{v:.2}")),
         r.lateness_first_last_ms[0][0],
         r.lateness_first_last_ms[0][1],
         r.lateness_first_last_ms[1][0],

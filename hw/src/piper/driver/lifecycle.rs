@@ -3,12 +3,12 @@
 //! park before the final quick stop (`deactivate`, drop). Every wait goes through the driver's
 //! clock, so on a simulated clock the loop runs its ticks inside these waits.
 
-use super::tick::PiperFault;
 use super::super::codec::{Command, EmergencyStop, MotorSelect, MoveMode};
 use super::config::SendMode;
 use super::control::lock;
 use super::feedback::{CTRL_MODE_CAN, CTRL_MODE_TEACH, STATUS_ESTOP, STATUS_NORMAL};
 use super::tick::LoopMode;
+use super::tick::PiperFault;
 use super::{PiperRobot, arm_status_name, fault, parse_firmware};
 use crate::robot::{Lifecycle, Robot, RobotError, RobotSpec, check_period, require};
 use crate::safety::SafetyLimits;

@@ -156,9 +156,15 @@ mod tests {
         let mut g = MasterGuard::default();
         g.sent(&frame(0x155, 4), MS);
         assert!(!g.received(&frame(0x155, 4), 2 * MS), "byte-for-byte echo");
-        assert!(g.received(&frame(0x155, 4), 3 * MS), "one echo per frame sent");
+        assert!(
+            g.received(&frame(0x155, 4), 3 * MS),
+            "one echo per frame sent"
+        );
         g.sent(&frame(0x156, 4), 10 * MS);
-        assert!(g.received(&frame(0x156, 5), 11 * MS), "same ID, other content");
+        assert!(
+            g.received(&frame(0x156, 5), 11 * MS),
+            "same ID, other content"
+        );
         g.sent(&frame(0x157, 4), 20 * MS);
         assert!(
             g.received(&frame(0x157, 4), 20 * MS + ECHO_WINDOW + MS),
