@@ -178,7 +178,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
     let (mut step, mut chunks) = (0u64, 0usize);
     let mut last_counters = IntakeCounters::default();
     let (mut age_max_s, mut without) = (0.0f64, 0u64);
-    let (mut learner_steps, mut last_steps, mut last_at) = (0u64, 0u64, Duration::ZERO);
+    let (mut last_steps, mut last_at) = (0u64, Duration::ZERO);
     let mut samples = Vec::new();
     let mut chunk_size = 0.0;
     while t0.elapsed() < end {
@@ -201,14 +201,15 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
             background.push(c).context("the learner thread stopped")?;
             chunks += 1;
         }
-        if let Some(p) = background.latest() {
-            learner_steps = p.learner_step;
-        }
+        // The rig's loop picks up each published actor; so does this one (unread snapshots would
+        // pile up in the channel).
+        let _ = background.latest();
         let now = t0.elapsed();
         if now >= next_sample {
             let timing = robot.loop_timing();
             robot.reset_loop_timing();
             let counters = monitor.counters();
+            let learner_steps = background.steps();
             let dt = (now - last_at).as_secs_f64();
             samples.push(SoakSample {
                 minute: now.as_secs_f64() / 60.0,

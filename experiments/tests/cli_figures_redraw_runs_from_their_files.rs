@@ -66,6 +66,18 @@ fn a_short_adaptation_run_draws_its_zero_minute_point_and_final_evaluation() {
     // The time axis runs from zero and covers the run, not a 0–1 default.
     let (x0, x1) = curve.ranges[0].0;
     assert!(x0 == 0.0 && x1 >= r.online_min, "{x0}..{x1}");
+    // The tiny learner warmed up, so its critics have values: the IC figure shows the clean
+    // chunks' Q_task bar (palette colour 0) inside its axes.
+    let ic = drawn
+        .iter()
+        .find(|d| d.png.ends_with("ic_diagnostics.png"))
+        .expect("no IC diagnostics figure");
+    let img = Image::read(&ic.png).unwrap();
+    assert!(r.diagnostics.clean.q_task_logged.is_some());
+    assert!(
+        img.count(&ic.plot_areas[0], PALETTE[0]) > 50,
+        "no Q_task bar"
+    );
 }
 
 #[test]

@@ -14,6 +14,8 @@
 //!   [`BackgroundLearner::latest`] are channel operations: neither takes a lock the learner holds
 //!   while it computes.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
@@ -210,6 +212,7 @@ enum Message<C> {
 pub struct BackgroundLearner<L: Learn> {
     to_learner: Sender<Message<L::Chunk>>,
     actors: Receiver<Published<L::Actor>>,
+    steps: Arc<AtomicU64>,
     thread: JoinHandle<Result<L, L::Error>>,
 }
 
@@ -219,14 +222,22 @@ impl<L: Learn> BackgroundLearner<L> {
     pub fn spawn(learner: L, schedule: Schedule) -> Result<Self, std::io::Error> {
         let (to_learner, inbox) = channel();
         let (publish, actors) = channel();
+        let steps = Arc::new(AtomicU64::new(learner.steps()));
+        let counter = Arc::clone(&steps);
         let thread = std::thread::Builder::new()
             .name("torl-learner".into())
-            .spawn(move || work(learner, schedule, &inbox, &publish))?;
+            .spawn(move || work(learner, schedule, &inbox, &publish, &counter))?;
         Ok(BackgroundLearner {
             to_learner,
             actors,
+            steps,
             thread,
         })
+    }
+
+    /// Learner steps taken so far (updated after every step; for monitoring).
+    pub fn steps(&self) -> u64 {
+        self.steps.load(Ordering::Relaxed)
     }
 
     /// Hands a stored chunk to the learner; returns at once.
@@ -272,6 +283,7 @@ fn work<L: Learn>(
     schedule: Schedule,
     inbox: &Receiver<Message<L::Chunk>>,
     publish: &Sender<Published<L::Actor>>,
+    steps: &AtomicU64,
 ) -> Result<L, L::Error> {
     let mut finish = None;
     loop {
@@ -298,9 +310,13 @@ fn work<L: Learn>(
             Some(Finish::Drain) if !owed => return Ok(learner),
             _ => {}
         }
-        if owed && let Some(p) = scheduled_step(&mut learner, &schedule)? {
-            // A control loop that has gone away does not stop the learner from finishing.
-            let _ = publish.send(p);
+        if owed {
+            let published = scheduled_step(&mut learner, &schedule)?;
+            steps.store(learner.steps(), Ordering::Relaxed);
+            if let Some(p) = published {
+                // A control loop that has gone away does not stop the learner from finishing.
+                let _ = publish.send(p);
+            }
         }
     }
 }

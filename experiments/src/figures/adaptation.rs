@@ -213,3 +213,23 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
     }
     Some(Figure::new(panels))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_average_point_by_point_with_a_t_band_from_two_seeds_on() {
+        let a = vec![(0.0, 0.5), (5.0, 0.6), (10.0, 0.9)];
+        let b = vec![(0.0, 0.7), (5.0, 0.8)];
+        let (m, band) = mean_band(&[a.clone(), b]);
+        assert_eq!(m.len(), 2, "as many points as the shortest run");
+        assert!((m[1].1 - 0.7).abs() < 1e-12);
+        // Two seeds: half-width t(1) · s / √2 = 12.706 · 0.1414 / 1.414.
+        let h = band[0].2 - m[0].1;
+        assert!((h - 12.706 * 0.1).abs() < 1e-2, "{h}");
+        let (m1, b1) = mean_band(&[a]);
+        assert_eq!(m1.len(), 3);
+        assert!(b1.is_empty(), "no band from one seed");
+    }
+}
