@@ -58,8 +58,9 @@ fn throughput_points(r: &AdaptResults) -> Vec<(f64, f64)> {
 pub type Band = Vec<(f64, f64, f64)>;
 
 /// Mean over seeds, point by point (index-aligned; as many points as the shortest run), and
-/// its 95% t-band (empty for one seed).
-pub fn mean_band(curves: &[Vec<(f64, f64)>]) -> (Vec<(f64, f64)>, Band) {
+/// its 95% t-band (empty for one seed), clipped to `within` (the quantity's possible range: a
+/// rate's band does not go past 1, a count's not below 0).
+pub fn mean_band(curves: &[Vec<(f64, f64)>], within: (f64, f64)) -> (Vec<(f64, f64)>, Band) {
     let n = curves.iter().map(Vec::len).min().unwrap_or(0);
     let (mut mean, mut band) = (Vec::new(), Vec::new());
     for i in 0..n {
@@ -69,7 +70,7 @@ pub fn mean_band(curves: &[Vec<(f64, f64)>]) -> (Vec<(f64, f64)>, Band) {
         let (m, h) = mean_ci(&ys);
         mean.push((x, m));
         if h.is_finite() {
-            band.push((x, m - h, m + h));
+            band.push((x, (m - h).max(within.0), (m + h).min(within.1)));
         }
     }
     if curves.len() < 2 {
@@ -108,19 +109,19 @@ pub fn curves(window: &str, groups: &[Group]) -> Figure {
     let single = groups.len() == 1;
     for (i, g) in groups.iter().enumerate() {
         let c = color(i);
-        let of = |f: fn(&AdaptResults) -> Vec<(f64, f64)>| {
-            mean_band(&g.runs.iter().map(|r| f(r)).collect::<Vec<_>>())
+        let of = |f: fn(&AdaptResults) -> Vec<(f64, f64)>, within| {
+            mean_band(&g.runs.iter().map(|r| f(r)).collect::<Vec<_>>(), within)
         };
-        let (m, b) = of(success_points);
+        let (m, b) = of(success_points, (0.0, 1.0));
         success
             .lines
             .push(Line::new(g.variant.clone(), c, m).band(b).marked());
         if single {
-            let (m, _) = of(online_points);
+            let (m, _) = of(online_points, (0.0, 1.0));
             let label = format!("{} (online episodes)", g.variant);
             success.lines.push(Line::new(label, c, m).dashed());
         }
-        let (m, b) = of(throughput_points);
+        let (m, b) = of(throughput_points, (0.0, f64::INFINITY));
         throughput
             .lines
             .push(Line::new(g.variant.clone(), c, m).band(b).marked());
@@ -160,6 +161,7 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
     );
     let mut ticks = Vec::new();
     for (i, g) in groups.iter().enumerate() {
+        let slot = ticks.len() as f64;
         let d: Vec<_> = g.runs.iter().map(|r| &r.diagnostics).collect();
         let v = [
             mean_of(d.iter().map(|d| d.boundary.q_task_logged)),
@@ -167,12 +169,12 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
             mean_of(d.iter().map(|d| d.boundary.q_ic_logged)),
             mean_of(d.iter().map(|d| d.clean.q_ic_logged)),
         ];
-        let centre = i as f64 * 5.0 + 1.5;
+        let centre = slot * 5.0 + 1.5;
         for (j, (&(label, c), y)) in bars.iter().zip(v).enumerate() {
             if let Some(y) = y {
                 values.bars.push(Bar {
                     label: label.into(),
-                    x: i as f64 * 5.0 + j as f64,
+                    x: slot * 5.0 + j as f64,
                     width: 0.8,
                     height: y,
                     color: c,
@@ -181,6 +183,10 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
         }
         if v.iter().any(Option::is_some) {
             ticks.push((centre, g.variant.clone()));
+        }
+        // The hinge is the IC critic's: variants without one have none to draw.
+        if v[2].is_none() {
+            continue;
         }
         let curves: Vec<Vec<(f64, f64)>> = d
             .iter()
@@ -191,7 +197,7 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
                     .collect()
             })
             .collect();
-        let (m, b) = mean_band(&curves);
+        let (m, b) = mean_band(&curves, (0.0, f64::INFINITY));
         if !m.is_empty() {
             hinge
                 .lines
@@ -201,11 +207,12 @@ pub fn ic_diagnostics(window: &str, groups: &[Group]) -> Option<Figure> {
     if values.bars.is_empty() {
         return None;
     }
+    let slots = ticks.len() as f64;
     values.x = values.x.with_ticks(ticks);
     values.lines.push(Line::new(
         "",
         GREY,
-        vec![(-0.6, 0.0), (groups.len() as f64 * 5.0 - 1.4, 0.0)],
+        vec![(-0.6, 0.0), (slots * 5.0 - 1.4, 0.0)],
     ));
     let mut panels = vec![values];
     if !hinge.is_empty() {
@@ -222,14 +229,19 @@ mod tests {
     fn seeds_average_point_by_point_with_a_t_band_from_two_seeds_on() {
         let a = vec![(0.0, 0.5), (5.0, 0.6), (10.0, 0.9)];
         let b = vec![(0.0, 0.7), (5.0, 0.8)];
-        let (m, band) = mean_band(&[a.clone(), b]);
+        let (m, band) = mean_band(&[a.clone(), b], (f64::NEG_INFINITY, f64::INFINITY));
         assert_eq!(m.len(), 2, "as many points as the shortest run");
         assert!((m[1].1 - 0.7).abs() < 1e-12);
         // Two seeds: half-width t(1) · s / √2 = 12.706 · 0.1414 / 1.414.
         let h = band[0].2 - m[0].1;
         assert!((h - 12.706 * 0.1).abs() < 1e-2, "{h}");
-        let (m1, b1) = mean_band(&[a]);
+        let (m1, b1) = mean_band(&[a.clone()], (0.0, 1.0));
         assert_eq!(m1.len(), 3);
         assert!(b1.is_empty(), "no band from one seed");
+        let (_, clipped) = mean_band(&[a.clone(), vec![(0.0, 0.9), (5.0, 1.0)]], (0.0, 1.0));
+        assert!(
+            clipped.iter().all(|&(_, lo, hi)| lo >= 0.0 && hi <= 1.0),
+            "{clipped:?}"
+        );
     }
 }
