@@ -220,6 +220,7 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
         let intake = IntakeConfig {
             peer: setup.tactile_peer,
             key: key.clone(),
+            ..IntakeConfig::default()
         };
         let source = UdpTactileSource::bind(&addr, TactileUdpConfig::default(), intake)
             .with_context(|| format!("cannot open the tactile input on {addr}"))?;

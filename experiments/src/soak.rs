@@ -22,7 +22,7 @@ use serde::Serialize;
 use std::time::{Duration, Instant};
 use torl_hw::rig::RigConfig;
 use torl_hw::robot::Robot;
-use torl_hw::tactile_udp::IntakeCounters;
+use torl_hw::tactile_udp::{IntakeCounters, TactileUdpConfig};
 use torl_hw::types::Action;
 use torl_rl::Device;
 use torl_rl::background::{BackgroundLearner, Finish};
@@ -60,9 +60,11 @@ pub struct SoakSample {
     pub lateness_max_ms: f64,
     /// Ticks later than one period, over the interval.
     pub overruns: u64,
-    /// Oldest tactile sample a control step saw over the interval, ms (∞ when one saw none).
+    /// Age of the oldest tactile sample a control step saw over the interval, ms (steps that saw
+    /// none are counted in `steps_without_tactile` instead).
     pub tactile_age_max_ms: f64,
-    /// Control steps without a fresh tactile sample, over the interval.
+    /// Control steps without a fresh tactile sample (none yet, or older than the input's
+    /// `max_age_s`), over the interval.
     pub steps_without_tactile: u64,
     /// Tactile packets accepted, over the interval.
     pub tactile_accepted: u64,
@@ -134,6 +136,12 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
     if !(cfg.minutes > 0.0 && cfg.sample_s > 0.0 && cfg.gripper_period_s > 0.0) {
         bail!("soak: minutes, sample_s and gripper_period_s must be > 0");
     }
+    let secs = |what: &str, s: f64| {
+        Duration::try_from_secs_f64(s)
+            .map_err(|_| anyhow::anyhow!("soak: {what} = {s} s is not a usable duration"))
+    };
+    let end = secs("minutes × 60", cfg.minutes * 60.0)?;
+    let every = secs("sample_s", cfg.sample_s)?;
     dir.write_json("config.json", cfg)?;
     let setup = RigSetup {
         link: Link::Emulator,
@@ -172,9 +180,9 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
     let period_s = robot.spec().control_period_s;
     let k = learner_cfg.refiner.targets.chunk_len.max(1);
     let context_dim = learner_cfg.refiner.context_dim;
+    let max_age_s = TactileUdpConfig::default().max_age_s;
     let t0 = Instant::now();
-    let end = Duration::from_secs_f64(cfg.minutes * 60.0);
-    let mut next_sample = Duration::from_secs_f64(cfg.sample_s);
+    let mut next_sample = every;
     let (mut step, mut chunks) = (0u64, 0usize);
     let mut last_counters = IntakeCounters::default();
     let (mut age_max_s, mut without) = (0.0f64, 0u64);
@@ -188,7 +196,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
         robot.advance(period_s)?;
         step += 1;
         match monitor.latest_age() {
-            Some(a) if a.as_secs_f64() <= 0.1 => age_max_s = age_max_s.max(a.as_secs_f64()),
+            Some(a) if a.as_secs_f64() <= max_age_s => age_max_s = age_max_s.max(a.as_secs_f64()),
             Some(a) => {
                 age_max_s = age_max_s.max(a.as_secs_f64());
                 without += 1;
@@ -231,7 +239,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
             println!("{s}");
             (last_counters, last_steps, last_at) = (counters, learner_steps, now);
             (age_max_s, without) = (0.0, 0);
-            next_sample += Duration::from_secs_f64(cfg.sample_s);
+            next_sample += every;
         }
     }
     let _ = robot.deactivate();
@@ -250,7 +258,8 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
                 .collect::<Vec<_>>(),
         )
     };
-    let hours = t0.elapsed().as_secs_f64() / 3600.0;
+    // Overruns are counted per sample; so is the time they are divided by.
+    let hours = samples.last().map_or(0.0, |s| s.minute / 60.0);
     let total = monitor.counters();
     let edge = |s: Option<&SoakSample>| {
         s.map_or([f64::NAN; 2], |s| [s.lateness_p99_ms, s.lateness_max_ms])

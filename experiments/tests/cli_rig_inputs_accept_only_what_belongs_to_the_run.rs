@@ -58,7 +58,7 @@ fn a_bad_peer_key_or_shared_interface_is_refused_before_anything_opens() {
         &out,
     );
     let short = d.join("short.key");
-    std::fs::write(&short, "tiny").unwrap();
+    std::fs::write(&short, "a1b2c3d4").unwrap();
     refused(
         &with(&["--tactile-udp", "--tactile-key", short.to_str().unwrap()]),
         "short.key: the key is 4 bytes",
@@ -80,7 +80,7 @@ fn a_bad_peer_key_or_shared_interface_is_refused_before_anything_opens() {
 fn an_emulator_run_with_a_key_reports_its_sender_and_no_other_master() {
     let d = root("cli-rig-inputs-run");
     let key = d.join("pads.key");
-    std::fs::write(&key, "a shared secret for the pads\n").unwrap();
+    std::fs::write(&key, "5e3c0ffee0ddba11fa11c0de0123456789abcdef\n").unwrap();
     let settings = d.join("piper.toml");
     // Tolerant limits: this test shares two cores with the others.
     std::fs::write(

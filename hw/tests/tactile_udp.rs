@@ -60,6 +60,7 @@ fn loopback_round_trip_with_and_without_taxels() -> TestResult {
     let with_taxels = TactilePacket {
         stamp_s: 43.0,
         seq: None,
+        session: 0,
         wrench: [0.5; 12],
         taxels_n: Some(vec![[0.25, -0.5, 1.0]; TAXEL_COUNT]),
     };
@@ -124,6 +125,7 @@ fn marked(level: f64, seq: Option<u64>) -> TactilePacket {
     TactilePacket {
         stamp_s: 1.0,
         seq,
+        session: 0,
         wrench: [level; 12],
         taxels_n: None,
     }
@@ -194,8 +196,8 @@ fn with_a_key_only_tagged_packets_from_the_keyholder_count() -> TestResult {
         "127.0.0.1:0",
         TactileUdpConfig::default(),
         IntakeConfig {
-            peer: None,
             key: Some(key.clone()),
+            ..IntakeConfig::default()
         },
     )?;
     let monitor = source.monitor();

@@ -192,7 +192,7 @@ impl TactileArgs {
         if self.udp.is_none() && !emulator && (peer.is_some() || self.key.is_some()) {
             anyhow::bail!("--tactile-peer and --tactile-key need --tactile-udp");
         }
-        if self.udp.is_none() && emulator && peer.is_some() {
+        if emulator && peer.is_some() {
             anyhow::bail!(
                 "--tactile-peer names a pad bridge; the emulator's pads send from their own port"
             );
@@ -254,7 +254,9 @@ fn check(link: &LinkArgs, tactile: &TactileArgs, listen_s: f64, json: bool) -> R
         leader_can: None,
         driver: Default::default(),
     };
-    let report = rig::check(&setup, &arm, std::time::Duration::from_secs_f64(listen_s))?;
+    let listen = std::time::Duration::try_from_secs_f64(listen_s)
+        .map_err(|_| anyhow::anyhow!("--listen-s {listen_s} is not a usable duration"))?;
+    let report = rig::check(&setup, &arm, listen)?;
     let r = &report.arm;
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);

@@ -235,7 +235,7 @@ mod tests {
         // Two seeds: half-width t(1) · s / √2 = 12.706 · 0.1414 / 1.414.
         let h = band[0].2 - m[0].1;
         assert!((h - 12.706 * 0.1).abs() < 1e-2, "{h}");
-        let (m1, b1) = mean_band(&[a.clone()], (0.0, 1.0));
+        let (m1, b1) = mean_band(std::slice::from_ref(&a), (0.0, 1.0));
         assert_eq!(m1.len(), 3);
         assert!(b1.is_empty(), "no band from one seed");
         let (_, clipped) = mean_band(&[a.clone(), vec![(0.0, 0.9), (5.0, 1.0)]], (0.0, 1.0));

@@ -41,8 +41,9 @@ pub fn color(i: usize) -> Rgb {
 pub enum Range {
     /// The data's range, padded by 5% each side.
     Data,
-    /// From zero (or the data's minimum, if negative) to the data's maximum plus 5%: for counts,
-    /// rates and elapsed time, so a small change does not look like a collapse.
+    /// From zero to the data's maximum plus 5% (data below zero: the data's range padded by 5%
+    /// each side, zero included): for counts, rates and elapsed time, so a small change does not
+    /// look like a collapse.
     FromZero,
     /// Exactly `(lo, hi)`.
     Fixed(f64, f64),

@@ -35,6 +35,7 @@ impl SyntheticGripConfig {
         TactilePacket {
             stamp_s,
             seq: None,
+            session: 0,
             wrench: self.wrench(stroke_m),
             taxels_n: None,
         }

@@ -19,12 +19,14 @@
 //! | 6–7          | `[u8; 2]`     | reserved, sent as 0, ignored on receipt                        |
 //! | 8–15         | `f64`         | `stamp_s`: sample time on the sender's clock, s                |
 //! | 16–23        | `u64`         | `seq`: the sender's sequence number, 0 for its first packet, +1 per packet |
-//! | 24–71        | `12 × f32`    | wrench `[L fx fy fz τx τy τz, R fx fy fz τx τy τz]`, N and N·m, each pad's frame |
-//! | 72–1223      | `96 × 3 × f32`| only when flag bit 0 is set: taxel forces `[fx fy fz]`, N; left pad's 48 row-major, then the right pad's |
+//! | 24–27        | `u32`         | `session`: drawn by the sender when it starts (tells a restarted sender from a replay) |
+//! | 28–75        | `12 × f32`    | wrench `[L fx fy fz τx τy τz, R fx fy fz τx τy τz]`, N and N·m, each pad's frame |
+//! | 76–1227      | `96 × 3 × f32`| only when flag bit 0 is set: taxel forces `[fx fy fz]`, N; left pad's 48 row-major, then the right pad's |
 //! | last 32      | `[u8; 32]`    | only when flag bit 1 is set: HMAC-SHA256 under the shared key of every byte before it |
 //!
-//! A version-2 packet is 72 bytes, +1152 with taxels, +32 with a tag. Version 1 (still read) has
-//! no `seq` (the wrench starts at byte 16: 64 bytes, 1216 with taxels) and no tag bit.
+//! A version-2 packet is 76 bytes, +1152 with taxels, +32 with a tag. Version 1 (still read) has
+//! no `seq` or `session` (the wrench starts at byte 16: 64 bytes, 1216 with taxels) and no tag
+//! bit. The key is shared as hexadecimal text ([`PacketKey::from_file`]).
 //! [`decode_packet`] is total: any bytes give a packet or a [`PacketError`] naming the problem
 //! (length, magic, version, flags, tag, or the first non-finite value). [`encode_packet`] never
 //! clamps: a non-finite value, one that does not fit an `f32`, or a taxel list that is not

@@ -23,7 +23,7 @@ pub const TAXEL_COUNT: usize = 2 * TAXELS_PER_PAD;
 /// Length of a version-1 packet without taxels, bytes.
 pub const PACKET_LEN_V1: usize = STAMP_END + WRENCH_LEN;
 /// Length of a version-2 packet without taxels or tag, bytes.
-pub const PACKET_LEN: usize = SEQ_END + WRENCH_LEN;
+pub const PACKET_LEN: usize = SESSION_END + WRENCH_LEN;
 /// Bytes the taxels add.
 pub const TAXELS_LEN: usize = TAXEL_COUNT * 3 * F32_LEN;
 /// Bytes the tag adds (HMAC-SHA256).
@@ -38,6 +38,7 @@ const FLAGS_AT: usize = 5;
 const STAMP_AT: usize = 8;
 const STAMP_END: usize = STAMP_AT + 8;
 const SEQ_END: usize = STAMP_END + 8;
+const SESSION_END: usize = SEQ_END + 4;
 
 /// One tactile sample as it travels in a packet.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,6 +48,9 @@ pub struct TactilePacket {
     /// The sender's sequence number (version 2: from 0, one more per packet); `None` for a
     /// version-1 packet.
     pub seq: Option<u64>,
+    /// The sender's session: a number it draws when it starts, so a restarted sender is told
+    /// from a replay of an old one (version 2; 0 in version 1).
+    pub session: u32,
     /// Fingertip wrench `[L fx fy fz τx τy τz, R ...]` in each pad's frame, N and N·m.
     pub wrench: [f64; WRENCH_DIM],
     /// Per-taxel force `[fx, fy, fz]`, N: exactly [`TAXEL_COUNT`] entries (left pad row-major, then
@@ -183,9 +187,18 @@ pub enum KeyError {
         /// The I/O error.
         cause: std::io::Error,
     },
+    /// The file is not hexadecimal text.
+    #[error(
+        "tactile key file {}: not a hexadecimal key (write one with `openssl rand -hex 32 > KEY`)",
+        .path.display()
+    )]
+    NotHex {
+        /// The file.
+        path: PathBuf,
+    },
     /// The key is too short.
     #[error(
-        "tactile key file {}: the key is {got} bytes, at least {MIN_KEY_LEN} are needed (e.g. `head -c 32 /dev/urandom > KEY`)",
+        "tactile key file {}: the key is {got} bytes, at least {MIN_KEY_LEN} are needed (write one with `openssl rand -hex 32 > KEY`)",
         .path.display()
     )]
     TooShort {
@@ -202,18 +215,29 @@ impl PacketKey {
         (bytes.len() >= MIN_KEY_LEN).then(|| PacketKey(bytes.to_vec()))
     }
 
-    /// The key in `path`: its bytes, with one trailing newline (a key typed into a file) dropped.
+    /// The key in `path`: hexadecimal text (e.g. from `openssl rand -hex 32`), surrounding
+    /// whitespace ignored, at least [`MIN_KEY_LEN`] bytes once decoded. Hex keeps the key
+    /// unambiguous for bridges written in any language: no trailing-newline question.
     pub fn from_file(path: &Path) -> Result<PacketKey, KeyError> {
-        let mut bytes = std::fs::read(path).map_err(|cause| KeyError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| KeyError::Read {
             path: path.to_owned(),
             cause,
         })?;
-        if bytes.last() == Some(&b'\n') {
-            bytes.pop();
-            if bytes.last() == Some(&b'\r') {
-                bytes.pop();
-            }
+        let hex = text.trim();
+        let bad = || KeyError::NotHex {
+            path: path.to_owned(),
+        };
+        if hex.len() % 2 != 0 {
+            return Err(bad());
         }
+        let bytes = (0..hex.len())
+            .step_by(2)
+            .map(|i| {
+                hex.get(i..i + 2)
+                    .and_then(|h| u8::from_str_radix(h, 16).ok())
+            })
+            .collect::<Option<Vec<u8>>>()
+            .ok_or_else(bad)?;
         PacketKey::new(&bytes).ok_or(KeyError::TooShort {
             path: path.to_owned(),
             got: bytes.len(),
@@ -280,6 +304,7 @@ pub fn encode_packet(
     out.extend_from_slice(&packet.stamp_s.to_le_bytes());
     if let Some(seq) = packet.seq {
         out.extend_from_slice(&seq.to_le_bytes());
+        out.extend_from_slice(&packet.session.to_le_bytes());
     }
     for (i, &v) in packet.wrench.iter().enumerate() {
         out.extend_from_slice(&to_f32(v, PacketField::Wrench(i))?.to_le_bytes());
@@ -367,11 +392,17 @@ pub fn decode_packet(bytes: &[u8], key: Option<&PacketKey>) -> Result<TactilePac
             value: stamp_s,
         });
     }
-    let (seq, values_at) = if version == VERSION_1 {
-        (None, STAMP_END)
+    let (seq, session, values_at) = if version == VERSION_1 {
+        (None, 0, STAMP_END)
     } else {
         eight.copy_from_slice(&bytes[STAMP_END..SEQ_END]);
-        (Some(u64::from_le_bytes(eight)), SEQ_END)
+        let mut four = [0u8; 4];
+        four.copy_from_slice(&bytes[SEQ_END..SESSION_END]);
+        (
+            Some(u64::from_le_bytes(eight)),
+            u32::from_le_bytes(four),
+            SESSION_END,
+        )
     };
     let mut values = bytes[values_at..body_end].chunks_exact(F32_LEN).map(|c| {
         let mut b = [0u8; F32_LEN];
@@ -407,6 +438,7 @@ pub fn decode_packet(bytes: &[u8], key: Option<&PacketKey>) -> Result<TactilePac
     Ok(TactilePacket {
         stamp_s,
         seq,
+        session,
         wrench,
         taxels_n,
     })

@@ -173,11 +173,12 @@ impl Drop for UdpTactileSource {
 
 fn receive_loop(socket: &UdpSocket, mut intake: Intake, shared: &Mutex<Shared>, stop: &AtomicBool) {
     let mut buf = [0u8; RECV_BUF_LEN];
+    let started = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         match socket.recv_from(&mut buf) {
             Ok((n, from)) => {
                 let at = Instant::now();
-                let (taken, notice) = intake.offer(from, &buf[..n]);
+                let (taken, notice) = intake.offer(from, &buf[..n], at - started);
                 let mut s = lock(shared);
                 if let Ok(packet) = taken {
                     s.latest = Some((packet, at));

@@ -3,16 +3,30 @@
 
 use super::{PacketKey, TactileError, TactilePacket, encode_packet};
 use std::net::{ToSocketAddrs, UdpSocket};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, PoisonError};
 
-/// Sends tactile packets to one UDP address, as version 2: sequence numbers from 0, and a tag
-/// when it has a key.
+/// Sends tactile packets to one UDP address, as version 2: a session drawn at start, sequence
+/// numbers from 0, and a tag when it has a key.
 #[derive(Debug)]
 pub struct TactileSender {
     socket: UdpSocket,
     target: String,
     key: Option<PacketKey>,
-    next_seq: AtomicU64,
+    session: u32,
+    next_seq: Mutex<u64>,
+}
+
+/// A session number for a sender starting now: the wall clock and the process id, mixed
+/// (splitmix64). It only has to differ between a sender and its restart; it is not a secret.
+fn draw_session() -> u32 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mut z = nanos ^ (u64::from(std::process::id()) << 32);
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)) as u32
 }
 
 impl TactileSender {
@@ -54,8 +68,14 @@ impl TactileSender {
             socket,
             target: target.to_owned(),
             key,
-            next_seq: AtomicU64::new(0),
+            session: draw_session(),
+            next_seq: Mutex::new(0),
         })
+    }
+
+    /// The session this sender's packets carry.
+    pub fn session(&self) -> u32 {
+        self.session
     }
 
     /// The local address packets leave from.
@@ -68,15 +88,21 @@ impl TactileSender {
             })
     }
 
-    /// Numbers (the sender's next sequence number, whatever `packet.seq` says), encodes, tags
-    /// and sends one packet. With no receiver listening, a later send may report the refusal
-    /// (ICMP) as an error; senders that do not care may ignore it.
+    /// Numbers (this sender's session and next sequence number, whatever `packet` says),
+    /// encodes, tags and sends one packet; a packet that does not encode uses no number. With no
+    /// receiver listening, a later send may report the refusal (ICMP) as an error; senders that
+    /// do not care may ignore it.
     pub fn send(&self, packet: &TactilePacket) -> Result<(), TactileError> {
+        let mut next = self.next_seq.lock().unwrap_or_else(PoisonError::into_inner);
         let numbered = TactilePacket {
-            seq: Some(self.next_seq.fetch_add(1, Ordering::Relaxed)),
+            seq: Some(*next),
+            session: self.session,
             ..packet.clone()
         };
-        self.send_bytes(&encode_packet(&numbered, self.key.as_ref())?)
+        let bytes = encode_packet(&numbered, self.key.as_ref())?;
+        *next += 1;
+        drop(next);
+        self.send_bytes(&bytes)
     }
 
     /// Sends raw bytes as one datagram (for tests and diagnostics: e.g. a malformed, replayed or

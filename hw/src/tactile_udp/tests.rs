@@ -9,6 +9,7 @@ fn packet(taxels: bool) -> TactilePacket {
     TactilePacket {
         stamp_s: 1234.5678,
         seq: None,
+        session: 0,
         wrench: std::array::from_fn(|i| i as f64 * 0.25 - 1.0),
         taxels_n: taxels.then(|| {
             (0..TAXEL_COUNT)
@@ -299,23 +300,25 @@ fn bind_error_names_the_address() {
 fn v2(taxels: bool, seq: u64) -> TactilePacket {
     TactilePacket {
         seq: Some(seq),
+        session: 0xA1B2_C3D4,
         ..packet(taxels)
     }
 }
 
 #[test]
-fn version_2_carries_the_sequence_number_after_the_stamp() {
+fn version_2_carries_the_sequence_number_and_session_after_the_stamp() {
     let p = v2(false, 0x0102_0304_0506_0708);
     let bytes = encode_packet(&p, None).unwrap();
     assert_eq!(bytes.len(), PACKET_LEN);
-    assert_eq!(bytes.len(), 72);
+    assert_eq!(bytes.len(), 76);
     assert_eq!(&bytes[4..6], &[2, 0]);
     assert_eq!(&bytes[16..24], &0x0102_0304_0506_0708_u64.to_le_bytes());
-    assert_eq!(&bytes[24..28], &(-1.0_f32).to_le_bytes());
+    assert_eq!(&bytes[24..28], &0xA1B2_C3D4_u32.to_le_bytes());
+    assert_eq!(&bytes[28..32], &(-1.0_f32).to_le_bytes());
     assert_eq!(decode_packet(&bytes, None).unwrap(), p);
     let t = v2(true, 5);
     let bytes = encode_packet(&t, None).unwrap();
-    assert_eq!(bytes.len(), 72 + 1152);
+    assert_eq!(bytes.len(), 76 + 1152);
     assert_eq!(decode_packet(&bytes, None).unwrap(), t);
 }
 
@@ -324,7 +327,7 @@ fn a_tag_covers_every_byte_before_it() {
     let key = PacketKey::new(b"sixteen byte key").unwrap();
     let p = v2(true, 9);
     let bytes = encode_packet(&p, Some(&key)).unwrap();
-    assert_eq!(bytes.len(), 72 + 1152 + TAG_LEN);
+    assert_eq!(bytes.len(), 76 + 1152 + TAG_LEN);
     assert_eq!(bytes[5], FLAG_TAXELS | FLAG_TAG);
     assert_eq!(decode_packet(&bytes, Some(&key)).unwrap(), p);
     assert_eq!(
@@ -332,12 +335,12 @@ fn a_tag_covers_every_byte_before_it() {
         p,
         "without a key the tag is not checked"
     );
-    for at in [0, 16, 30, 1000, bytes.len() - 1] {
+    for at in [0, 6, 16, 25, 30, 1000, bytes.len() - 1] {
         let mut b = bytes.clone();
         b[at] ^= 0x40;
         let r = decode_packet(&b, Some(&key));
         assert!(r.is_err(), "flipping byte {at} went unnoticed");
-        if at >= 8 {
+        if at >= 6 {
             assert_eq!(r, Err(PacketError::BadTag), "byte {at}");
         }
     }
@@ -357,18 +360,32 @@ fn a_tag_covers_every_byte_before_it() {
 }
 
 #[test]
-fn a_key_file_is_read_and_a_short_one_refused_by_name() {
+fn a_key_file_is_hex_and_a_short_or_garbled_one_is_refused_by_name() {
     let dir = std::env::temp_dir().join(format!("torl-key-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = dir.join("good.key");
-    std::fs::write(&good, "0123456789abcdef0123\n").unwrap();
+    std::fs::write(&good, "00112233445566778899aabbccddeeff0a\n").unwrap();
     let k = PacketKey::from_file(&good).unwrap();
-    assert_eq!(k, PacketKey::new(b"0123456789abcdef0123").unwrap());
-    assert!(!format!("{k:?}").contains("0123"), "the key never prints");
+    let mut expected: Vec<u8> = (0..16).map(|i| i * 0x11).collect();
+    expected.push(0x0a);
+    assert_eq!(k, PacketKey::new(&expected).unwrap());
+    assert!(!format!("{k:?}").contains("0011"), "the key never prints");
     let short = dir.join("short.key");
-    std::fs::write(&short, "tiny").unwrap();
+    std::fs::write(&short, "a1b2c3d4").unwrap();
     let e = PacketKey::from_file(&short).unwrap_err().to_string();
     assert!(e.contains("short.key") && e.contains("4 bytes"), "{e}");
+    for (name, text) in [
+        ("odd.key", "abc"),
+        ("text.key", "the rig's secret key, plain"),
+    ] {
+        let f = dir.join(name);
+        std::fs::write(&f, text).unwrap();
+        let e = PacketKey::from_file(&f).unwrap_err().to_string();
+        assert!(
+            e.contains(name) && e.contains("not a hexadecimal key"),
+            "{e}"
+        );
+    }
     let e = PacketKey::from_file(&dir.join("missing.key"))
         .unwrap_err()
         .to_string();

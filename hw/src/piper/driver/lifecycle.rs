@@ -165,7 +165,8 @@ impl Robot for PiperRobot {
         // Never start streaming beside another master.
         if let Some(f) = lock(&self.shared).state.master.first() {
             return Err(fault(format!(
-                "refusing to activate: {}",
+                "refusing to activate: {} (this driver stays refused; restart torl once the other \
+                 master is gone)",
                 PiperFault::foreign_master(&f)
             )));
         }
