@@ -96,6 +96,7 @@ pub fn random_batch(config: &RefinerConfig, batch_size: usize, seed: u64) -> Bat
     b.ret
         .iter_mut()
         .for_each(|x| *x = rng.random_range(0.0..1.0));
+    b.discount.fill(config.targets.chunk_discount() as f32);
     for v in [&mut b.terminated, &mut b.boundary] {
         v.iter_mut()
             .for_each(|x| *x = if rng.random_bool(0.1) { 1.0 } else { 0.0 });

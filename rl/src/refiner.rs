@@ -220,35 +220,37 @@ pub fn clip_bootstraps(next_q_min: Tensor<2>, range: [f64; 2]) -> Tensor<2> {
     next_q_min.clamp(range[0], range[1])
 }
 
-/// `y_task = R + (1 − d) γ^K min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]).
+/// `y_task = R + (1 − d) γ^n min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]),
+/// with `discount` = γ^n for the `n` control steps each chunk spans to its successor
+/// ([`crate::targets::span_discount`]; γ^K when the successor follows directly).
 ///
 /// # Shapes
-/// - `ret`, `terminated` (0/1), `next_q_min`: `[B, 1]` → `[B, 1]`
+/// - `ret`, `terminated` (0/1), `next_q_min`, `discount`: `[B, 1]` → `[B, 1]`
 pub fn task_targets(
     ret: Tensor<2>,
     terminated: Tensor<2>,
     next_q_min: Tensor<2>,
-    chunk_discount: f64,
+    discount: Tensor<2>,
 ) -> Tensor<2> {
     let keep = terminated.neg().add_scalar(1.0);
-    ret + keep * next_q_min.mul_scalar(chunk_discount)
+    ret + keep * next_q_min * discount
 }
 
-/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^K min_i Q_ic^(i)(c', Ā')` per sample (eq. 3,
-/// [`crate::targets::ic_target`]).
+/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^n min_i Q_ic^(i)(c', Ā')` per sample (eq. 3,
+/// [`crate::targets::ic_target`]), `discount` = γ^n as in [`task_targets`].
 ///
 /// # Shapes
-/// - `ret`, `boundary` (0/1), `terminated` (0/1), `next_q_min`: `[B, 1]` → `[B, 1]`
+/// - `ret`, `boundary` (0/1), `terminated` (0/1), `next_q_min`, `discount`: `[B, 1]` → `[B, 1]`
 pub fn ic_targets(
     ret: Tensor<2>,
     boundary: Tensor<2>,
     terminated: Tensor<2>,
     next_q_min: Tensor<2>,
     intervention_cost: f64,
-    chunk_discount: f64,
+    discount: Tensor<2>,
 ) -> Tensor<2> {
     let keep = terminated.neg().add_scalar(1.0) * boundary.clone().neg().add_scalar(1.0);
-    ret - boundary.mul_scalar(intervention_cost) + keep * next_q_min.mul_scalar(chunk_discount)
+    ret - boundary.mul_scalar(intervention_cost) + keep * next_q_min * discount
 }
 
 /// `L_bc = Σ_j ‖a_φ,j − a_bc,j‖²` per sample ([`crate::targets::bc_loss`]).
@@ -308,8 +310,11 @@ pub struct Batch {
     /// Per-step BC target, `[B, A]`: the reference where the policy acted, the executed action where
     /// the human did (already selected by the caller, see [`crate::targets::bc_targets`]).
     pub a_bc: Vec<f32>,
-    /// Chunk return `R_t^K`, `[B]`.
+    /// Chunk return `R_t` over the chunk's span, `[B]`.
     pub ret: Vec<f32>,
+    /// Bootstrap discount γ^n over the `n` control steps from the chunk's query to its
+    /// successor's, `[B]` ([`crate::targets::span_discount`]).
+    pub discount: Vec<f32>,
     /// Terminated `d_t` (1.0 / 0.0), `[B]`. A time-limit truncation is not terminal.
     pub terminated: Vec<f32>,
     /// Intervention-boundary mask `m_t` (1.0 / 0.0), `[B]`.
@@ -329,6 +334,7 @@ impl Batch {
             a_ref: vec![0.0; ba],
             a_bc: vec![0.0; ba],
             ret: vec![0.0; batch_size],
+            discount: vec![0.0; batch_size],
             terminated: vec![0.0; batch_size],
             boundary: vec![0.0; batch_size],
             next_context: vec![0.0; bc],
@@ -337,8 +343,9 @@ impl Batch {
 
     fn check(&self, c: usize, a: usize) -> Result<(), RefinerError> {
         let b = self.batch_size;
-        let fields: [(&'static str, usize, usize); 8] = [
+        let fields: [(&'static str, usize, usize); 9] = [
             ("context", self.context.len(), b * c),
+            ("discount", self.discount.len(), b),
             ("a_data", self.a_data.len(), b * a),
             ("a_ref", self.a_ref.len(), b * a),
             ("a_bc", self.a_bc.len(), b * a),
@@ -645,7 +652,6 @@ impl Refiner {
         batch.check(cd, adim)?;
         let b = batch.batch_size;
         let dev = &self.device;
-        let gk = cfg.targets.chunk_discount();
         let ic = cfg.ic == IcMode::On;
 
         let context = tensor2(&batch.context, b, cd, dev);
@@ -653,6 +659,7 @@ impl Refiner {
         let a_data = tensor2(&batch.a_data, b, adim, dev);
         let ret = tensor2(&batch.ret, b, 1, dev);
         let term = tensor2(&batch.terminated, b, 1, dev);
+        let discount = tensor2(&batch.discount, b, 1, dev);
         let bound = tensor2(&batch.boundary, b, 1, dev);
 
         // Targets (plain tensors: no graph).
@@ -665,7 +672,7 @@ impl Refiner {
                 twin_min(&self.critics_target[0..2], &next_x),
                 cfg.targets.task_value_range(),
             ),
-            gk,
+            discount.clone(),
         );
         let y_ic = ic.then(|| {
             ic_targets(
@@ -677,7 +684,7 @@ impl Refiner {
                     cfg.targets.ic_value_range(),
                 ),
                 cfg.targets.intervention_cost,
-                gk,
+                discount,
             )
         });
 

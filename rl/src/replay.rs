@@ -9,7 +9,7 @@
 use crate::config::TargetConfig;
 use crate::context::ActionScale;
 use crate::refiner::Batch;
-use crate::targets::{bc_targets, boundary_mask, chunk_return, human_fraction};
+use crate::targets::{bc_targets, boundary_mask, chunk_return, human_fraction, span_discount};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -38,7 +38,9 @@ pub struct ChunkTransition {
     pub wrench_history: Vec<[f64; WRENCH_DIM]>,
     /// The reference's predicted wrench over the chunk `Ŵ_ref`.
     pub predicted_wrench: Vec<[f64; WRENCH_DIM]>,
-    /// Per-step rewards.
+    /// The reward of every control step of the chunk's span (`crate::targets` module docs):
+    /// from this query to the successor's, or to the episode's last step. `K` long when the
+    /// successor follows directly; its length is the span the bootstrap is discounted by.
     pub rewards: Vec<f64>,
     /// The episode reached an absorbing state inside this chunk (success or failure).
     pub terminated: bool,
@@ -55,6 +57,11 @@ impl ChunkTransition {
     pub fn human_fraction(&self) -> f64 {
         human_fraction(&self.sources)
     }
+
+    /// The control steps from this chunk's query to its successor's (or to the episode's end).
+    pub fn span_steps(&self) -> usize {
+        self.rewards.len()
+    }
 }
 
 /// A transition as the learner consumes it: its stored data plus the derived scalars.
@@ -62,8 +69,10 @@ impl ChunkTransition {
 pub struct Sampled<'a> {
     /// The stored chunk.
     pub transition: &'a ChunkTransition,
-    /// Its discounted chunk return `R_t^K`.
+    /// Its discounted chunk return `R_t` over its span.
     pub chunk_return: f64,
+    /// The bootstrap discount γ^n over its span of n steps.
+    pub discount: f64,
     /// Its boundary mask `m_t`.
     pub boundary: bool,
 }
@@ -148,11 +157,11 @@ impl Replay {
                 ),
             });
         }
-        if t.sources.len() != t.executed.len() || t.rewards.len() != t.executed.len() {
+        if t.sources.len() != t.executed.len() || t.rewards.is_empty() {
             return Err(ReplayError::Shape {
                 index,
                 detail: format!(
-                    "{} executed steps but {} source labels and {} rewards",
+                    "{} executed steps but {} source labels and a span of {} steps",
                     t.executed.len(),
                     t.sources.len(),
                     t.rewards.len()
@@ -183,6 +192,7 @@ impl Replay {
         Some(Sampled {
             transition,
             chunk_return: chunk_return(&transition.rewards, config.gamma),
+            discount: span_discount(config.gamma, transition.span_steps()),
             boundary: self.boundary(i, config),
         })
     }
@@ -199,7 +209,7 @@ impl Replay {
 
     /// Fills `batch` in place from the chunks at `indices` (pure): contexts, the executed, reference
     /// and per-step BC chunks normalised by `scale`, the chunk return, terminal flag and boundary
-    /// mask. `batch` must have been sized by [`Batch::zeros`] for `indices.len()` rows.
+    /// mask, and the bootstrap discount over the chunk's span. `batch` must have been sized by [`Batch::zeros`] for `indices.len()` rows.
     pub fn fill_batch(
         &self,
         indices: &[usize],
@@ -239,6 +249,7 @@ impl Replay {
                 dst[row * width..(row + 1) * width].copy_from_slice(&src);
             }
             batch.ret[row] = s.chunk_return as f32;
+            batch.discount[row] = s.discount as f32;
             batch.terminated[row] = if t.terminated { 1.0 } else { 0.0 };
             batch.boundary[row] = if s.boundary { 1.0 } else { 0.0 };
         }
@@ -367,6 +378,9 @@ mod tests {
         let mut short = chunk(2, 0, [P; 10], 0.0);
         short.sources.pop();
         assert!(r.push(short).is_err());
+        let mut spanless = chunk(2, 0, [P; 10], 0.0);
+        spanless.rewards.clear();
+        assert!(r.push(spanless).is_err(), "a chunk spans at least one step");
         assert_eq!(r.len(), 4);
     }
 }

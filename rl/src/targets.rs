@@ -5,6 +5,13 @@
 //! Conventions:
 //! - A chunk is the `K` executed steps between two policy queries. `sources[j]` labels who chose
 //!   step `j`.
+//! - A chunk's *span* is the control steps from its query to its successor's query (the next
+//!   stored chunk of the same episode), or to the episode's last step for the episode's last
+//!   stored chunk. It is `K` when the successor follows directly, longer when the episode ran
+//!   outside the contact window in between (those steps are not stored), shorter when the
+//!   episode ended inside the chunk. Rewards are per step of the span, and the bootstrap is
+//!   discounted by the span, `γ^n` ([`span_discount`]): the value of the successor is reached
+//!   after the time that actually passed, not after one chunk.
 //! - `terminated` means the episode ended in an absorbing state (success, failure, breakage): no
 //!   bootstrap. A time-limit truncation is *not* terminal; its chunk still bootstraps from the next
 //!   context (the usual partial-episode bootstrapping).
@@ -37,12 +44,19 @@ pub fn boundary_mask(h_this: f64, h_next: Option<f64>, human_threshold: f64) -> 
     }
 }
 
-/// The discounted chunk reward `R_t^K = Σ_j γ^j r_{t,j}`.
+/// The discount `γ^n` of the bootstrap after a chunk whose span is `n` control steps (see the
+/// module docs).
+pub fn span_discount(gamma: f64, span_steps: usize) -> f64 {
+    gamma.powi(span_steps as i32)
+}
+
+/// The discounted chunk reward `R_t = Σ_j γ^j r_{t,j}` over the steps of the chunk's span.
 pub fn chunk_return(rewards: &[f64], gamma: f64) -> f64 {
     rewards.iter().rev().fold(0.0, |acc, r| r + gamma * acc)
 }
 
-/// The task-critic target `y_task = R + (1 − d) γ^K min_i Q_task^(i)(c', Ā')`.
+/// The task-critic target `y_task = R + (1 − d) γ^n min_i Q_task^(i)(c', Ā')`, with
+/// `chunk_discount` = γ^n over the chunk's span ([`span_discount`]).
 ///
 /// `next_q_min` is the smaller of the two target task critics at the next context and the target
 /// actor's chunk.
@@ -69,7 +83,8 @@ pub fn clip_bootstrap(next_q_min: f64, range: [f64; 2]) -> f64 {
 }
 
 /// The intervention-censored target of eq. (3):
-/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^K min_i Q_ic^(i)(c', Ā')`.
+/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^n min_i Q_ic^(i)(c', Ā')`, `chunk_discount` = γ^n as in
+/// [`task_target`].
 pub fn ic_target(
     chunk_return: f64,
     boundary: bool,

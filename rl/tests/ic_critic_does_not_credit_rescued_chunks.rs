@@ -11,7 +11,7 @@ use burn::tensor::Device;
 use torl_hw::types::ControlSource;
 use torl_rl::config::TargetConfig;
 use torl_rl::refiner::{Batch, IcMode, RefinerConfig};
-use torl_rl::targets::{boundary_mask, chunk_return, human_fraction};
+use torl_rl::targets::{boundary_mask, chunk_return, human_fraction, span_discount};
 
 const C: usize = 4;
 const A: usize = 2;
@@ -93,6 +93,7 @@ fn batch(targets: &TargetConfig, copies: usize) -> Batch {
         b.a_ref[i * A..(i + 1) * A].copy_from_slice(&REFERENCE);
         b.a_bc[i * A..(i + 1) * A].copy_from_slice(if human { &c.action } else { &REFERENCE });
         b.ret[i] = chunk_return(&c.rewards, targets.gamma) as f32;
+        b.discount[i] = span_discount(targets.gamma, c.rewards.len()) as f32;
         b.terminated[i] = if c.terminated { 1.0 } else { 0.0 };
         let h_next = c.next_sources.as_deref().map(human_fraction);
         let m = boundary_mask(human_fraction(&c.sources), h_next, targets.human_threshold);

@@ -56,7 +56,6 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         ..TargetConfig::default()
     };
     let (b, a) = (33, 70);
-    let gk = cfg.chunk_discount();
     let mut u = |lo: f32, hi: f32, n: usize| -> Vec<f32> {
         (0..n).map(|_| rng.random_range(lo..hi)).collect()
     };
@@ -69,6 +68,12 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
     let q_task = u(-2.0, 2.0, b);
     let q_ref = u(-2.0, 2.0, b);
     let q_phi = u(-2.0, 2.0, b);
+    // Spans of 1 to 40 control steps: the bootstrap discount differs per row.
+    let spans: Vec<usize> = u(1.0, 41.0, b).iter().map(|x| *x as usize).collect();
+    let disc: Vec<f32> = spans
+        .iter()
+        .map(|n| targets::span_discount(cfg.gamma, *n) as f32)
+        .collect();
 
     let range = [-1.0, 1.5];
     let clipped = read(clip_bootstraps(col(&qn, &dev), range));
@@ -76,7 +81,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         col(&ret, &dev),
         col(&term, &dev),
         col(&qn, &dev),
-        gk,
+        col(&disc, &dev),
     ));
     let yi = read(ic_targets(
         col(&ret, &dev),
@@ -84,7 +89,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         col(&term, &dev),
         col(&qn, &dev),
         cfg.intervention_cost,
-        gk,
+        col(&disc, &dev),
     ));
     let mat = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, a]), &dev);
     let bc = bc_losses(mat(&a_phi), mat(&a_bc));
@@ -105,6 +110,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         let want_c = targets::clip_bootstrap(f64::from(qn[i]), range);
         assert_eq!(f64::from(clipped[i]), want_c, "{i}");
         let (d, m) = (term[i] == 1.0, bound[i] == 1.0);
+        let gk = f64::from(disc[i]);
         let want_t = targets::task_target(f64::from(ret[i]), d, gk, f64::from(qn[i]));
         let want_i = targets::ic_target(
             f64::from(ret[i]),

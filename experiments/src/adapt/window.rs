@@ -9,9 +9,12 @@
 //! # The replay's view of an episode
 //! Only chunks that start inside the contact window are stored. Steps outside the window run the
 //! reference unchanged and are collapsed: a stored chunk's successor is the next stored chunk of the
-//! same episode, and the last stored chunk carries the episode's sparse reward (1 on success, at its
-//! last step) and its terminal flag. An episode cut by the time limit is truncated, not terminal.
-//! A chunk cut short by the episode's end is padded with holds to K steps.
+//! same episode, and its span (`torl_rl::targets` module docs) counts every control step from its
+//! query to that successor's, the collapsed ones included, so the bootstrap is discounted by the
+//! time that actually passed. The last stored chunk's span runs to the episode's last step, where
+//! it carries the episode's sparse reward (1 on success) and its terminal flag. An episode cut by
+//! the time limit is truncated, not terminal. A chunk cut short by the episode's end is padded with
+//! holds to K executed steps; its span is the steps that ran.
 
 use anyhow::{Context, Result};
 use nalgebra::Isometry3;
@@ -272,7 +275,12 @@ impl<'a> WindowCore<'a> {
             let by = if deviated { Executed::Other } else { by };
             reference.executed(reference_steps, by, &commanded);
         }
+        let ran = run.steps.len();
         if !routed {
+            // Collapsed steps: they lengthen the open chunk's span.
+            if let Some(t) = self.open.as_mut() {
+                t.rewards.extend(std::iter::repeat_n(0.0, ran));
+            }
             return Ok(());
         }
         let last_gripper = run.steps.last().map_or(0.0, |s| s.action.gripper_m);
@@ -296,7 +304,7 @@ impl<'a> WindowCore<'a> {
             wrench: q.wrench,
             wrench_history: q.history,
             predicted_wrench: q.w_ref,
-            rewards: vec![0.0; self.k],
+            rewards: vec![0.0; ran.max(1)],
             terminated: false,
             truncated: false,
             next_context: Vec::new(),
@@ -337,5 +345,124 @@ impl<'a> WindowCore<'a> {
         .context;
         self.chunks.push(t);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use torl_hw::runner::StepDone;
+    use torl_policy::{ReferenceChunk, ReferenceError};
+
+    const K: usize = 10;
+
+    /// A reference that always asks to hold still.
+    struct Still;
+
+    impl ReferencePolicy for Still {
+        fn horizon(&self) -> usize {
+            K
+        }
+        fn z_dim(&self) -> usize {
+            0
+        }
+        fn observe(&mut self, _obs: &Observation) {}
+        fn query(
+            &mut self,
+            _obs: &Observation,
+            _history: &[[f64; WRENCH_DIM]],
+        ) -> Result<ReferenceChunk, ReferenceError> {
+            Ok(ReferenceChunk {
+                actions: vec![Action::hold(0.04).to_array(); K],
+                wrench: vec![[0.0; WRENCH_DIM]; K],
+                z: Vec::new(),
+            })
+        }
+        fn executed(&mut self, _steps: usize, _by: Executed, _commanded: &Pose) {}
+    }
+
+    fn obs() -> Observation {
+        let pose = Pose::from_isometry(&Isometry3::identity());
+        Observation {
+            t_s: 0.0,
+            joint_stamp_s: 0.0,
+            q_rad: [0.0; 6],
+            qd_rad_s: [0.0; 6],
+            gripper_m: 0.04,
+            ee_pose: pose,
+            ee_target: pose,
+            tactile: None,
+        }
+    }
+
+    fn steps(n: usize, source: ControlSource) -> Vec<StepDone> {
+        (0..n)
+            .map(|_| StepDone {
+                action: Action::hold(0.04),
+                source,
+                ran_planned: source == ControlSource::Policy,
+                unmodified: true,
+                ee_target: Isometry3::identity(),
+            })
+            .collect()
+    }
+
+    /// Runs one chunk through the core: planned on `route`, then `ran` of its steps by `source`.
+    fn chunk(core: &mut WindowCore<'_>, routed: bool, ran: usize, source: ControlSource) {
+        let route = routed.then_some(ContactWindow::Latch);
+        let drive = WindowDrive {
+            actor: None,
+            noise: None,
+            notes: None,
+        };
+        core.plan(&mut Still, &obs(), route, false, drive).unwrap();
+        let done = steps(ran, source);
+        let run = ChunkRun {
+            steps: &done,
+            planned: K,
+            episode_ended: ran < K,
+        };
+        core.chunk_done(&mut Still, &run).unwrap();
+    }
+
+    /// The discount follows the time that passed: steps outside the window lengthen the stored
+    /// chunk before them, and the last stored chunk's span (and its reward) runs to the episode's
+    /// last step.
+    #[test]
+    fn collapsed_steps_lengthen_the_span_and_the_reward_sits_at_the_last_step() {
+        let layout = ContextLayout::default();
+        let scale = ActionScale::default();
+        let mut core = WindowCore::new(
+            &layout,
+            &scale,
+            K,
+            3,
+            Isometry3::identity(),
+            HistorySpec::default(),
+        );
+        core.observe(&obs());
+        chunk(&mut core, true, K, ControlSource::Policy);
+        chunk(&mut core, false, K, ControlSource::Human);
+        chunk(&mut core, false, K, ControlSource::Human);
+        chunk(&mut core, true, K, ControlSource::Human);
+        chunk(&mut core, false, 4, ControlSource::Policy);
+        core.finish(&mut Still, &obs(), Some((true, false)))
+            .unwrap();
+        let c = &core.chunks;
+        assert_eq!(c.len(), 2, "only routed chunks are stored");
+        assert_eq!(
+            c[0].span_steps(),
+            3 * K,
+            "its own K and two collapsed chunks"
+        );
+        assert!(c[0].rewards.iter().all(|r| *r == 0.0));
+        assert!(!c[0].terminated);
+        assert_eq!(c[1].span_steps(), K + 4, "to the episode's last step");
+        assert_eq!(c[1].rewards[K + 3], 1.0, "the success at the last step");
+        assert_eq!(c[1].rewards.iter().sum::<f64>(), 1.0);
+        assert!(c[1].terminated && !c[1].truncated);
+        assert_eq!(c[1].executed.len(), K, "the executed chunk stays K steps");
+        assert_eq!(c[1].sources, vec![ControlSource::Human; K]);
     }
 }
