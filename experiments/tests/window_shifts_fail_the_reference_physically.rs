@@ -43,6 +43,7 @@ fn episode(window: Window, vary: impl Fn(&mut StartPoses), collect: bool) -> Epi
         task: cfg.stage.task(),
         episode: 0,
         starts,
+        reference_at: None,
     };
     let mut operator = SimOperator::new(
         cfg.operator.clone(),

@@ -172,6 +172,10 @@ pub trait Human<R: ?Sized> {
     fn poll(&mut self, robot: &R, commanded: &Isometry3<f64>, stage: Option<Stage>)
     -> HumanControl;
 
+    /// Sees the state after a step, before the episode's end is judged on it (so a human who
+    /// reacts to it can hold off a failure they may still undo). Default: nothing.
+    fn watch(&mut self, _robot: &R, _stage: Option<Stage>) {}
+
     /// The human is dealing with a failure they may still undo (the end waits for them).
     fn engaged(&self) -> bool {
         false
@@ -356,6 +360,7 @@ where
             human_steps += u64::from(is_human);
             limited_steps += u64::from(!applied.unmodified());
             obs = robot.read()?;
+            human.watch(robot, end.stage());
             let progress = end.check(robot, &obs, human.engaged());
             let info = StepInfo {
                 step: steps,

@@ -12,6 +12,8 @@
 //!
 //! Chunk 1 is the only boundary (mostly policy, followed by an intervention-dominated chunk).
 
+#![allow(clippy::unwrap_used)] // tests may unwrap
+
 use torl_hw::types::ControlSource::{self, Human as H, Policy as P};
 use torl_rl::config::TargetConfig;
 use torl_rl::context::ActionScale;

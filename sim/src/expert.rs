@@ -133,6 +133,9 @@ enum Leg {
     Flip,
     Open,
     Retreat,
+    /// Slide the closed fingers back onto the latch handle where it is now (a regrip; not in any
+    /// subtask's own plan).
+    Recentre,
 }
 
 /// Pause after arriving above (and at) a grasp point, s.
@@ -140,6 +143,9 @@ const HOVER_DWELL_S: f64 = 0.2;
 
 /// How far above the carry height the TCP retreats after a release, at least, m.
 const RETREAT_ABOVE_CARRY_M: f64 = 0.03;
+
+/// Opening past the latch handle's diameter while a regrip slides the fingers back onto it, m.
+const REGRIP_CLEARANCE_M: f64 = 0.002;
 
 /// How far above the release height the final alignment happens, m.
 const APPROACH_GAP_M: f64 = 0.045;
@@ -151,6 +157,16 @@ fn legs(subtask: Subtask) -> &'static [Leg] {
             Hover, Descend, Close, Lift, Transfer, Align, Approach, Align, Lower, Open, Retreat,
         ],
         Subtask::Latch => &[Hover, Descend, Close, Flip, Open, Retreat],
+    }
+}
+
+/// The legs of a short latch correction.
+fn correction_legs(c: LatchCorrection) -> &'static [Leg] {
+    use Leg::*;
+    match c {
+        LatchCorrection::Push => &[Flip],
+        LatchCorrection::Regrip => &[Recentre, Close],
+        LatchCorrection::Regrasp => &[Hover, Descend, Close, Flip],
     }
 }
 
@@ -170,6 +186,20 @@ fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
+/// A short latch correction an operator drives from the current state (see
+/// [`Expert::latch_correction`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatchCorrection {
+    /// The handle is held: flip on from the current angle past the (true) locking edge.
+    Push,
+    /// The grip is fading: slide the closed fingers back onto the handle where it is now and
+    /// squeeze again.
+    Regrip,
+    /// The handle was lost: hover over it where it is now, descend, close, and flip on from there.
+    Regrasp,
+}
+
 /// The scripted expert.
 #[derive(Debug, Clone)]
 pub struct Expert {
@@ -186,6 +216,10 @@ pub struct Expert {
     gripper_m: f64,
     dwell_left_s: f64,
     grasp_offset_m: Vector3<f64>,
+    /// The flip starts at the latch's current angle instead of at rest (corrections).
+    flip_from_current: bool,
+    /// A correction's own legs, replacing the subtask's plan (None: the subtask's plan).
+    correction: Option<LatchCorrection>,
 }
 
 impl Expert {
@@ -212,7 +246,22 @@ impl Expert {
             gripper_m,
             dwell_left_s: 0.0,
             grasp_offset_m: Vector3::zeros(),
+            flip_from_current: false,
+            correction: None,
         }
+    }
+
+    /// Replaces a Latch expert's plan with the correction `c` from the current state (the flip,
+    /// when it runs, continues from the latch's current angle); the plan ends after the
+    /// correction's last leg, before any release. No effect on other tasks. Call before the
+    /// first chunk.
+    pub fn latch_correction(&mut self, c: LatchCorrection) {
+        if self.task.subtasks().get(self.subtask) != Some(&Subtask::Latch) {
+            return;
+        }
+        self.correction = Some(c);
+        self.leg = 0;
+        self.flip_from_current = true;
     }
 
     /// Starts the first subtask's plan at its lift when `s` shows its object already held (both
@@ -300,7 +349,14 @@ impl Expert {
     fn refill(&mut self, s: &WorldState) {
         while self.queue.is_empty() && !self.finished() {
             let subtask = self.task.subtasks()[self.subtask];
-            let plan = legs(subtask);
+            let plan = match self.correction {
+                Some(c) => correction_legs(c),
+                None => legs(subtask),
+            };
+            if self.correction.is_some() && self.leg >= plan.len() {
+                self.subtask = self.task.subtasks().len();
+                continue;
+            }
             if self.leg >= plan.len() {
                 self.subtask += 1;
                 self.leg = 0;
@@ -476,7 +532,7 @@ impl Expert {
                     0.0,
                 )]
             }
-            Leg::Flip => Vec::new(),
+            Leg::Flip | Leg::Recentre => Vec::new(),
         }
     }
 
@@ -582,11 +638,16 @@ impl Expert {
                     Perturbation::ShallowPress(f) => f * l.lock_angle_rad,
                     _ => (l.lock_angle_rad + c.latch_overpress_rad).min(l.travel_rad),
                 };
-                let n = ((end / 0.05).ceil() as usize).max(1);
+                let start = if self.flip_from_current {
+                    s.latch_angle_rad.clamp(0.0, end)
+                } else {
+                    0.0
+                };
+                let n = (((end - start) / 0.05).ceil() as usize).max(1);
                 let arc_speed = c.flip_rate_rad_s * l.arm_length_m;
                 (1..=n)
                     .map(|i| {
-                        let (p, y) = self.latch_grip(end * i as f64 / n as f64);
+                        let (p, y) = self.latch_grip(start + (end - start) * i as f64 / n as f64);
                         self.seg(p, y, closed, arc_speed, if i == n { 0.3 } else { 0.0 })
                     })
                     .collect()
@@ -605,6 +666,10 @@ impl Expert {
                 c.contact_speed_m_s * 2.0,
                 0.0,
             )],
+            Leg::Recentre => {
+                let loose = 2.0 * l.handle_radius_m + REGRIP_CLEARANCE_M;
+                vec![self.seg(grip, yaw, loose, c.contact_speed_m_s, 0.0)]
+            }
             Leg::Lift | Leg::Transfer | Leg::Align | Leg::Approach | Leg::Lower => Vec::new(),
         }
     }

@@ -9,7 +9,7 @@ use crate::belief::NominalBelief;
 use crate::coverage::CoverageNoise;
 use crate::episode::{EpisodeObserver, StepRecord};
 use crate::expert::{Expert, PlanCursor};
-use crate::operator::SimOperator;
+use crate::operator::{Seen, SimOperator};
 use crate::robot::SimRobot;
 use crate::scene::SceneConfig;
 use crate::task::{Outcome, Phase, Progress, Stage, Task, TaskMonitor};
@@ -116,6 +116,39 @@ impl<'a> Operator<'a> {
     }
 }
 
+impl Operator<'_> {
+    /// True when the operator is a shadow that never acts.
+    pub fn is_shadow(&self) -> bool {
+        self.operator.is_shadow()
+    }
+
+    /// When the operator first took over (a shadow: would have), s.
+    pub fn first_takeover_s(&self) -> Option<f64> {
+        self.operator.interventions().first().map(|i| i.started_s)
+    }
+
+    /// Runs `f` on what the operator sees of `robot` during `stage`.
+    fn see<T>(
+        &mut self,
+        robot: &SimRobot,
+        stage: Stage,
+        f: impl FnOnce(&mut SimOperator, &Seen<'_>) -> T,
+    ) -> T {
+        let world = robot.world();
+        let tcp = Pose::from_isometry(&world.tcp_pose());
+        let state = world.state();
+        let sensed = world.sensed_wrench();
+        let seen = Seen {
+            state: &state,
+            subtask: stage.subtask,
+            tcp: &tcp,
+            scene: &self.scene,
+            sensed: sensed.as_ref(),
+        };
+        f(self.operator, &seen)
+    }
+}
+
 impl Human<SimRobot> for Operator<'_> {
     fn poll(
         &mut self,
@@ -126,13 +159,15 @@ impl Human<SimRobot> for Operator<'_> {
         let Some(stage) = stage else {
             return HumanControl::Policy;
         };
-        let tcp = Pose::from_isometry(&robot.world().tcp_pose());
-        match self
-            .operator
-            .step(&robot.world().state(), stage.subtask, &tcp, &self.scene)
-        {
+        match self.see(robot, stage, |op, seen| op.step(seen)) {
             Some(a) => HumanControl::Human(a),
             None => HumanControl::Policy,
+        }
+    }
+
+    fn watch(&mut self, robot: &SimRobot, stage: Option<Stage>) {
+        if let Some(stage) = stage {
+            self.see(robot, stage, |op, seen| op.watch(seen));
         }
     }
 

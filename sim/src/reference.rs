@@ -246,18 +246,45 @@ pub fn nominal_wrench(
     } else {
         return w;
     };
+    let angle = s.pads_on_latch[0].then_some(s.latch_angle_rad);
+    pad_normals(scene, width, gripper_m, angle, model, &mut w);
+    w
+}
+
+/// The nominal wrench of a latch handle held at hinge angle `angle_rad` with the gripper commanded
+/// to `gripper_m` (the latch case of [`nominal_wrench`], for an operator that compares the pads
+/// with what the grip should read).
+pub fn nominal_latch_wrench(
+    scene: &SceneConfig,
+    gripper_m: f64,
+    angle_rad: f64,
+    model: &WrenchModelConfig,
+) -> [f64; WRENCH_DIM] {
+    let mut w = [0.0; WRENCH_DIM];
+    let width = 2.0 * scene.latch.handle_radius_m;
+    pad_normals(scene, width, gripper_m, Some(angle_rad), model, &mut w);
+    w
+}
+
+/// The two pads' normal forces of [`WrenchModelConfig`]'s model on an object `width_m` wide,
+/// pushed along the latch's arc when `latch_angle_rad` is given.
+fn pad_normals(
+    scene: &SceneConfig,
+    width_m: f64,
+    gripper_m: f64,
+    latch_angle_rad: Option<f64>,
+    model: &WrenchModelConfig,
+    w: &mut [f64; WRENCH_DIM],
+) {
     let g = &scene.gripper;
     let squeeze =
-        model.squeeze_transfer * (g.kp_n_per_m * (width - gripper_m).max(0.0)).min(g.max_force_n);
-    let push = if s.pads_on_latch[0] {
+        model.squeeze_transfer * (g.kp_n_per_m * (width_m - gripper_m).max(0.0)).min(g.max_force_n);
+    let push = latch_angle_rad.map_or(0.0, |a| {
         let l = &scene.latch;
-        (l.spring_nm_per_rad * s.latch_angle_rad.max(0.0)).min(l.detent_torque_nm) / l.arm_length_m
-    } else {
-        0.0
-    };
+        (l.spring_nm_per_rad * a.max(0.0)).min(l.detent_torque_nm) / l.arm_length_m
+    });
     w[2] = (squeeze - 0.5 * push).max(0.0);
     w[8] = squeeze + 0.5 * push;
-    w
 }
 
 #[cfg(test)]

@@ -132,6 +132,10 @@ pub struct Diagnostics {
     /// nothing learns).
     #[serde(default)]
     pub actor_gap: Option<ActorGap>,
+    /// The over-credit measurement and critic values on held-out chunks: the final evaluation's,
+    /// labelled by the operator's shadow (`super::overcredit`; None: nothing learns).
+    #[serde(default)]
+    pub heldout: Option<super::overcredit::HeldOut>,
 }
 
 /// The final actor's chunk against the reference's on the same contexts, in robot units: what
@@ -358,6 +362,7 @@ pub fn diagnose(
         last_100: human_stats(episodes, 100),
         last_50: human_stats(episodes, 50),
         actor_gap: gap,
+        heldout: None,
     })
 }
 

@@ -81,6 +81,13 @@ pub enum Mode<'a> {
     },
     /// Autonomous evaluation: no intervention, no noise, no updates.
     Evaluate,
+    /// Autonomous evaluation with a shadow operator riding along ([`SimOperator::shadow`]): it
+    /// marks where it would have taken over and never acts, and the episode keeps its routed
+    /// chunks for the held-out diagnostics (`super::overcredit`).
+    Probe {
+        /// The shadow.
+        shadow: &'a mut SimOperator,
+    },
 }
 
 /// What one episode did.
@@ -106,8 +113,10 @@ pub struct EpisodeLog {
     pub queries: u64,
     /// Subtasks of the task completed (all of them on success).
     pub subtasks_done: usize,
-    /// The stored chunks (collection only; empty in evaluation).
+    /// The stored chunks (collection and probes; empty in evaluation).
     pub chunks: Vec<ChunkTransition>,
+    /// When a shadow operator would first have taken over, s (probes only).
+    pub shadow_takeover_s: Option<f64>,
 }
 
 impl EpisodeLog {
@@ -155,6 +164,10 @@ pub struct EpisodeSpec<'a> {
     pub episode: u64,
     /// The episode's starts (and their physical variation).
     pub starts: StartPoses,
+    /// The routed chunk (0-based among the episode's routed chunks) at which the reference's
+    /// chunk runs instead of the actor's: a counterfactual re-run of a logged episode (None: the
+    /// actor throughout).
+    pub reference_at: Option<u64>,
 }
 
 /// The sim's adaptation chunk source: the window core, routed by the oracle or the estimator.
@@ -262,7 +275,7 @@ pub fn run_episode<'a>(
     let task = spec.task;
     let scene = robot.world().scene().clone();
     let mut end = TaskEnd::new(task, &scene);
-    let (mut operator, noise) = match mode {
+    let (mut operator, noise, keep) = match mode {
         Mode::Collect {
             operator,
             noise,
@@ -270,10 +283,11 @@ pub fn run_episode<'a>(
         } => (
             Some(Operator::new(operator, &scene)),
             Some((noise, noise_std)),
+            true,
         ),
-        Mode::Evaluate => (None, None),
+        Mode::Evaluate => (None, None, false),
+        Mode::Probe { shadow } => (Some(Operator::new(shadow, &scene)), None, true),
     };
-    let collecting = operator.is_some();
     let (notes, mut recording) = match watch {
         Some(w) => (Some(w.critics), Some(w.recording)),
         None => (None, None),
@@ -286,7 +300,8 @@ pub fn run_episode<'a>(
             spec.episode,
             robot.world().handles().arm.base_pose,
             cfg.history(),
-        ),
+        )
+        .with_reference_at(spec.reference_at),
         reference,
         router: spec.routing.router(),
         adapted: cfg.stage.contact_window(),
@@ -323,9 +338,13 @@ pub fn run_episode<'a>(
     let s = robot.world().state();
     let mut chunks = std::mem::take(&mut source.core.chunks);
     // Evaluation stores nothing.
-    if !collecting {
+    if !keep {
         chunks.clear();
     }
+    let shadow_takeover_s = operator
+        .as_ref()
+        .filter(|o| o.is_shadow())
+        .and_then(|o| o.first_takeover_s());
     let log = EpisodeLog {
         episode: spec.episode,
         outcome: run.outcome,
@@ -345,6 +364,7 @@ pub fn run_episode<'a>(
                 .unwrap_or(0)
         },
         chunks,
+        shadow_takeover_s,
     };
     if let Some(r) = recording {
         r.end(&episode_result(

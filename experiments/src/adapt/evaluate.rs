@@ -293,6 +293,7 @@ pub fn run(
         (cfg.trials, u64::MAX),
         jobs,
         recorder.as_mut().map(|r| (r, None)),
+        None,
     )?;
     if let Some(r) = recorder {
         r.recorder.finish()?;

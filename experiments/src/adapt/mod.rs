@@ -26,6 +26,7 @@ pub mod config;
 pub mod diagnostics;
 pub mod episode;
 pub mod evaluate;
+pub mod overcredit;
 pub mod results;
 pub mod rig;
 pub mod route;
@@ -39,14 +40,14 @@ pub use results::{
     wilson_interval,
 };
 pub(crate) use trials::learned_router;
-use trials::{EpisodeRun, Worlds, episode, evaluate, worlds};
+use trials::{EpisodeRun, RunKind, Worlds, episode, evaluate, worlds};
 
 use crate::jobs::Jobs;
 use crate::rundir::RunDir;
 use crate::viz::{Recorder, RecordingObserver, Sink};
 use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
-use episode::{Watch, WindowPolicy};
+use episode::{EpisodeLog, Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::time::Instant;
 use torl_policy::start::Start;
@@ -269,7 +270,7 @@ pub fn adapt(
                 task: cfg.stage.task(),
                 episode: ep,
                 starts,
-                collect: true,
+                kind: RunKind::Collect,
             };
             episode(&mut w, cfg, &one, &policy, watch)
                 .with_context(|| format!("online episode {ep}"))?
@@ -328,6 +329,9 @@ pub fn adapt(
         _ => WindowPolicy::Reference,
     };
     let record = recorder.as_mut().map(|r| (r, store.refiner()));
+    // A refiner that drove is probed: the final trials run with the operator as a shadow.
+    let probed = store.refiner().filter(|_| state.warmed_up);
+    let mut probe = probed.map(|_| Vec::new());
     let evaluation = evaluate(
         &mut w,
         cfg,
@@ -336,7 +340,12 @@ pub fn adapt(
         (cfg.eval_trials, u64::MAX),
         jobs,
         record,
+        probe.as_mut(),
     )?;
+    let heldout = match (probed, &probe) {
+        (Some(r), Some(logs)) => Some(heldout(&mut w, cfg, &policy, r, logs)?),
+        _ => None,
+    };
     if let Some(r) = recorder {
         r.recorder.finish()?;
     }
@@ -350,6 +359,10 @@ pub fn adapt(
         &cfg.refiner.targets,
         &cfg.action_scale,
     )?;
+    let diagnostics = diagnostics::Diagnostics {
+        heldout,
+        ..diagnostics
+    };
     let wall_s = run_wall0 + started.elapsed().as_secs_f64();
     let results = AdaptResults {
         window: cfg.stage,
@@ -380,6 +393,38 @@ pub fn adapt(
     };
     write_outputs(dir, &state, &results)?;
     Ok(results)
+}
+
+/// The held-out diagnostics of the final evaluation's probed trials `logs` (`overcredit`): each
+/// shadow boundary's counterfactual is the same trial re-run with the reference's chunk there.
+fn heldout(
+    w: &mut Worlds,
+    cfg: &AdaptConfig,
+    policy: &WindowPolicy<'_>,
+    refiner: &Refiner,
+    logs: &[EpisodeLog],
+) -> Result<overcredit::HeldOut> {
+    let task = cfg.stage.task();
+    let period_s = cfg.expert.control_period_s;
+    overcredit::measure(
+        refiner,
+        logs,
+        period_s,
+        &cfg.refiner.targets,
+        &cfg.action_scale,
+        |episode, chunk| {
+            let one = EpisodeRun {
+                task,
+                episode,
+                starts: trials::trial_starts(w, cfg, u64::MAX, episode),
+                kind: RunKind::Probe {
+                    reference_at: Some(chunk),
+                },
+            };
+            trials::episode(w, cfg, &one, policy, None)
+                .with_context(|| format!("counterfactual of trial {episode} at chunk {chunk}"))
+        },
+    )
 }
 
 /// Records `point`: prints its line (also when stdout is a log file and the bar is hidden),
@@ -441,7 +486,7 @@ fn curve_point(
         let set = (at_min / cfg.curve_every_min).round() as u64;
         let task = cfg.stage.task();
         let trials = (cfg.curve_eval_trials, set);
-        Some(evaluate(w, cfg, task, &policy, trials, jobs, None)?.successes)
+        Some(evaluate(w, cfg, task, &policy, trials, jobs, None, None)?.successes)
     } else {
         None
     };

@@ -100,13 +100,24 @@ pub(crate) fn worlds(cfg: &AdaptConfig) -> Result<Worlds> {
     })
 }
 
+/// How an episode runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum RunKind {
+    /// Online collection: the operator, exploration noise.
+    Collect,
+    /// Autonomous evaluation.
+    Evaluate,
+    /// Autonomous evaluation with the run's operator as a shadow (`episode::Mode::Probe`), the
+    /// reference's chunk at routed chunk `reference_at` when given.
+    Probe { reference_at: Option<u64> },
+}
+
 /// Which episode to run, and how.
 pub(crate) struct EpisodeRun {
     pub(crate) task: Task,
     pub(crate) episode: u64,
     pub(crate) starts: StartPoses,
-    /// Online collection (operator, exploration noise) rather than evaluation.
-    pub(crate) collect: bool,
+    pub(crate) kind: RunKind,
 }
 
 /// Runs one episode.
@@ -121,7 +132,7 @@ pub(crate) fn episode(
         task,
         episode,
         starts,
-        collect,
+        kind,
     } = *run;
     episode::reset(&mut w.robot, starts)?;
     let obs = w.robot.read().context("reading the first observation")?;
@@ -143,8 +154,12 @@ pub(crate) fn episode(
         task,
         episode,
         starts,
+        reference_at: match kind {
+            RunKind::Probe { reference_at } => reference_at,
+            _ => None,
+        },
     };
-    let log = if collect {
+    let log = if kind == RunKind::Collect {
         let mut operator = SimOperator::new(
             cfg.operator.clone(),
             cfg.expert.clone(),
@@ -168,7 +183,7 @@ pub(crate) fn episode(
             },
             watch,
         )?
-    } else {
+    } else if kind == RunKind::Evaluate {
         episode::run_episode(
             &mut w.robot,
             reference,
@@ -177,13 +192,27 @@ pub(crate) fn episode(
             Mode::Evaluate,
             watch,
         )?
+    } else {
+        let mut shadow = SimOperator::shadow(cfg.operator.clone(), cfg.expert.clone());
+        let mode = Mode::Probe {
+            shadow: &mut shadow,
+        };
+        episode::run_episode(&mut w.robot, reference, &spec, policy, mode, watch)?
     };
     w.robot.deactivate().context("deactivating the simulator")?;
     Ok(log)
 }
 
+/// The start poses of trial `i` of evaluation set `set`.
+pub(crate) fn trial_starts(w: &Worlds, cfg: &AdaptConfig, set: u64, i: u64) -> StartPoses {
+    StartPoses::sample(&w.shifted, derive(cfg.seed, Stream::Evaluation, set), i)
+}
+
 /// `trials` autonomous trials of `task`, `jobs` at a time; `set` picks a disjoint family of start
 /// poses. The first thread uses `w`; the others build their own worlds. A recording needs `jobs = 1`.
+/// With `probe`, every trial runs with the run's operator as a shadow (which changes nothing the
+/// trial does) and its log is kept there, in trial order.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate(
     w: &mut Worlds,
     cfg: &AdaptConfig,
@@ -192,22 +221,25 @@ pub(crate) fn evaluate(
     (trials, set): (u64, u64),
     jobs: Jobs,
     record: Option<(&mut RecordingObserver, Option<&Refiner>)>,
+    mut probe: Option<&mut Vec<EpisodeLog>>,
 ) -> Result<Evaluation> {
     if record.is_some() && jobs != Jobs::ONE {
         bail!("a recording shows one episode at a time: evaluate with one job");
     }
-    let seed = derive(cfg.seed, Stream::Evaluation, set);
+    let kind = match probe {
+        Some(_) => RunKind::Probe { reference_at: None },
+        None => RunKind::Evaluate,
+    };
     let mut e = Evaluation::empty(task.subtasks().len());
     let recording = record.is_some();
     let record = Mutex::new(record);
     let make = lend_first(w, || worlds(cfg));
     let trial = |w: &mut Lent<'_, Worlds>, i: u64| -> Result<EpisodeLog> {
-        let starts = StartPoses::sample(&w.shifted, seed, i);
         let one = EpisodeRun {
             task,
             episode: i,
-            starts,
-            collect: false,
+            starts: trial_starts(w, cfg, set, i),
+            kind,
         };
         if recording {
             // One job (checked above): the lock is never contended.
@@ -232,6 +264,9 @@ pub(crate) fn evaluate(
         );
         e.queries += log.queries;
         e.route_mismatches += log.route_mismatches;
+        if let Some(p) = probe.as_mut() {
+            p.push(log);
+        }
         Ok(())
     })?;
     Ok(e)

@@ -155,6 +155,8 @@ pub(super) struct WindowCore<'a> {
     pub(super) window_chunks: u64,
     /// Queries whose route differs from the true stage's (sim, learned router).
     pub(super) route_mismatches: u64,
+    /// The routed chunk at which the reference's chunk runs instead of the actor's.
+    reference_at: Option<u64>,
 }
 
 impl<'a> WindowCore<'a> {
@@ -181,7 +183,15 @@ impl<'a> WindowCore<'a> {
             queries: 0,
             window_chunks: 0,
             route_mismatches: 0,
+            reference_at: None,
         }
+    }
+
+    /// Runs the reference's chunk at routed chunk `at` (0-based) instead of the actor's: a
+    /// counterfactual re-run of a logged episode.
+    pub(super) fn with_reference_at(mut self, at: Option<u64>) -> Self {
+        self.reference_at = at;
+        self
     }
 
     /// Folds in an observation (the first, and the one after every step).
@@ -210,8 +220,13 @@ impl<'a> WindowCore<'a> {
             self.chunks.push(t);
         }
         let (planned, by) = if routed {
+            let swapped = self.reference_at == Some(self.window_chunks);
             self.window_chunks += 1;
-            window_chunk(drive.actor, &q, self.scale, drive.noise)?
+            if swapped {
+                window_chunk(None, &q, self.scale, None)?
+            } else {
+                window_chunk(drive.actor, &q, self.scale, drive.noise)?
+            }
         } else {
             (q.a_ref.clone(), Executed::Reference)
         };

@@ -13,6 +13,7 @@ use torl_experiments::adapt::{
 };
 use torl_experiments::rundir::{Finished, RunDir, Start};
 use torl_experiments::viz;
+use torl_sim::operator::{OperatorConfig, OperatorProfile};
 use torl_sim::scene::{SceneConfig, find_scene};
 
 /// The settings `torl adapt` and `torl ablate` share (ablate resolves them for every run).
@@ -39,6 +40,11 @@ pub struct RunSettings {
     /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
+    /// How the simulated operator rescues during online collection (docs/design.md §6.4.1): its
+    /// triggers, correction, reaction delay and skill noise. A `--config` `[operator]` table still
+    /// sets single fields on top.
+    #[arg(long, value_parser = choice::<OperatorProfile>(), default_value = "restart")]
+    operator: OperatorProfile,
     /// TOML file overriding any other setting of the run (e.g. `warmup_chunks = 50`,
     /// `[refiner] hidden = 128`); config.json of a run shows every field.
     #[arg(long)]
@@ -69,6 +75,7 @@ impl RunSettings {
         if let Some(b) = self.budget_min {
             cfg.budget_min = b;
         }
+        cfg.operator = OperatorConfig::for_profile(self.operator);
         cfg.eval_trials = self.eval_trials;
         cfg.curve_eval_trials = self.curve_eval_trials;
         if let Some(s) = &self.shift {

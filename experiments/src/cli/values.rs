@@ -1,5 +1,5 @@
 //! The one way the command line names a value of a domain enum (task, policy, backend, device,
-//! reference variant, window, router, adaptation variant, perturbation). Each type implements
+//! reference variant, window, router, adaptation variant, perturbation, operator profile). Each type implements
 //! [`Choice`] once, here; every option takes it through [`choice`], so `--help` lists the accepted
 //! values and a bad one fails with clap's error naming them. The domain crates stay free of clap.
 
@@ -10,6 +10,7 @@ use torl_experiments::run::PolicyKind;
 use torl_policy::backend::Backend;
 use torl_policy::wrench_ref::config::RefVariant;
 use torl_sim::expert::Perturbation;
+use torl_sim::operator::OperatorProfile;
 use torl_sim::task::Task;
 
 /// A domain enum as the command line names it.
@@ -96,6 +97,24 @@ impl Choice for Variant {
             Variant::NoWrench => "No measured or predicted wrench in the refiner's context",
             Variant::Rlt => "RLT: neither wrench context nor the IC critic",
             Variant::RefOnly => "The reference alone: no refinement (the \"w/o RL\" row)",
+        })
+    }
+}
+
+impl Choice for OperatorProfile {
+    const ALL: &'static [OperatorProfile] = &OperatorProfile::ALL;
+    fn name(self) -> &'static str {
+        OperatorProfile::name(self)
+    }
+    fn help(self) -> Option<&'static str> {
+        Some(match self {
+            OperatorProfile::Restart => "Redoes the subtask in progress, then hands back",
+            OperatorProfile::Nudge => {
+                "Finishes a stalled flip past the keeper and hands back at the lock (1-2 chunks)"
+            }
+            OperatorProfile::Predictive => {
+                "Re-makes a fading grip (pad force under the prediction) and hands back at once"
+            }
         })
     }
 }

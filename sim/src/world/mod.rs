@@ -508,6 +508,16 @@ impl World {
         &self.pads
     }
 
+    /// The latest sensed fingertip wrench of both pads `[L …, R …]` (the wrench of
+    /// [`World::tactile_frame`], without copying the taxels).
+    pub fn sensed_wrench(&self) -> Option<[f64; WRENCH_DIM]> {
+        let (l, r) = (self.pads.reading(0)?, self.pads.reading(1)?);
+        let mut wrench = [0.0; WRENCH_DIM];
+        wrench[..6].copy_from_slice(&l.wrench);
+        wrench[6..].copy_from_slice(&r.wrench);
+        Some(wrench)
+    }
+
     /// The latest tactile sample of both pads, as the robot reports it.
     pub fn tactile_frame(&self) -> Option<TactileFrame> {
         let (l, r) = (self.pads.reading(0)?, self.pads.reading(1)?);
