@@ -100,10 +100,12 @@ impl EpisodeEnd<SimRobot> for TaskEnd {
     }
 }
 
-/// The simulated operator as the episode's human (online collection).
+/// The simulated operator as the episode's human (online collection, or a shadow in evaluation).
 pub struct Operator<'a> {
     operator: &'a mut SimOperator,
     scene: SceneConfig,
+    /// The state the operator watched after the last step; the next poll sees the same one.
+    watched: Option<WorldState>,
 }
 
 impl<'a> Operator<'a> {
@@ -112,6 +114,7 @@ impl<'a> Operator<'a> {
         Operator {
             operator,
             scene: scene.clone(),
+            watched: None,
         }
     }
 }
@@ -136,7 +139,11 @@ impl Operator<'_> {
     ) -> T {
         let world = robot.world();
         let tcp = Pose::from_isometry(&world.tcp_pose());
-        let state = world.state();
+        // Nothing moves between the watch after a step and the poll before the next one.
+        let state = match self.watched.take() {
+            Some(s) if s.t_s == world.time_s() => s,
+            _ => world.state(),
+        };
         let sensed = world.sensed_wrench();
         let seen = Seen {
             state: &state,
@@ -145,7 +152,9 @@ impl Operator<'_> {
             scene: &self.scene,
             sensed: sensed.as_ref(),
         };
-        f(self.operator, &seen)
+        let out = f(self.operator, &seen);
+        self.watched = Some(state);
+        out
     }
 }
 
