@@ -128,6 +128,21 @@ fn the_diagnostics_aucs_are_numbers_in_the_unit_interval() {
     }
 }
 
+/// The final trials are probed by the operator's shadow: every trial's routed chunks are held
+/// out with their autonomous return, which lies in [0, 1] for the sparse success reward.
+#[test]
+fn the_final_trials_are_held_out_with_their_autonomous_returns() {
+    let h = results(whole())["diagnostics"]["heldout"].clone();
+    assert_eq!(h["episodes"], 2, "{h}");
+    let chunks = h["boundary"]["chunks"].as_u64().unwrap() + h["clean"]["chunks"].as_u64().unwrap();
+    assert!(chunks > 0, "no held-out chunk: {h}");
+    for group in ["boundary", "clean"] {
+        if let Some(g) = h[group]["g_cf"].as_f64() {
+            assert!((0.0..=1.0).contains(&g), "{group} G_cf = {g}");
+        }
+    }
+}
+
 /// The same command as [`whole`], killed with SIGKILL once its first checkpoint is on disk, then
 /// resumed to the end (made on first use).
 fn killed() -> &'static Path {
@@ -303,6 +318,27 @@ fn an_unknown_variant_and_a_zero_budget_are_refused() {
             .unwrap(),
     );
     assert!(e.contains("budget_min"), "{e}");
+}
+
+#[test]
+fn an_unknown_operator_profile_is_refused_and_another_one_is_a_changed_command() {
+    let e = failure(
+        &adapt(&root().join("op"), &["--operator", "wizard"])
+            .output()
+            .unwrap(),
+    );
+    assert!(e.contains("wizard") && e.contains("nudge"), "{e}");
+    let dir = resumable_copy("operator");
+    let e = failure(
+        &adapt(&dir, &["--resume", "--operator", "nudge"])
+            .output()
+            .unwrap(),
+    );
+    assert!(
+        e.contains("operator"),
+        "the profile is part of the run's settings: {e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use torl_experiments::adapt::config::{AdaptConfig, Variant, Window};
 use torl_experiments::paper_tables::{self, TablesConfig};
 use torl_experiments::rundir::RunDir;
+use torl_sim::operator::{OperatorConfig, OperatorProfile};
 use torl_sim::scene::find_scene;
 
 /// `torl paper-tables` options.
@@ -36,6 +37,9 @@ pub struct Args {
     /// setting); without it, the scripted reference.
     #[arg(long)]
     reference_model: Option<PathBuf>,
+    /// How the simulated operator rescues in every adaptation (docs/design.md §6.4.1).
+    #[arg(long, value_parser = choice::<OperatorProfile>(), default_value = "restart")]
+    operator: OperatorProfile,
     /// TOML overriding settings of every adaptation (e.g. `eval_trials = 10`); `stage`, `variant`
     /// and `seed` are the grid's.
     #[arg(long)]
@@ -86,6 +90,7 @@ pub fn run(a: Args) -> Result<()> {
         let mut c = AdaptConfig::for_window(window, variant, scene.clone());
         c.seed = seed;
         c.eval_trials = a.trials;
+        c.operator = OperatorConfig::for_profile(a.operator);
         if let Some(text) = &overrides {
             c = c
                 .with_overrides(text)
