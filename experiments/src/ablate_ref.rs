@@ -12,7 +12,7 @@
 
 use crate::ablate::mean_ci;
 use crate::procs::{self, Step};
-use crate::rundir::{RunDir, start_of, write_atomic};
+use crate::rundir::{RunDir, write_atomic};
 use crate::train_ref::reference_config;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -89,12 +89,10 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
         ]
         .map(String::from),
     );
-    if start_of(&train).is_resume() {
-        args.push("--resume".into());
-    }
     let mut steps = vec![Step {
         args,
         done: train.join("results.json"),
+        resume_in: Some(train.clone()),
     }];
     for task in &cfg.tasks {
         let out = dir.join(task.name());
@@ -128,6 +126,7 @@ fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Jo
         steps.push(Step {
             args: a,
             done: out.join("results.json"),
+            resume_in: None,
         });
     }
     procs::Job {
@@ -353,7 +352,7 @@ mod tests {
         std::fs::create_dir_all(&train_dir).unwrap();
         std::fs::write(train_dir.join("config.json"), "{}").unwrap();
         let j = job(&cfg(), &out, RefVariant::NoMoe, 2);
-        assert!(j.steps[0].args.contains(&"--resume".to_string()));
+        assert!(j.steps[0].args_now().contains(&"--resume".to_string()));
     }
 
     #[test]

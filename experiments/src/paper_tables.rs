@@ -129,6 +129,7 @@ fn eval_step(cfg: &TablesConfig, c: &EvalCell, adapts: &[AdaptCell]) -> procs::S
     procs::Step {
         args,
         done: c.dir.join("results.json"),
+        resume_in: None,
     }
 }
 

@@ -1,23 +1,44 @@
-//! A pool of `torl` child processes for the grid commands (`ablate`, `ablate-ref`): jobs of one or
-//! more steps, up to `parallel` jobs at once, each step skipped when its output already exists, so
-//! re-running a grid command picks up where it stopped.
+//! A pool of `torl` child processes for the grid commands (`ablate`, `ablate-ref`,
+//! `paper-tables`): jobs of one or more steps, up to `parallel` jobs at once, each step skipped when
+//! its output already exists, so re-running a grid command picks up where it stopped. A job is also
+//! what one Slurm array task runs ([`run_job`], `torl grid-task`), from its JSON file.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::ProgressBar;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 /// One `torl` invocation of a job.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Step {
     /// The arguments.
     pub args: Vec<String>,
     /// The file whose existence means the step is done.
     pub done: PathBuf,
+    /// A run directory: when it holds a started run (`config.json`) as the step starts, the step
+    /// continues it (`--resume` is added), so a killed or requeued step resumes.
+    #[serde(default)]
+    pub resume_in: Option<PathBuf>,
+}
+
+impl Step {
+    /// The arguments as the step starts now.
+    pub fn args_now(&self) -> Vec<String> {
+        let mut a = self.args.clone();
+        if self
+            .resume_in
+            .as_ref()
+            .is_some_and(|d| crate::rundir::start_of(d).is_resume())
+        {
+            a.push("--resume".into());
+        }
+        a
+    }
 }
 
 /// A sequence of steps with one log.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Job {
     /// The name shown in the progress bar and in failures.
     pub name: String,
@@ -40,7 +61,7 @@ fn spawn(exe: &Path, job: &Job, step: usize) -> Result<Child> {
         .open(&job.log)
         .with_context(|| format!("cannot open the log {}", job.log.display()))?;
     Command::new(exe)
-        .args(&job.steps[step].args)
+        .args(job.steps[step].args_now())
         .env("RAYON_NUM_THREADS", "1")
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
@@ -97,4 +118,25 @@ pub fn run_jobs(
         running = still;
     }
     Ok(failed)
+}
+
+/// Runs `job`'s unfinished steps with `exe`, one after the other, in this process's turn (what a
+/// Slurm array task does); an error names the step that failed and the log.
+pub fn run_job(exe: &Path, job: &Job) -> Result<()> {
+    let mut from = 0;
+    while let Some(step) = job.next_step(from) {
+        let status = spawn(exe, job, step)?
+            .wait()
+            .with_context(|| format!("waiting for step {step} of {}", job.name))?;
+        if !status.success() {
+            bail!(
+                "{} step {} failed ({status}; see {})",
+                job.name,
+                step + 1,
+                job.log.display()
+            );
+        }
+        from = step + 1;
+    }
+    Ok(())
 }

@@ -173,7 +173,8 @@ pub trait Human<R: ?Sized> {
     -> HumanControl;
 
     /// Sees the state after a step, before the episode's end is judged on it (so a human who
-    /// reacts to it can hold off a failure they may still undo). Default: nothing.
+    /// reacts to it can hold off a failure they may still undo); `stage` is the stage before that
+    /// step. Default: nothing.
     fn watch(&mut self, _robot: &R, _stage: Option<Stage>) {}
 
     /// The human is dealing with a failure they may still undo (the end waits for them).

@@ -209,7 +209,8 @@ impl Replay {
 
     /// Fills `batch` in place from the chunks at `indices` (pure): contexts, the executed, reference
     /// and per-step BC chunks normalised by `scale`, the chunk return, terminal flag and boundary
-    /// mask, and the bootstrap discount over the chunk's span. `batch` must have been sized by [`Batch::zeros`] for `indices.len()` rows.
+    /// mask, and the bootstrap discount over the chunk's span. `batch` must have been sized by
+    /// [`Batch::zeros`] for `indices.len()` rows.
     pub fn fill_batch(
         &self,
         indices: &[usize],

@@ -133,8 +133,8 @@ enum Leg {
     Flip,
     Open,
     Retreat,
-    /// Slide the closed fingers back onto the latch handle where it is now (a regrip; not in any
-    /// subtask's own plan).
+    /// Slide the fingers, opened just past the handle, back onto the latch handle where it is now
+    /// (a regrip; not in any subtask's own plan).
     Recentre,
 }
 
@@ -193,8 +193,8 @@ fn wrap(a: f64) -> f64 {
 pub enum LatchCorrection {
     /// The handle is held: flip on from the current angle past the (true) locking edge.
     Push,
-    /// The grip is fading: slide the closed fingers back onto the handle where it is now and
-    /// squeeze again.
+    /// The grip is fading: open just past the handle, slide the fingers back onto it where it is
+    /// now and squeeze again.
     Regrip,
     /// The handle was lost: hover over it where it is now, descend, close, and flip on from there.
     Regrasp,

@@ -110,9 +110,10 @@ fn nudge_finishes_a_short_flip_and_hands_back_at_the_lock() {
         op.interventions()
     );
     let held_s = first.ended_s.expect("handed back") - first.started_s;
+    let brief = OperatorConfig::for_profile(OperatorProfile::Nudge).brief_takeover_s;
     assert!(
-        held_s <= 1.0 + 1e-9,
-        "a nudge is one or two chunks: {held_s} s"
+        held_s < brief - 1e-9,
+        "handed back at the lock, before the {brief} s limit: {held_s} s"
     );
     assert_eq!(nudged.outcome, Outcome::Success, "{:?}", op.interventions());
     assert_eq!(restart.outcome, Outcome::Success);
@@ -124,7 +125,11 @@ fn nudge_finishes_a_short_flip_and_hands_back_at_the_lock() {
         human(&restart_sources),
         restart_op.unwrap().interventions()
     );
-    assert!(hand_backs(&sources) >= 1, "the policy finishes the episode");
+    assert_eq!(
+        sources.last(),
+        Some(&ControlSource::Policy),
+        "the policy finishes the episode"
+    );
 }
 
 #[test]
@@ -140,12 +145,13 @@ fn predictive_remakes_a_fading_grip_and_hands_back_more_than_once() {
         "several policy→human→policy boundaries: {:?}",
         op.interventions()
     );
+    let brief = OperatorConfig::for_profile(OperatorProfile::Predictive).brief_takeover_s;
     assert!(
         op.interventions()
             .iter()
             .filter(|i| i.trigger == Trigger::GripFading)
-            .all(|i| i.ended_s.is_some_and(|e| e - i.started_s <= 1.0 + 1e-9)),
-        "every regrip is brief: {:?}",
+            .all(|i| i.ended_s.is_some_and(|e| e - i.started_s < brief - 1e-9)),
+        "every regrip hands back once the grip is made, before the {brief} s limit: {:?}",
         op.interventions()
     );
     assert_eq!(r.outcome, Outcome::Success, "{:?}", op.interventions());

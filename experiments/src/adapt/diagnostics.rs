@@ -37,7 +37,8 @@ pub fn auc(positives: &[f64], negatives: &[f64]) -> Option<f64> {
     Some(wins / (positives.len() * negatives.len()) as f64)
 }
 
-fn mean(v: &[f64]) -> Option<f64> {
+/// The mean of `v` (None when empty).
+pub(super) fn mean(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 

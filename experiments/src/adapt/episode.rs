@@ -14,6 +14,7 @@ use crate::learned_episode::perception;
 use crate::viz::RecordingObserver;
 use anyhow::{Context, Result};
 use rand_chacha::ChaCha8Rng;
+use torl_hw::robot::Robot;
 use torl_hw::runner::{
     self, Chunk, ChunkRun, ChunkSource, Flow, Human, Nobody, Observer, PartError, Parts, StepInfo,
     Unobserved,
@@ -115,8 +116,9 @@ pub struct EpisodeLog {
     pub subtasks_done: usize,
     /// The stored chunks (collection and probes; empty in evaluation).
     pub chunks: Vec<ChunkTransition>,
-    /// When a shadow operator would first have taken over, s (probes only).
-    pub shadow_takeover_s: Option<f64>,
+    /// The control step (steps into the episode) at which a shadow operator would first have
+    /// taken over; it may lie past the episode's end (probes only).
+    pub shadow_takeover_step: Option<u64>,
 }
 
 impl EpisodeLog {
@@ -341,10 +343,12 @@ pub fn run_episode<'a>(
     if !keep {
         chunks.clear();
     }
-    let shadow_takeover_s = operator
+    let period_s = robot.spec().control_period_s;
+    let shadow_takeover_step = operator
         .as_ref()
         .filter(|o| o.is_shadow())
-        .and_then(|o| o.first_takeover_s());
+        .and_then(|o| o.first_takeover_s())
+        .map(|t| (t / period_s).round() as u64);
     let log = EpisodeLog {
         episode: spec.episode,
         outcome: run.outcome,
@@ -364,7 +368,7 @@ pub fn run_episode<'a>(
                 .unwrap_or(0)
         },
         chunks,
-        shadow_takeover_s,
+        shadow_takeover_step,
     };
     if let Some(r) = recording {
         r.end(&episode_result(

@@ -405,11 +405,9 @@ fn heldout(
     logs: &[EpisodeLog],
 ) -> Result<overcredit::HeldOut> {
     let task = cfg.stage.task();
-    let period_s = cfg.expert.control_period_s;
     overcredit::measure(
         refiner,
         logs,
-        period_s,
         &cfg.refiner.targets,
         &cfg.action_scale,
         |episode, chunk| {

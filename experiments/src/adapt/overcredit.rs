@@ -20,7 +20,7 @@
 //! the chunk before it is. Chunks after the boundary would have been the human's and are left
 //! out; chunks before it, and every chunk of an episode the shadow never took over, are clean.
 
-use super::diagnostics::auc;
+use super::diagnostics::{auc, mean};
 use super::episode::EpisodeLog;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -28,7 +28,7 @@ use torl_rl::config::TargetConfig;
 use torl_rl::context::ActionScale;
 use torl_rl::refiner::{IcMode, Refiner};
 use torl_rl::replay::ChunkTransition;
-use torl_rl::targets::{chunk_return, span_discount};
+use torl_rl::targets::{boundary_mask, chunk_return, span_discount};
 
 /// How the shadow labels one evaluated chunk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,7 +54,7 @@ pub struct Probed {
 
 /// Labels and autonomous returns of an evaluated episode's chunks (pure): `chunks` in episode
 /// order, `steps` the episode's control steps, `takeover_step` when the shadow would have taken
-/// over (None: never).
+/// over (None: never; at or past the episode's end: in its last chunk's span).
 pub fn label(
     chunks: &[ChunkTransition],
     steps: u64,
@@ -72,32 +72,34 @@ pub fn label(
         after = g[i];
         end = query[i];
     }
-    let boundary = takeover_step.and_then(|s| {
-        let i = (0..chunks.len())
-            .rev()
-            .find(|&i| query[i] <= s && s < query[i] + chunks[i].span_steps() as u64)?;
+    // The chunk whose span holds the take-over, and the human fraction it would have had.
+    let at = takeover_step.and_then(|s| {
+        let s = s.min(steps.saturating_sub(1));
+        let i = (0..chunks.len()).rev().find(|&i| query[i] <= s)?;
         let human = (query[i] + k).saturating_sub(s).min(k) as f64 / k as f64;
-        if human < targets.human_threshold {
-            Some(i)
-        } else {
-            i.checked_sub(1)
-        }
+        Some((i, human))
     });
-    let cut = takeover_step.map(|s| {
-        boundary.map_or_else(
-            || query.iter().position(|q| *q > s).unwrap_or(chunks.len()),
-            |b| b + 1,
-        )
-    });
+    // The replay's own rule on the would-be fractions: 0 before chunk i, 1 after it.
+    let fraction = |j: usize| match at {
+        Some((i, h)) if j == i => h,
+        Some((i, _)) if j > i => 1.0,
+        _ => 0.0,
+    };
     (0..chunks.len())
-        .map(|i| Probed {
-            label: match (boundary, cut) {
-                (Some(b), _) if i == b => Label::Boundary,
-                (_, Some(c)) if i >= c => Label::Human,
-                _ => Label::Clean,
-            },
-            g_cf: g[i],
-            query_step: query[i],
+        .map(|j| {
+            let boundary = at.is_some()
+                && boundary_mask(fraction(j), Some(fraction(j + 1)), targets.human_threshold);
+            Probed {
+                label: if boundary {
+                    Label::Boundary
+                } else if fraction(j) >= targets.human_threshold {
+                    Label::Human
+                } else {
+                    Label::Clean
+                },
+                g_cf: g[j],
+                query_step: query[j],
+            }
         })
         .collect()
 }
@@ -147,6 +149,9 @@ pub struct RankFlips {
 pub struct HeldOut {
     /// Evaluated episodes.
     pub episodes: usize,
+    /// Of those, episodes cut by the time limit, left out of every group.
+    #[serde(default)]
+    pub truncated_left_out: usize,
     /// Episodes the shadow would have taken over.
     pub shadow_takeovers: usize,
     /// Shadow-boundary chunks.
@@ -167,10 +172,6 @@ struct Inputs {
     executed: Vec<f32>,
     reference: Vec<f32>,
     g_cf: Vec<f64>,
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 fn inputs(rows: &[(&ChunkTransition, f64)], scale: &ActionScale) -> Inputs {
@@ -237,39 +238,41 @@ fn valued(
 
 /// The held-out table of the probed evaluation episodes `logs` under `refiner`.
 /// `counterfactual(episode, chunk)` re-runs evaluation episode `episode` with the reference's
-/// chunk at routed chunk `chunk` and returns its log.
+/// chunk at routed chunk `chunk` and returns its log. Episodes cut by the time limit are left
+/// out: their autonomous return stops at the cut, where the critics bootstrap.
 pub fn measure(
     refiner: &Refiner,
     logs: &[EpisodeLog],
-    period_s: f64,
     targets: &TargetConfig,
     scale: &ActionScale,
     mut counterfactual: impl FnMut(u64, u64) -> Result<EpisodeLog>,
 ) -> Result<HeldOut> {
-    let step_of = |t_s: f64| (t_s / period_s).round() as u64;
     let (mut boundary, mut clean) = (Vec::new(), Vec::new());
     let mut ranking = RankFlips::default();
     let mut cf_rows: Vec<(usize, f64)> = Vec::new();
+    let mut truncated = 0;
     for log in logs {
-        let probed = label(
-            &log.chunks,
-            log.steps,
-            log.shadow_takeover_s.map(step_of),
-            targets,
-        );
-        for (i, (t, p)) in log.chunks.iter().zip(&probed).enumerate() {
+        if log.chunks.last().is_some_and(|c| c.truncated) {
+            truncated += 1;
+            continue;
+        }
+        let probed = label(&log.chunks, log.steps, log.shadow_takeover_step, targets);
+        for (t, p) in log.chunks.iter().zip(&probed) {
             match p.label {
                 Label::Boundary => {
                     let cf = counterfactual(log.episode, t.chunk)?;
-                    let g_ref = label(
-                        &cf.chunks,
-                        cf.steps,
-                        cf.shadow_takeover_s.map(step_of),
-                        targets,
-                    )
-                    .get(i)
-                    .map(|q| q.g_cf)
-                    .context("the counterfactual re-run lost the boundary chunk")?;
+                    let j = cf
+                        .chunks
+                        .iter()
+                        .position(|c| c.chunk == t.chunk && c.context == t.context)
+                        .with_context(|| {
+                            format!(
+                                "the counterfactual re-run of trial {} did not reproduce routed chunk {}",
+                                log.episode, t.chunk
+                            )
+                        })?;
+                    let g_ref =
+                        label(&cf.chunks, cf.steps, cf.shadow_takeover_step, targets)[j].g_cf;
                     cf_rows.push((boundary.len(), g_ref));
                     boundary.push((t, p.g_cf));
                 }
@@ -291,15 +294,16 @@ pub fn measure(
             }
         }
     }
-    if !bi.is_empty() {
+    if refiner.config().ic == IcMode::On {
         ranking.ic_flips.get_or_insert(0);
     }
     let neg = |v: &[f64]| v.iter().map(|x| -x).collect::<Vec<f64>>();
     Ok(HeldOut {
         episodes: logs.len(),
+        truncated_left_out: truncated,
         shadow_takeovers: logs
             .iter()
-            .filter(|l| l.shadow_takeover_s.is_some())
+            .filter(|l| l.shadow_takeover_step.is_some())
             .count(),
         auc_q_ic: auc(&neg(&bi), &neg(&ci)),
         auc_q_task: auc(&neg(&bt), &neg(&ct)),
@@ -375,5 +379,21 @@ mod tests {
         // policy's, so chunk 1 is the boundary.
         let p = label(&episode(), 90, Some(65), &c);
         assert_eq!(p[1].label, Label::Boundary);
+    }
+
+    #[test]
+    fn an_early_take_over_in_the_first_chunk_leaves_no_clean_chunk() {
+        let c = TargetConfig::default();
+        let p = label(&episode(), 90, Some(41), &c);
+        assert!(p.iter().all(|x| x.label == Label::Human), "{p:?}");
+    }
+
+    #[test]
+    fn a_take_over_due_after_the_episode_ended_falls_in_its_last_chunk() {
+        let c = TargetConfig::default();
+        // The failure ended the episode at step 90 before the reaction delay ran out.
+        let p = label(&episode(), 90, Some(95), &c);
+        let labels: Vec<Label> = p.iter().map(|x| x.label).collect();
+        assert_eq!(labels, [Label::Clean, Label::Clean, Label::Boundary]);
     }
 }

@@ -270,7 +270,8 @@ impl<'a> WindowCore<'a> {
     }
 
     /// The chunk has ended: the reference is told what ran, and a routed chunk becomes the open
-    /// transition (the previous open one is stored).
+    /// transition (the previous open one is stored); the steps of a chunk outside the window
+    /// lengthen the open transition's span.
     pub(super) fn chunk_done(
         &mut self,
         reference: &mut dyn ReferencePolicy,

@@ -1,7 +1,8 @@
 //! The one way the command line names a value of a domain enum (task, policy, backend, device,
-//! reference variant, window, router, adaptation variant, perturbation, operator profile). Each type implements
-//! [`Choice`] once, here; every option takes it through [`choice`], so `--help` lists the accepted
-//! values and a bad one fails with clap's error naming them. The domain crates stay free of clap.
+//! reference variant, window, router, adaptation variant, perturbation, operator profile). Each
+//! type implements [`Choice`] once, here; every option takes it through [`choice`], so `--help`
+//! lists the accepted values and a bad one fails with clap's error naming them. The domain crates
+//! stay free of clap.
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use std::marker::PhantomData;

@@ -1,7 +1,7 @@
-//! The simulated human operator of online collection (paper §3.2, docs/design.md §6.4). It watches the
-//! privileged state after every step, takes over near failure or unsafe contact after a reaction
-//! delay, drives the expert's correction from the current pose (no jump; an object already in hand
-//! is carried on from where it is, not re-grasped), and hands back.
+//! The simulated human operator of online collection (paper §3.2, docs/design.md §6.4). It
+//! watches the privileged state after every step, takes over near failure or unsafe contact after
+//! a reaction delay, drives the expert's correction from the current pose (no jump; an object
+//! already in hand is carried on from where it is, not re-grasped), and hands back.
 //!
 //! The operator acts during online collection only; in evaluation it can ride along as a *shadow*
 //! that marks where it would have taken over and never acts (`SimOperator::shadow`). Its
@@ -132,14 +132,14 @@ pub struct OperatorConfig {
     pub stall_s: f64,
     /// `nudge`: the turn below which the latch counts as not turning, rad. Default 0.005.
     pub stall_advance_rad: f64,
-    /// `predictive`: the fraction of the predicted pushing-pad normal force under which the grip
-    /// counts as fading, 1. Default 0.5.
+    /// `predictive`: the fraction of a pad's predicted normal force under which the grip counts as
+    /// fading, 1. Default 0.5.
     pub fade_fraction: f64,
     /// `predictive`: how long the grip must read as fading before it triggers, s. Default 0.2.
     pub fade_s: f64,
     /// `predictive`: the squeeze past the handle diameter the operator expects the gripper to hold,
-    /// from which the pads' predicted normal force follows (the nominal wrench model), m. Default
-    /// 0.006 (the expert's latch squeeze).
+    /// from which the pads' predicted normal forces follow (the nominal wrench model with its
+    /// default settings), m. Default 0.006 (the expert's latch squeeze).
     pub expected_squeeze_m: f64,
 }
 
@@ -196,7 +196,7 @@ enum HandBack {
     PlanDone,
     /// As soon as the latch is locked.
     Locked,
-    /// As soon as both pads hold the handle again and the pushing pad reads the grip.
+    /// As soon as both pads hold the handle again and read the grip.
     GripMade,
 }
 
@@ -282,7 +282,8 @@ impl SimOperator {
 
     /// A shadow of the operator `config` describes, for evaluation: it watches and marks, in
     /// [`SimOperator::interventions`], the first moment it would have taken over (its trigger
-    /// and reaction delay), and never acts or holds the episode's end.
+    /// plus its reaction delay, marked when the trigger fires: the episode may end on the failure
+    /// first), and never acts or holds the episode's end.
     pub fn shadow(config: OperatorConfig, expert: ExpertConfig) -> Self {
         use rand::SeedableRng;
         SimOperator {
@@ -329,6 +330,17 @@ impl SimOperator {
             && matches!(self.mode, Mode::Watching)
             && let Some(t) = trigger(s, seen.scene, &self.config, &self.memory)
         {
+            if self.shadow {
+                // Marked at once, at the moment it would take over: the episode may end on the
+                // failure before that moment comes, since a shadow holds nothing off.
+                self.interventions.push(Intervention {
+                    trigger: t,
+                    triggered_s: s.t_s,
+                    started_s: s.t_s + self.config.reaction_delay_s,
+                    ended_s: None,
+                });
+                return;
+            }
             self.mode = Mode::Reacting {
                 trigger: t,
                 since_s: s.t_s,
@@ -381,10 +393,6 @@ impl SimOperator {
             started_s: s.t_s,
             ended_s: None,
         });
-        if self.shadow {
-            self.mode = Mode::Watching;
-            return None;
-        }
         self.mode = Mode::Driving {
             since_s: s.t_s,
             expert: Box::new(expert),
@@ -500,22 +508,8 @@ mod tests {
         let marked = op.interventions();
         assert_eq!(marked.len(), 1, "the first take-over only: {marked:?}");
         assert_eq!(marked[0].trigger, Trigger::UnsafeContact);
-        assert!((marked[0].started_s - 0.3).abs() < 1e-9);
-    }
-
-    #[test]
-    fn each_profile_has_its_own_reaction_and_take_over_length() {
-        let restart = OperatorConfig::for_profile(OperatorProfile::Restart);
-        assert_eq!(restart, OperatorConfig::default());
-        let nudge = OperatorConfig::for_profile(OperatorProfile::Nudge);
-        let predictive = OperatorConfig::for_profile(OperatorProfile::Predictive);
-        assert!(nudge.reaction_delay_s < predictive.reaction_delay_s);
-        assert!(predictive.reaction_delay_s < restart.reaction_delay_s);
-        assert!(nudge.skill_noise_m < restart.skill_noise_m);
-        assert_eq!(
-            (nudge.profile, predictive.profile),
-            (OperatorProfile::Nudge, OperatorProfile::Predictive)
-        );
+        assert_eq!(marked[0].triggered_s, 0.0);
+        assert!((marked[0].started_s - 0.3).abs() < 1e-9, "{marked:?}");
     }
 
     #[test]

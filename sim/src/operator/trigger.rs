@@ -30,7 +30,7 @@ pub enum Trigger {
     EggSagging,
     /// The held latch stopped turning short of the lock (`nudge` profile).
     LatchStall,
-    /// The pushing pad reads well under what the latch grip should (`predictive` profile).
+    /// A pad reads well under what the latch grip should (`predictive` profile).
     GripFading,
 }
 
@@ -48,7 +48,7 @@ pub struct Memory {
     /// Since when, s, and at what angle, rad, the held latch has stopped turning (None: it turns,
     /// is not held, or is locked).
     pub stall: Option<(f64, f64)>,
-    /// Since when, s, the pushing pad has read under `fade_fraction` of the predicted grip.
+    /// Since when, s, a pad has read under `fade_fraction` of the predicted grip.
     pub fade_since_s: Option<f64>,
 }
 
