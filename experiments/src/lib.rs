@@ -16,6 +16,7 @@ pub mod procs;
 pub mod rig;
 pub mod run;
 pub mod rundir;
+pub mod slurm;
 pub mod soak;
 pub mod train_ref;
 pub mod train_stage;

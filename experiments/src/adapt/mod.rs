@@ -218,6 +218,13 @@ pub fn adapt(
         Start::Resume => {
             checkpoint::check_config(dir.path(), cfg)?;
             let c = checkpoint::load(dir.path(), cfg, &device)?;
+            println!(
+                "resuming {} at {:.2} online min ({} episodes, {} learner steps)",
+                dir.path().display(),
+                c.state.online_s / 60.0,
+                c.state.episodes_done,
+                c.state.learner_steps
+            );
             (c.state, Store::new(cfg, c.replay, c.refiner, &device))
         }
     };

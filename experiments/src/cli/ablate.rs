@@ -3,6 +3,7 @@
 //! `torl adapt` uses); the library writes each into its run's directory for the child to read.
 
 use super::adapt::RunSettings;
+use super::executor::{Executor, ExecutorArgs};
 use super::jobs_or_cores;
 use super::values::choice;
 use anyhow::Result;
@@ -33,6 +34,8 @@ pub struct Args {
     out: Option<PathBuf>,
     #[command(flatten)]
     settings: RunSettings,
+    #[command(flatten)]
+    executor: ExecutorArgs,
 }
 
 /// Runs `torl ablate`.
@@ -57,6 +60,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     // Check the settings once here, before the output directory exists.
     settings(a.variants[0], 1)?;
+    a.executor.check()?;
     let window = a.settings.stage();
     let cfg = ablate::AblateConfig {
         window,
@@ -65,6 +69,14 @@ pub fn run(a: Args) -> Result<()> {
         jobs: jobs_or_cores(a.jobs),
     };
     let dir = RunDir::create(a.out.as_deref(), &format!("ablate-{}", window.name()))?;
+    if a.executor.executor == Executor::Slurm {
+        let jobs = ablate::prepare(&cfg, &dir, &settings)?;
+        let name = dir
+            .path()
+            .file_name()
+            .map_or_else(|| "grid".into(), |n| n.to_string_lossy().into_owned());
+        return a.executor.submit(dir.path(), &name, &jobs);
+    }
     let agg = ablate::ablate(&cfg, &dir, &settings)?;
     print!("{}", ablate::markdown(&agg));
     println!("run directory: {}", dir.path().display());

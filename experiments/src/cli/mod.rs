@@ -9,6 +9,7 @@ pub mod adapt;
 pub mod bench;
 pub mod collect;
 pub mod evaluate;
+pub mod executor;
 pub mod figures;
 pub mod paper_tables;
 pub mod piper;
@@ -58,6 +59,12 @@ enum Command {
     /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves_<window>.png/.svg. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
     Ablate(Box<ablate::Args>),
+    /// Merge the finished runs of a `torl ablate` grid (run here or on Slurm) into ablation.md,
+    /// ablation.json and its figures; runs not finished yet are listed as pending.
+    Report(executor::ReportArgs),
+    /// Run one job of a grid from its task file: what a Slurm array task executes (each step
+    /// skipped when done, resumed from its checkpoint when started).
+    GridTask(executor::GridTaskArgs),
     /// The paper's Table 1 (online rows) and Table 2 (right) in sim: every variant × window × seed
     /// adapted with `torl adapt`, then every variant × seed evaluated on Cup, Latch, Egg and the
     /// full task with `torl evaluate`. Writes table1.md, table2.md, ft_success_vs_throughput.png,
@@ -107,6 +114,8 @@ impl Cli {
             Command::Adapt(a) => adapt::run(*a),
             Command::Evaluate(a) => evaluate::run(*a),
             Command::Ablate(a) => ablate::run(*a),
+            Command::Report(a) => executor::report(a),
+            Command::GridTask(a) => executor::grid_task(a),
             Command::PaperTables(a) => paper_tables::run(*a),
             Command::Collect(a) => collect::run(*a),
             Command::TrainStage(a) => train_stage::run(*a),

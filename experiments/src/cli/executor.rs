@@ -1,0 +1,175 @@
+//! `--executor local|slurm` and the Slurm options every grid command shares, and `torl grid-task`,
+//! what one Slurm array task runs (`torl_experiments::slurm`).
+
+use super::values::Choice;
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+use torl_experiments::procs;
+use torl_experiments::slurm::{self, SlurmConfig};
+
+/// Where a grid's runs execute.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Executor {
+    /// Child processes on this machine, `--jobs` at once.
+    Local,
+    /// One Slurm job array, one task per run.
+    Slurm,
+}
+
+impl Choice for Executor {
+    const ALL: &'static [Executor] = &[Executor::Local, Executor::Slurm];
+    fn name(self) -> &'static str {
+        match self {
+            Executor::Local => "local",
+            Executor::Slurm => "slurm",
+        }
+    }
+    fn help(self) -> Option<&'static str> {
+        Some(match self {
+            Executor::Local => "Child processes here, --jobs at once, then the report",
+            Executor::Slurm => {
+                "One sbatch job array (a task per unfinished run); `torl report DIR` merges it"
+            }
+        })
+    }
+}
+
+/// The executor options of a grid command.
+#[derive(Debug, clap::Args)]
+pub struct ExecutorArgs {
+    /// Where the runs execute. With slurm the grid directory must be on storage the nodes share;
+    /// the command writes and submits the array and returns (see `torl report`).
+    #[arg(long, value_parser = super::values::choice::<Executor>(), default_value = "local")]
+    pub executor: Executor,
+    /// Slurm: a TOML profile of `#SBATCH` settings (partition, account, time, mem, extra);
+    /// the flags below override it.
+    #[arg(long)]
+    pub slurm_profile: Option<PathBuf>,
+    /// Slurm partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Slurm account.
+    #[arg(long)]
+    pub account: Option<String>,
+    /// Slurm wall-time limit of one run, [D-]HH:MM:SS.
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Slurm memory of one run (e.g. 4G).
+    #[arg(long)]
+    pub mem: Option<String>,
+    /// Slurm: write the array script and print it, without submitting.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+impl ExecutorArgs {
+    /// Refuses Slurm options given to the local executor (they would be silently ignored).
+    pub fn check(&self) -> Result<()> {
+        let slurm_only = self.slurm_profile.is_some()
+            || self.partition.is_some()
+            || self.account.is_some()
+            || self.time.is_some()
+            || self.mem.is_some()
+            || self.dry_run;
+        if self.executor == Executor::Local && slurm_only {
+            bail!(
+                "--slurm-profile, --partition, --account, --time, --mem and --dry-run need --executor slurm"
+            );
+        }
+        self.slurm().map(|_| ())
+    }
+
+    /// The Slurm settings: the profile, then the flags.
+    pub fn slurm(&self) -> Result<SlurmConfig> {
+        let mut c = match &self.slurm_profile {
+            Some(p) => SlurmConfig::load(p)?,
+            None => SlurmConfig::default(),
+        };
+        for (dst, src) in [
+            (&mut c.partition, &self.partition),
+            (&mut c.account, &self.account),
+            (&mut c.time, &self.time),
+            (&mut c.mem, &self.mem),
+        ] {
+            if src.is_some() {
+                dst.clone_from(src);
+            }
+        }
+        c.check().context("Slurm settings")?;
+        Ok(c)
+    }
+
+    /// Submits `jobs` of the grid in `grid` as one array (or prints it with --dry-run).
+    pub fn submit(&self, grid: &Path, name: &str, jobs: &[procs::Job]) -> Result<()> {
+        let exe = std::env::current_exe().context("cannot find the torl executable")?;
+        let workdir = std::env::current_dir().context("cannot read the working directory")?;
+        let grid = std::path::absolute(grid)?;
+        let at = slurm::Place {
+            exe: &exe,
+            workdir: &workdir,
+            grid: &grid,
+        };
+        let sub = slurm::submit(at, name, jobs, &self.slurm()?, self.dry_run)?;
+        if sub.tasks.is_empty() {
+            println!(
+                "every run of {} has finished; nothing to submit",
+                grid.display()
+            );
+            println!("report: torl report {}", grid.display());
+            return Ok(());
+        }
+        match &sub.job_id {
+            Some(id) => println!(
+                "submitted array job {id}: {} runs ({})",
+                sub.tasks.len(),
+                sub.script.display()
+            ),
+            None => {
+                let text = std::fs::read_to_string(&sub.script)?;
+                print!("{text}");
+                println!("# dry run: {} not submitted", sub.script.display());
+            }
+        }
+        println!("when runs finish: torl report {}", grid.display());
+        Ok(())
+    }
+}
+
+/// `torl grid-task` options.
+#[derive(Debug, clap::Args)]
+pub struct GridTaskArgs {
+    /// The run's task file (`<grid>/slurm/tasks/<run>.json`): its steps and log.
+    file: PathBuf,
+}
+
+/// Runs `torl grid-task`.
+pub fn grid_task(a: GridTaskArgs) -> Result<()> {
+    let exe = std::env::current_exe().context("cannot find the torl executable")?;
+    slurm::grid_task(&exe, &a.file)
+}
+
+/// `torl report` options.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// A grid directory made by `torl ablate` (run here or on Slurm).
+    dir: PathBuf,
+}
+
+/// Runs `torl report`.
+pub fn report(a: ReportArgs) -> Result<()> {
+    let agg = torl_experiments::ablate::report(&a.dir)?;
+    print!("{}", torl_experiments::ablate::markdown(&agg));
+    if agg.pending.is_empty() {
+        println!(
+            "every run has finished: {}",
+            a.dir.join("ablation.md").display()
+        );
+    } else {
+        println!(
+            "{} run(s) pending: {}",
+            agg.pending.len(),
+            agg.pending.join(", ")
+        );
+    }
+    Ok(())
+}
