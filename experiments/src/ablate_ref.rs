@@ -15,7 +15,6 @@ use crate::procs::{self, Step};
 use crate::rundir::{RunDir, write_atomic};
 use crate::train_ref::reference_config;
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use torl_policy::wrench_ref::config::RefVariant;
@@ -184,10 +183,11 @@ fn aggregate(cfg: &AblateRefConfig, out: &Path) -> Result<RefAggregate> {
     for &v in &cfg.variants {
         let mut tasks = Vec::new();
         for task in &cfg.tasks {
+            // Cells not run yet (a grid on Slurm, reported while it runs) are left out.
             let s: Vec<u64> = (1..=cfg.seeds_of(v))
-                .map(|seed| {
-                    successes(&run_dir(out, v, seed).join(task.name()).join("results.json"))
-                })
+                .map(|seed| run_dir(out, v, seed).join(task.name()).join("results.json"))
+                .filter(|p| p.exists())
+                .map(|p| successes(&p))
                 .collect::<Result<_>>()?;
             let f: Vec<f64> = s.iter().map(|k| *k as f64).collect();
             let (mean, ci95) = mean_ci(&f);
@@ -242,9 +242,12 @@ pub fn markdown(a: &RefAggregate, shift: Option<&str>) -> String {
 }
 
 /// Runs the grid (skipping what is finished) and aggregates it into `dir`.
-pub fn ablate_ref(cfg: &AblateRefConfig, dir: &RunDir) -> Result<RefAggregate> {
+pub fn ablate_ref(
+    cfg: &AblateRefConfig,
+    dir: &RunDir,
+    exec: &dyn procs::Executor,
+) -> Result<procs::GridRun<RefAggregate>> {
     dir.write_json("ablate_ref_config.json", cfg)?;
-    let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let mut jobs = Vec::new();
     let most = cfg
         .variants
@@ -270,20 +273,30 @@ pub fn ablate_ref(cfg: &AblateRefConfig, dir: &RunDir) -> Result<RefAggregate> {
             write_atomic(&train.join(TRAIN_CONFIG), text.as_bytes())?;
         }
     }
-    let bar = ProgressBar::new(jobs.len() as u64);
-    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} models  {msg}  {elapsed}")
-    {
-        bar.set_style(style);
+    match exec.execute(&jobs, "models")? {
+        procs::Executed::Submitted(s) => Ok(procs::GridRun::Submitted(s)),
+        procs::Executed::Ran { failed } if !failed.is_empty() => {
+            bail!("runs failed: {}", failed.join(", "))
+        }
+        procs::Executed::Ran { .. } => Ok(procs::GridRun::Done(report(dir.path())?)),
     }
-    let failed = procs::run_jobs(&exe, &jobs, cfg.jobs, &bar)?;
-    bar.finish_and_clear();
-    if !failed.is_empty() {
-        bail!("runs failed: {}", failed.join(", "));
-    }
-    let agg = aggregate(cfg, dir.path())?;
-    dir.write_json("ablation.json", &agg)?;
+}
+
+/// Aggregates whatever has finished in the grid directory `dir` (made by `torl ablate-ref`, run
+/// here or on Slurm) into `ablation.json` and `ablation.md`.
+pub fn report(dir: &Path) -> Result<RefAggregate> {
+    let path = dir.join("ablate_ref_config.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let cfg: AblateRefConfig = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a reference-ablation config", path.display()))?;
+    let agg = aggregate(&cfg, dir)?;
     write_atomic(
-        &dir.path().join("ablation.md"),
+        &dir.join("ablation.json"),
+        &serde_json::to_vec_pretty(&agg)?,
+    )?;
+    write_atomic(
+        &dir.join("ablation.md"),
         markdown(&agg, cfg.shift.as_deref()).as_bytes(),
     )?;
     Ok(agg)

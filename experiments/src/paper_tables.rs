@@ -23,7 +23,6 @@ use crate::adapt::wilson_interval;
 use crate::procs;
 use crate::rundir::{RunDir, start_of, write_atomic};
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use torl_sim::task::Task;
@@ -172,9 +171,9 @@ fn chains(
 pub fn tables(
     cfg: &TablesConfig,
     dir: &RunDir,
-    jobs: usize,
+    exec: &dyn procs::Executor,
     settings: &dyn Fn(Window, Variant, u64) -> Result<AdaptConfig>,
-) -> Result<Tables> {
+) -> Result<procs::GridRun<Tables>> {
     let saved = dir.path().join("tables_config.json");
     if saved.exists() {
         let text = std::fs::read_to_string(&saved)
@@ -190,7 +189,6 @@ pub fn tables(
         }
     }
     dir.write_json("tables_config.json", cfg)?;
-    let exe = std::env::current_exe().context("cannot find the torl executable")?;
     let adapts = adapt_cells(cfg, dir.path());
     // Every run's settings, resolved first so a bad setting fails before any run.
     let runs = adapts
@@ -205,34 +203,46 @@ pub fn tables(
                 .with_context(|| format!("cannot create {}", parent.display()))?;
         }
     }
-    let write = |failed: &[String]| -> Result<Tables> {
-        let t = collect(cfg, &adapts, &evals)?;
-        dir.write_json("tables.json", &t)?;
-        write_atomic(&dir.path().join("table1.md"), table1(&t).as_bytes())?;
-        write_atomic(&dir.path().join("table2.md"), table2(&t).as_bytes())?;
-        write_atomic(
-            &dir.path().join("status.md"),
-            status(&adapts, &evals, failed).as_bytes(),
-        )?;
-        crate::figures::draw_supported(dir.path())?;
-        Ok(t)
-    };
     // What is done before this invocation runs anything (after a kill: what survived it).
-    write(&[])?;
+    write_tables(cfg, dir.path(), &[])?;
     let jobs_list = chains(cfg, dir.path(), &adapts, &evals);
-    let bar = ProgressBar::new(jobs_list.len() as u64);
-    if let Ok(style) =
-        ProgressStyle::with_template("{bar:30} {pos}/{len} variant × seed chains  {msg}  {elapsed}")
-    {
-        bar.set_style(style);
-    }
-    let failed = procs::run_jobs(&exe, &jobs_list, jobs, &bar)?;
-    bar.finish_and_clear();
-    let t = write(&failed)?;
+    let failed = match exec.execute(&jobs_list, "variant × seed chains")? {
+        procs::Executed::Submitted(s) => return Ok(procs::GridRun::Submitted(s)),
+        procs::Executed::Ran { failed } => failed,
+    };
+    let t = write_tables(cfg, dir.path(), &failed)?;
     if !failed.is_empty() {
         bail!("cells failed: {}", failed.join(", "));
     }
+    Ok(procs::GridRun::Done(t))
+}
+
+/// Writes the tables of the done cells of the grid in `out` (`tables.json`, `table1.md`,
+/// `table2.md`, `status.md` with `failed`, the figures).
+fn write_tables(cfg: &TablesConfig, out: &Path, failed: &[String]) -> Result<Tables> {
+    let (adapts, evals) = (adapt_cells(cfg, out), eval_cells(cfg, out));
+    let t = collect(cfg, &adapts, &evals)?;
+    let json = serde_json::to_vec_pretty(&t)?;
+    write_atomic(&out.join("tables.json"), &json)?;
+    write_atomic(&out.join("table1.md"), table1(&t).as_bytes())?;
+    write_atomic(&out.join("table2.md"), table2(&t).as_bytes())?;
+    write_atomic(
+        &out.join("status.md"),
+        status(&adapts, &evals, failed).as_bytes(),
+    )?;
+    crate::figures::draw_supported(out)?;
     Ok(t)
+}
+
+/// Writes the tables of whatever has finished in the grid directory `dir` (made by `torl
+/// paper-tables`, run here or on Slurm).
+pub fn report(dir: &Path) -> Result<Tables> {
+    let path = dir.join("tables_config.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let cfg: TablesConfig = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a tables config", path.display()))?;
+    write_tables(&cfg, dir, &[])
 }
 
 /// One cell of a table: a variant on a task, over the seeds done.

@@ -140,3 +140,62 @@ pub fn run_job(exe: &Path, job: &Job) -> Result<()> {
     }
     Ok(())
 }
+
+/// What executing a grid's jobs did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Executed {
+    /// They ran here; these failed (each with its status and log).
+    Ran {
+        /// The failed jobs.
+        failed: Vec<String>,
+    },
+    /// They were handed to a scheduler that runs them later (`crate::slurm`).
+    Submitted(crate::slurm::Submission),
+}
+
+/// What a grid command did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GridRun<T> {
+    /// Its jobs ran here; their aggregate.
+    Done(T),
+    /// Its jobs were handed to a scheduler (`torl report` aggregates them once they finish).
+    Submitted(crate::slurm::Submission),
+}
+
+/// Where a grid's jobs execute: here ([`Local`]) or on a cluster (`crate::slurm::Slurm`).
+pub trait Executor {
+    /// Executes `jobs` (finished ones are skipped); `what` names the jobs in progress output.
+    fn execute(&self, jobs: &[Job], what: &str) -> Result<Executed>;
+}
+
+/// Child processes of `exe` on this machine, `parallel` jobs at once, with a progress bar.
+#[derive(Debug, Clone)]
+pub struct Local {
+    /// The `torl` executable.
+    pub exe: PathBuf,
+    /// Jobs at once.
+    pub parallel: usize,
+}
+
+impl Local {
+    /// This executable, `parallel` jobs at once.
+    pub fn here(parallel: usize) -> Result<Self> {
+        Ok(Local {
+            exe: std::env::current_exe().context("cannot find the torl executable")?,
+            parallel,
+        })
+    }
+}
+
+impl Executor for Local {
+    fn execute(&self, jobs: &[Job], what: &str) -> Result<Executed> {
+        let bar = ProgressBar::new(jobs.len() as u64);
+        let template = format!("{{bar:30}} {{pos}}/{{len}} {what}  {{msg}}  {{elapsed}}");
+        if let Ok(style) = indicatif::ProgressStyle::with_template(&template) {
+            bar.set_style(style);
+        }
+        let failed = run_jobs(&self.exe, jobs, self.parallel, &bar)?;
+        bar.finish_and_clear();
+        Ok(Executed::Ran { failed })
+    }
+}

@@ -221,6 +221,35 @@ pub fn submit(
     Ok(sub)
 }
 
+/// The Slurm executor: a grid's unfinished jobs as one array (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Slurm {
+    /// The `torl` executable every task runs.
+    pub exe: PathBuf,
+    /// The working directory of every task.
+    pub workdir: PathBuf,
+    /// The grid directory.
+    pub grid: PathBuf,
+    /// The array's name.
+    pub name: String,
+    /// `#SBATCH` settings.
+    pub config: SlurmConfig,
+    /// Write the script without submitting it.
+    pub dry_run: bool,
+}
+
+impl crate::procs::Executor for Slurm {
+    fn execute(&self, jobs: &[Job], _what: &str) -> Result<crate::procs::Executed> {
+        let at = Place {
+            exe: &self.exe,
+            workdir: &self.workdir,
+            grid: &self.grid,
+        };
+        let sub = submit(at, &self.name, jobs, &self.config, self.dry_run)?;
+        Ok(crate::procs::Executed::Submitted(sub))
+    }
+}
+
 /// Runs the job in `file` (what one array task does): its unfinished steps, in order.
 pub fn grid_task(exe: &Path, file: &Path) -> Result<()> {
     let text = std::fs::read_to_string(file)

@@ -105,3 +105,52 @@ fn ablate_writes_each_run_s_settings_skips_finished_runs_and_resumes_the_others(
     assert_eq!(std::fs::read(s1.join("results.json")).unwrap(), done);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn slurm_options_need_the_slurm_executor_and_a_dry_run_submits_nothing() {
+    let root = temp_dir("slurm-dry");
+    let config = root.join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let out = root.join("grid");
+    let o = ablate(&out, &config, &["--partition", "gpu"]);
+    assert!(!o.status.success(), "a Slurm option ran locally");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--executor slurm"), "{e}");
+
+    let o = ablate(
+        &out,
+        &config,
+        &["--executor", "slurm", "--dry-run", "--time", "01:30:00"],
+    );
+    let text = ok(&o);
+    assert!(text.contains("#SBATCH --array=0-1"), "{text}");
+    assert!(text.contains("#SBATCH --time=01:30:00"), "{text}");
+    assert!(text.contains("dry run"), "{text}");
+    for run in ["ref-only-s1", "ref-only-s2"] {
+        let task = out.join("slurm/tasks").join(format!("{run}.json"));
+        let job = json(&task);
+        assert_eq!(job["name"], run);
+        assert!(!out.join(run).join("results.json").exists(), "{run} ran");
+    }
+    assert!(
+        !out.join("slurm/submissions.jsonl").exists(),
+        "a dry run recorded a submission"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .arg("report")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = ok(&o);
+    assert!(text.contains("2 run(s) pending"), "{text}");
+    let o = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .arg("report")
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(
+        !o.status.success(),
+        "a directory without a grid was reported"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

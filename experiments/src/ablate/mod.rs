@@ -16,7 +16,6 @@ use crate::adapt::config::{AdaptConfig, Variant, Window};
 use crate::procs;
 use crate::rundir::{RunDir, write_atomic};
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -146,25 +145,22 @@ pub fn prepare(
     Ok(all.iter().map(step).collect())
 }
 
-/// Runs the grid here (skipping finished runs) and aggregates it into `dir`; `settings` resolves
-/// the configuration of each variant and seed.
+/// Runs the grid with `exec` (skipping finished runs) and, when it ran here, aggregates it into
+/// `dir`; `settings` resolves the configuration of each variant and seed.
 pub fn ablate(
     cfg: &AblateConfig,
     dir: &RunDir,
     settings: &dyn Fn(Variant, u64) -> Result<AdaptConfig>,
-) -> Result<Aggregate> {
+    exec: &dyn procs::Executor,
+) -> Result<procs::GridRun<Aggregate>> {
     let steps = prepare(cfg, dir, settings)?;
-    let exe = std::env::current_exe().context("cannot find the torl executable")?;
-    let bar = ProgressBar::new(steps.len() as u64);
-    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} runs  {msg}  {elapsed}") {
-        bar.set_style(style);
+    match exec.execute(&steps, "runs")? {
+        procs::Executed::Submitted(s) => Ok(procs::GridRun::Submitted(s)),
+        procs::Executed::Ran { failed } if !failed.is_empty() => {
+            bail!("runs failed: {}", failed.join(", "))
+        }
+        procs::Executed::Ran { .. } => Ok(procs::GridRun::Done(report(dir.path())?)),
     }
-    let failed = procs::run_jobs(&exe, &steps, cfg.jobs, &bar)?;
-    bar.finish_and_clear();
-    if !failed.is_empty() {
-        bail!("runs failed: {}", failed.join(", "));
-    }
-    report(dir.path())
 }
 
 /// Aggregates whatever has finished in the grid directory `dir` (made by `torl ablate`, run here

@@ -3,13 +3,14 @@
 //! `torl adapt` uses); the library writes each into its run's directory for the child to read.
 
 use super::adapt::RunSettings;
-use super::executor::{Executor, ExecutorArgs};
+use super::executor::{ExecutorArgs, announce};
 use super::jobs_or_cores;
 use super::values::choice;
 use anyhow::Result;
 use std::path::PathBuf;
 use torl_experiments::ablate;
 use torl_experiments::adapt::config::{AdaptConfig, Router, Variant};
+use torl_experiments::procs::GridRun;
 use torl_experiments::rundir::RunDir;
 
 /// `torl ablate` options.
@@ -69,16 +70,11 @@ pub fn run(a: Args) -> Result<()> {
         jobs: jobs_or_cores(a.jobs),
     };
     let dir = RunDir::create(a.out.as_deref(), &format!("ablate-{}", window.name()))?;
-    if a.executor.executor == Executor::Slurm {
-        let jobs = ablate::prepare(&cfg, &dir, &settings)?;
-        let name = dir
-            .path()
-            .file_name()
-            .map_or_else(|| "grid".into(), |n| n.to_string_lossy().into_owned());
-        return a.executor.submit(dir.path(), &name, &jobs);
+    let exec = a.executor.executor(dir.path(), cfg.jobs)?;
+    match ablate::ablate(&cfg, &dir, &settings, exec.as_ref())? {
+        GridRun::Done(agg) => print!("{}", ablate::markdown(&agg)),
+        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
     }
-    let agg = ablate::ablate(&cfg, &dir, &settings)?;
-    print!("{}", ablate::markdown(&agg));
     println!("run directory: {}", dir.path().display());
     Ok(())
 }

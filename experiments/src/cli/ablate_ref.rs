@@ -2,11 +2,13 @@
 //! children. The model settings (`--config`, `--epochs`) are resolved per training run by the
 //! library (the same code `torl train-ref` uses) and written into each run's directory.
 
+use super::executor::{ExecutorArgs, announce};
 use super::values::{choice, from_name};
 use super::{jobs_or_cores, read_toml_table};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::ablate_ref;
+use torl_experiments::procs::GridRun;
 use torl_experiments::rundir::RunDir;
 use torl_policy::wrench_ref::config::RefVariant;
 use torl_sim::scene::{SceneConfig, find_scene};
@@ -84,6 +86,8 @@ pub struct Args {
     /// Output directory (default: a fresh runs/ablate-ref-N).
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    executor: ExecutorArgs,
 }
 
 /// Runs `torl ablate-ref`.
@@ -140,9 +144,13 @@ pub fn run(a: Args) -> Result<()> {
         epochs: a.epochs,
         reference_overrides,
     };
+    a.executor.check()?;
     let dir = RunDir::create(a.out.as_deref(), "ablate-ref")?;
     println!("output: {}", dir.path().display());
-    let agg = ablate_ref::ablate_ref(&cfg, &dir)?;
-    print!("{}", ablate_ref::markdown(&agg, cfg.shift.as_deref()));
+    let exec = a.executor.executor(dir.path(), cfg.jobs)?;
+    match ablate_ref::ablate_ref(&cfg, &dir, exec.as_ref())? {
+        GridRun::Done(agg) => print!("{}", ablate_ref::markdown(&agg, cfg.shift.as_deref())),
+        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
+    }
     Ok(())
 }

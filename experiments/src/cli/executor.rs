@@ -99,40 +99,53 @@ impl ExecutorArgs {
         Ok(c)
     }
 
-    /// Submits `jobs` of the grid in `grid` as one array (or prints it with --dry-run).
-    pub fn submit(&self, grid: &Path, name: &str, jobs: &[procs::Job]) -> Result<()> {
-        let exe = std::env::current_exe().context("cannot find the torl executable")?;
-        let workdir = std::env::current_dir().context("cannot read the working directory")?;
-        let grid = std::path::absolute(grid)?;
-        let at = slurm::Place {
-            exe: &exe,
-            workdir: &workdir,
-            grid: &grid,
-        };
-        let sub = slurm::submit(at, name, jobs, &self.slurm()?, self.dry_run)?;
-        if sub.tasks.is_empty() {
-            println!(
-                "every run of {} has finished; nothing to submit",
-                grid.display()
-            );
-            println!("report: torl report {}", grid.display());
-            return Ok(());
-        }
-        match &sub.job_id {
-            Some(id) => println!(
-                "submitted array job {id}: {} runs ({})",
-                sub.tasks.len(),
-                sub.script.display()
-            ),
-            None => {
-                let text = std::fs::read_to_string(&sub.script)?;
-                print!("{text}");
-                println!("# dry run: {} not submitted", sub.script.display());
+    /// The executor of the grid in `grid`: local processes, `parallel` at once, or one Slurm
+    /// array.
+    pub fn executor(&self, grid: &Path, parallel: usize) -> Result<Box<dyn procs::Executor>> {
+        Ok(match self.executor {
+            Executor::Local => Box::new(procs::Local::here(parallel)?),
+            Executor::Slurm => {
+                let grid = std::path::absolute(grid)?;
+                Box::new(slurm::Slurm {
+                    exe: std::env::current_exe().context("cannot find the torl executable")?,
+                    workdir: std::env::current_dir()
+                        .context("cannot read the working directory")?,
+                    name: grid
+                        .file_name()
+                        .map_or_else(|| "grid".into(), |n| n.to_string_lossy().into_owned()),
+                    grid,
+                    config: self.slurm()?,
+                    dry_run: self.dry_run,
+                })
             }
-        }
-        println!("when runs finish: torl report {}", grid.display());
-        Ok(())
+        })
     }
+}
+
+/// Tells what a grid handed to Slurm: the array job, or the script of a dry run.
+pub fn announce(grid: &Path, sub: &slurm::Submission) -> Result<()> {
+    if sub.tasks.is_empty() {
+        println!(
+            "every run of {} has finished; nothing to submit",
+            grid.display()
+        );
+        println!("report: torl report {}", grid.display());
+        return Ok(());
+    }
+    match &sub.job_id {
+        Some(id) => println!(
+            "submitted array job {id}: {} runs ({})",
+            sub.tasks.len(),
+            sub.script.display()
+        ),
+        None => {
+            let text = std::fs::read_to_string(&sub.script)?;
+            print!("{text}");
+            println!("# dry run: {} not submitted", sub.script.display());
+        }
+    }
+    println!("when runs finish: torl report {}", grid.display());
+    Ok(())
 }
 
 /// `torl grid-task` options.
@@ -151,24 +164,44 @@ pub fn grid_task(a: GridTaskArgs) -> Result<()> {
 /// `torl report` options.
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
-    /// A grid directory made by `torl ablate` (run here or on Slurm).
+    /// A grid directory made by `torl ablate`, `torl ablate-ref` or `torl paper-tables` (run here
+    /// or on Slurm).
     dir: PathBuf,
 }
 
-/// Runs `torl report`.
+/// Runs `torl report`: the grid's own aggregate, from whichever grid made the directory.
 pub fn report(a: ReportArgs) -> Result<()> {
-    let agg = torl_experiments::ablate::report(&a.dir)?;
-    print!("{}", torl_experiments::ablate::markdown(&agg));
-    if agg.pending.is_empty() {
-        println!(
-            "every run has finished: {}",
-            a.dir.join("ablation.md").display()
+    let d = &a.dir;
+    if d.join("ablate_config.json").is_file() {
+        let agg = torl_experiments::ablate::report(d)?;
+        print!("{}", torl_experiments::ablate::markdown(&agg));
+        if agg.pending.is_empty() {
+            println!(
+                "every run has finished: {}",
+                d.join("ablation.md").display()
+            );
+        } else {
+            println!(
+                "{} run(s) pending: {}",
+                agg.pending.len(),
+                agg.pending.join(", ")
+            );
+        }
+    } else if d.join("tables_config.json").is_file() {
+        let t = torl_experiments::paper_tables::report(d)?;
+        print!(
+            "{}\n{}",
+            torl_experiments::paper_tables::table1(&t),
+            torl_experiments::paper_tables::table2(&t)
         );
+        println!("cells done: {}", d.join("status.md").display());
+    } else if d.join("ablate_ref_config.json").is_file() {
+        let agg = torl_experiments::ablate_ref::report(d)?;
+        print!("{}", torl_experiments::ablate_ref::markdown(&agg, None));
     } else {
-        println!(
-            "{} run(s) pending: {}",
-            agg.pending.len(),
-            agg.pending.join(", ")
+        bail!(
+            "{} holds no grid (ablate_config.json, tables_config.json or ablate_ref_config.json)",
+            d.display()
         );
     }
     Ok(())

@@ -2,12 +2,14 @@
 //! (right), resolved here (each adaptation by the same defaults `torl adapt --stage W` uses) and
 //! run by the library.
 
+use super::executor::{ExecutorArgs, announce};
 use super::jobs_or_cores;
 use super::values::choice;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::adapt::config::{AdaptConfig, Variant, Window};
 use torl_experiments::paper_tables::{self, TablesConfig};
+use torl_experiments::procs::GridRun;
 use torl_experiments::rundir::RunDir;
 use torl_sim::operator::{OperatorConfig, OperatorProfile};
 use torl_sim::scene::find_scene;
@@ -51,6 +53,8 @@ pub struct Args {
     /// --out to continue after a kill.
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    executor: ExecutorArgs,
 }
 
 /// Runs `torl paper-tables`.
@@ -109,6 +113,7 @@ pub fn run(a: Args) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))
     };
     settings(Window::Latch, a.variants[0], 1)?;
+    a.executor.check()?;
     let cfg = TablesConfig {
         variants: a.variants.clone(),
         seeds: a.seeds,
@@ -116,8 +121,11 @@ pub fn run(a: Args) -> Result<()> {
         reference_model: reference_model.clone(),
     };
     let dir = RunDir::create(a.out.as_deref(), "paper-tables")?;
-    let t = paper_tables::tables(&cfg, &dir, jobs_or_cores(a.jobs), &settings)?;
-    print!("{}\n{}", paper_tables::table1(&t), paper_tables::table2(&t));
+    let exec = a.executor.executor(dir.path(), jobs_or_cores(a.jobs))?;
+    match paper_tables::tables(&cfg, &dir, exec.as_ref(), &settings)? {
+        GridRun::Done(t) => print!("{}\n{}", paper_tables::table1(&t), paper_tables::table2(&t)),
+        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
+    }
     println!("run directory: {}", dir.path().display());
     Ok(())
 }
