@@ -70,6 +70,8 @@ pub struct RigSetup {
     pub tactile_key: Option<PathBuf>,
     /// The leader arm's SocketCAN interface (human take-over), if any.
     pub leader_can: Option<String>,
+    /// The pads' calibration (`torl pads calibrate`), applied to every tactile frame.
+    pub tactile_calibration: Option<torl_hw::tactile_cal::PadCalibration>,
     /// The driver's settings.
     pub driver: PiperConfig,
 }
@@ -222,8 +224,11 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
             key: key.clone(),
             ..IntakeConfig::default()
         };
-        let source = UdpTactileSource::bind(&addr, TactileUdpConfig::default(), intake)
+        let mut source = UdpTactileSource::bind(&addr, TactileUdpConfig::default(), intake)
             .with_context(|| format!("cannot open the tactile input on {addr}"))?;
+        if let Some(c) = &setup.tactile_calibration {
+            source = source.with_calibration(c.clone());
+        }
         let local = source.local_addr();
         if let Some(emu) = &rig.emulator {
             rig._tactile_feed = Some(TactileFeed::spawn(

@@ -150,6 +150,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
         tactile_peer: None,
         tactile_key: None,
         leader_can: None,
+        tactile_calibration: None,
         driver: Default::default(),
     };
     let mut rig = open_rig(&setup, arm)?;

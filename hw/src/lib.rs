@@ -30,6 +30,7 @@ pub mod runner;
 pub mod safety;
 pub mod seed;
 pub mod stage;
+pub mod tactile_cal;
 pub mod tactile_udp;
 pub mod types;
 

@@ -1,5 +1,5 @@
-//! The tactile UDP link over a real loopback socket: round trip, freshness, malformed packets,
-//! and the intake's faults pinned: a second sender on the same port, a replayed and a reordered
+//! The tactile UDP link over a real loopback socket: round trip, freshness, malformed packets, the
+//! pads' calibration applied to every frame, and the intake's faults pinned: a second sender on the same port, a replayed and a reordered
 //! packet, a wrong key. In each the refused sample never reaches the driver's side
 //! (`latest`), and the time from the refused packet to the counter saying so is measured.
 
@@ -35,6 +35,42 @@ fn link(
     let source = UdpTactileSource::bind("127.0.0.1:0", config, IntakeConfig::default())?;
     let sender = TactileSender::connect(&source.local_addr().to_string())?;
     Ok((source, sender))
+}
+
+#[test]
+fn a_calibrated_input_returns_offset_and_gain_corrected_frames() -> TestResult {
+    use torl_hw::tactile_cal::{Offsets, PadCalibration};
+    let (source, sender) = link(TactileUdpConfig::default())?;
+    let mut offset = [0.0; 12];
+    offset[2] = 0.25;
+    let cal = PadCalibration::new(
+        Offsets {
+            wrench: offset,
+            taxels_n: vec![[0.0, 0.0, 0.25 / 48.0]; TAXEL_COUNT],
+            noise_std_n: [0.0; 2],
+        },
+        [1.25, 0.5],
+        1.0,
+    );
+    let mut source = source.with_calibration(cal);
+    let mut wrench = [0.0; 12];
+    wrench[2] = 1.5;
+    wrench[8] = 1.0;
+    sender.send(&TactilePacket {
+        stamp_s: 1.0,
+        seq: None,
+        session: 0,
+        wrench,
+        taxels_n: Some(vec![[0.0, 0.0, 1.5 / 48.0]; TAXEL_COUNT]),
+    })?;
+    wait_for_packets(&source, 1)?;
+    let frame = source.latest(5.0).ok_or("no fresh frame")?;
+    // (1.5 − 0.25) / 1.25 on the left, 1.0 / 0.5 on the right.
+    assert!((frame.wrench[2] - 1.0).abs() < 1e-6, "{}", frame.wrench[2]);
+    assert!((frame.wrench[8] - 2.0).abs() < 1e-6, "{}", frame.wrench[8]);
+    let left: f64 = frame.taxels_n[..48].iter().map(|t| t[2]).sum();
+    assert!((left - 1.0).abs() < 1e-5, "{left}");
+    Ok(())
 }
 
 #[test]

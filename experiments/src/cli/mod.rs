@@ -11,6 +11,7 @@ pub mod collect;
 pub mod evaluate;
 pub mod executor;
 pub mod figures;
+pub mod pads;
 pub mod paper_tables;
 pub mod piper;
 pub mod run;
@@ -41,6 +42,11 @@ enum Command {
     /// Run episodes of a policy on a task and write a run directory (config.json, episodes.jsonl/.csv,
     /// results.json).
     Run(Box<run::Args>),
+    /// Tactile pad tools: calibration (offsets, then a gain per pad from a known weight).
+    Pads {
+        #[command(subcommand)]
+        what: pads::What,
+    },
     /// Piper bring-up tools.
     Piper {
         #[command(subcommand)]
@@ -111,6 +117,7 @@ impl Cli {
         match self.command {
             Command::Run(a) => run::run(*a),
             Command::Piper { what } => piper::run(what),
+            Command::Pads { what } => pads::run(what),
             Command::Adapt(a) => adapt::run(*a),
             Command::Evaluate(a) => evaluate::run(*a),
             Command::Ablate(a) => ablate::run(*a),

@@ -143,6 +143,7 @@ impl PiperArgs {
             tactile_peer: peer,
             tactile_key: key,
             leader_can: self.leader_can.clone(),
+            tactile_calibration: self.tactile.calibration()?,
             driver,
         })
     }
@@ -175,9 +176,21 @@ pub struct TactileArgs {
     /// bytes); packets without a valid tag are refused.
     #[arg(long = "tactile-key", value_name = "FILE")]
     key: Option<PathBuf>,
+    /// Piper: the pads' calibration file (`torl pads calibrate`), applied to every tactile frame.
+    #[arg(long = "tactile-calibration", value_name = "FILE")]
+    calibration: Option<PathBuf>,
 }
 
 impl TactileArgs {
+    /// The pads' calibration, read and checked before anything is opened.
+    fn calibration(&self) -> Result<Option<torl_hw::tactile_cal::PadCalibration>> {
+        Ok(self
+            .calibration
+            .as_deref()
+            .map(torl_hw::tactile_cal::PadCalibration::load)
+            .transpose()?)
+    }
+
     /// The peer and key file, checked before anything is opened: a malformed peer or an
     /// unreadable or short key is one clear error.
     fn checked(&self, emulator: bool) -> Result<(Option<std::net::SocketAddr>, Option<PathBuf>)> {
@@ -252,6 +265,7 @@ fn check(link: &LinkArgs, tactile: &TactileArgs, listen_s: f64, json: bool) -> R
         tactile_peer: peer,
         tactile_key: key,
         leader_can: None,
+        tactile_calibration: tactile.calibration()?,
         driver: Default::default(),
     };
     let listen = std::time::Duration::try_from_secs_f64(listen_s)

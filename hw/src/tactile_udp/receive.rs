@@ -4,6 +4,7 @@
 
 use super::intake::{Intake, IntakeConfig, IntakeCounters, Notice};
 use super::{TactileError, TactilePacket, TactileSource, TactileUdpConfig, fresh_frame};
+use crate::tactile_cal::PadCalibration;
 use crate::types::TactileFrame;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -69,6 +70,7 @@ impl TactileMonitor {
 #[derive(Debug)]
 pub struct UdpTactileSource {
     config: TactileUdpConfig,
+    calibration: Option<PadCalibration>,
     local_addr: SocketAddr,
     shared: Arc<Mutex<Shared>>,
     stop: Arc<AtomicBool>,
@@ -111,11 +113,18 @@ impl UdpTactileSource {
         };
         Ok(UdpTactileSource {
             config,
+            calibration: None,
             local_addr,
             shared,
             stop,
             thread: Some(thread),
         })
+    }
+
+    /// Applies `calibration` (`torl pads calibrate`) to every frame this source returns.
+    pub fn with_calibration(mut self, calibration: PadCalibration) -> Self {
+        self.calibration = Some(calibration);
+        self
     }
 
     /// The bound address (with the actual port when bound to port 0).
@@ -147,17 +156,22 @@ impl UdpTactileSource {
 }
 
 impl TactileSource for UdpTactileSource {
-    /// The newest accepted packet stamped `now_s − age`, where age is the time since it arrived;
-    /// `None` when nothing arrived yet or age exceeds `max_age_s`.
+    /// The newest accepted packet stamped `now_s − age`, where age is the time since it arrived,
+    /// calibrated when a calibration is set; `None` when nothing arrived yet or age exceeds
+    /// `max_age_s`.
     fn latest(&mut self, now_s: f64) -> Option<TactileFrame> {
         let s = lock(&self.shared);
         let (packet, arrived) = s.latest.as_ref()?;
-        fresh_frame(
+        let mut frame = fresh_frame(
             packet,
             arrived.elapsed().as_secs_f64(),
             now_s,
             self.config.max_age_s,
-        )
+        )?;
+        if let Some(c) = &self.calibration {
+            c.apply(&mut frame);
+        }
+        Some(frame)
     }
 }
 

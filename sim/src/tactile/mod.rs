@@ -10,6 +10,7 @@
 //! `fx`, `fy` are the shear forces. Forces are those exerted *on* the pad, in N; torques in N·m.
 //! Taxels are row-major: 6 rows along x, 8 columns along y.
 
+pub mod bench;
 pub mod model;
 pub mod sensor;
 
