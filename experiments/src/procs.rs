@@ -127,7 +127,7 @@ pub fn run_job(exe: &Path, job: &Job) -> Result<()> {
     while let Some(step) = job.next_step(from) {
         let status = spawn(exe, job, step)?
             .wait()
-            .with_context(|| format!("waiting for step {step} of {}", job.name))?;
+            .with_context(|| format!("waiting for step {} of {}", step + 1, job.name))?;
         if !status.success() {
             bail!(
                 "{} step {} failed ({status}; see {})",

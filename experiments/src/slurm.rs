@@ -148,6 +148,15 @@ fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
+/// What one array task runs: the job, and the directory its relative paths are taken from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskFile {
+    /// The working directory of the command that made the grid.
+    pub workdir: PathBuf,
+    /// The job.
+    pub job: Job,
+}
+
 /// One submission, as `slurm/submissions.jsonl` records it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Submission {
@@ -169,6 +178,15 @@ pub fn submit(
     dry_run: bool,
 ) -> Result<Submission> {
     c.check()?;
+    for (what, p) in [
+        ("working directory", at.workdir),
+        ("grid directory", at.grid),
+    ] {
+        let text = p.display().to_string();
+        if text.contains(char::is_whitespace) || text.contains('%') {
+            bail!("the {what} {text} holds whitespace or `%`, which #SBATCH lines cannot carry");
+        }
+    }
     let dir = at.grid.join("slurm");
     for d in [dir.join("tasks"), dir.join("logs")] {
         std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
@@ -179,13 +197,16 @@ pub fn submit(
         .filter(|j| j.steps.iter().any(|s| !s.done.exists()))
     {
         let file = dir.join("tasks").join(format!("{}.json", job.name));
-        write_atomic(&file, &serde_json::to_vec_pretty(job)?)?;
+        let task = TaskFile {
+            workdir: at.workdir.to_path_buf(),
+            job: job.clone(),
+        };
+        write_atomic(&file, &serde_json::to_vec_pretty(&task)?)?;
         tasks.push(file);
     }
-    let n = std::fs::read_dir(&dir)?
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().starts_with("array-"))
-        .count();
+    let n = (0..)
+        .find(|n| !dir.join(format!("array-{n}.sbatch")).exists())
+        .unwrap_or(0);
     let script = dir.join(format!("array-{n}.sbatch"));
     let mut sub = Submission {
         job_id: None,
@@ -197,26 +218,40 @@ pub fn submit(
     }
     write_atomic(&script, array_script(at, name, &sub.tasks, c).as_bytes())?;
     if !dry_run {
+        let refused = |detail: String| {
+            // Nothing was queued: the script goes, so no file claims a submission.
+            let _ = std::fs::remove_file(&script);
+            anyhow::anyhow!("sbatch did not take {}: {detail}", script.display())
+        };
         let out = Command::new("sbatch")
             .arg("--parsable")
             .arg(&script)
             .output()
-            .context("cannot run sbatch (is Slurm installed and on PATH?)")?;
+            .map_err(|e| refused(format!("cannot run sbatch ({e}; is Slurm on PATH?)")))?;
         if !out.status.success() {
-            bail!(
-                "sbatch refused {}: {}",
-                script.display(),
-                String::from_utf8_lossy(&out.stderr).trim()
-            );
+            return Err(refused(
+                String::from_utf8_lossy(&out.stderr).trim().to_string(),
+            ));
         }
         let id = String::from_utf8_lossy(&out.stdout).trim().to_string();
         sub.job_id = Some(id.split(';').next().unwrap_or(&id).to_string());
-        let mut log = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(dir.join("submissions.jsonl"))?;
-        writeln!(log, "{}", serde_json::to_string(&sub)?)?;
-        log.sync_all()?;
+        let record = dir.join("submissions.jsonl");
+        let written = (|| -> std::io::Result<()> {
+            let mut log = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&record)?;
+            writeln!(log, "{}", serde_json::to_string(&sub)?)?;
+            log.sync_all()
+        })();
+        if let Err(e) = written {
+            // The array is queued: say so rather than fail, so nobody submits it twice.
+            eprintln!(
+                "warning: array job {} was submitted but {} could not record it: {e}",
+                sub.job_id.as_deref().unwrap_or("?"),
+                record.display()
+            );
+        }
     }
     Ok(sub)
 }
@@ -250,13 +285,41 @@ impl crate::procs::Executor for Slurm {
     }
 }
 
-/// Runs the job in `file` (what one array task does): its unfinished steps, in order.
+/// Runs the job in `file` (what one array task does): its unfinished steps, in order, from the
+/// working directory the grid was made in. A second task on the same job (a grid submitted twice
+/// while the first array still runs) finds the job's lock taken and stops without touching it.
 pub fn grid_task(exe: &Path, file: &Path) -> Result<()> {
     let text = std::fs::read_to_string(file)
         .with_context(|| format!("cannot read the grid task {}", file.display()))?;
-    let job: Job = serde_json::from_str(&text)
+    let task: TaskFile = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a grid task file", file.display()))?;
-    crate::procs::run_job(exe, &job)
+    let lock_path = std::path::absolute(file)?.with_extension("lock");
+    std::env::set_current_dir(&task.workdir).with_context(|| {
+        format!(
+            "cannot enter {}, the directory the grid was made in (is it on storage this node shares?)",
+            task.workdir.display()
+        )
+    })?;
+    let lock = std::fs::File::create(&lock_path)
+        .with_context(|| format!("cannot create the lock {}", lock_path.display()))?;
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{} is already running in another task (lock {}); this one leaves it alone",
+            task.job.name,
+            lock_path.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(e).with_context(|| format!("cannot lock {}", lock_path.display()));
+        }
+    }
+    crate::procs::run_job(exe, &task.job)
+}
+
+/// True when an `sbatch` executable is on `PATH`.
+pub fn sbatch_on_path() -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join("sbatch").is_file()))
 }
 
 #[cfg(test)]

@@ -154,3 +154,59 @@ fn slurm_options_need_the_slurm_executor_and_a_dry_run_submits_nothing() {
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_missing_or_refusing_sbatch_is_one_clear_error_and_queues_nothing() {
+    let root = temp_dir("slurm-refused");
+    let config = root.join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let bin = root.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let run = |out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_torl"))
+            .args(["ablate", "--variants", "ref-only", "--seeds", "1"])
+            .args(["--budget-min", "0.5", "--executor", "slurm"])
+            .arg("--config")
+            .arg(&config)
+            .arg("--out")
+            .arg(out)
+            .env("PATH", &bin)
+            .output()
+            .unwrap()
+    };
+    let o = run(&root.join("no-sbatch"));
+    assert!(!o.status.success(), "ran without sbatch");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("no `sbatch` on PATH"), "{e}");
+    assert!(
+        !root.join("no-sbatch").exists(),
+        "a refused command left its grid"
+    );
+
+    // An sbatch that refuses the array (a bad partition, say).
+    let fake = bin.join("sbatch");
+    std::fs::write(
+        &fake,
+        "#!/bin/sh\necho 'sbatch: error: invalid partition specified: gpu' >&2\nexit 1\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = root.join("refused");
+    let o = run(&out);
+    assert!(!o.status.success(), "a refused submission passed");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("sbatch did not take") && e.contains("invalid partition"),
+        "{e}"
+    );
+    assert!(
+        !out.join("slurm/array-0.sbatch").exists(),
+        "the refused script stayed"
+    );
+    assert!(
+        !out.join("slurm/submissions.jsonl").exists(),
+        "a refused array was recorded"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -1,7 +1,7 @@
 //! `torl pads calibrate --source sim`: the simulated pads' sensor model (noise, bias drift and the
-//! scene's configured gain error) on a bench under a known weight. The calibration recovers each
-//! pad's configured gain within 2%, and a weight that rolls on the pad is refused with the reason
-//! and leaves no file.
+//! scene's configured gain error) on a bench under a known 200 g weight, 5 s between phases. The
+//! calibration recovers each pad's configured gain within 2%, and a weight that rolls on the pad
+//! is refused with the reason and leaves no file.
 
 #![allow(clippy::unwrap_used)]
 

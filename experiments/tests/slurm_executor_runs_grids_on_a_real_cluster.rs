@@ -175,7 +175,7 @@ fn a_requeued_array_task_resumes_its_run_from_the_checkpoint() {
     wait_for(&[run.join("results.json")], &slurm);
     let log = std::fs::read_to_string(slurm.join("full-s1.log")).unwrap();
     assert!(
-        log.matches("resum").count() >= 1,
+        log.contains("resuming "),
         "the requeued task did not resume:\n{log}"
     );
     ok(&ablate(&local, &config, grid, &[]));

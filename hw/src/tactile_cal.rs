@@ -35,9 +35,11 @@ pub struct CalibrationConfig {
     /// Floor of that limit as a fraction of the weight's reading, for a sensor with almost no
     /// noise, 1. Default 0.005.
     pub min_weight_relative_std: f64,
-    /// Largest change of the mean between the phase's first and second halves, as a fraction of
-    /// the mean, 1. Default 0.01 (a settling or sliding weight).
-    pub max_weight_drift: f64,
+    /// Largest change of the mean between the phase's first and second halves, in standard
+    /// errors of that change under the zeroed noise (`σ·√(4/n)`), 1. Default 4 (a settling or
+    /// sliding weight; noise alone passes 99.99% of the time). Floored at
+    /// `min_weight_relative_std` of the reading.
+    pub max_drift_sigmas: f64,
     /// Accepted gains `[lo, hi]`: a reading outside means the weight is not the one given, or not
     /// on this pad, 1. Default [0.5, 2.0].
     pub gain_range: [f64; 2],
@@ -50,7 +52,7 @@ impl Default for CalibrationConfig {
             max_zero_std_n: 0.05,
             max_noise_ratio: 1.5,
             min_weight_relative_std: 0.005,
-            max_weight_drift: 0.01,
+            max_drift_sigmas: 4.0,
             gain_range: [0.5, 2.0],
         }
     }
@@ -115,6 +117,9 @@ pub enum CalibrationError {
         /// Accepted range.
         hi: f64,
     },
+    /// Frames or a file whose taxels do not match the calibration's layout.
+    #[error("taxel layout: {0}")]
+    Layout(String),
     /// The weight given is not a positive, finite force.
     #[error("the weight must be a finite force > 0 N, got {0}")]
     BadWeight(f64),
@@ -142,6 +147,29 @@ pub struct PadCalibration {
     pub gain: [f64; 2],
     /// The weight the gains were measured with, N.
     pub weight_n: f64,
+}
+
+impl Offsets {
+    /// The offsets midway between two zeroings, `self` before a weight phase and `after` it: the
+    /// sensors' bias drift during the weight phase, interpolated. The noise is the larger one.
+    pub fn midway(&self, after: &Offsets) -> Offsets {
+        let mid = |a: f64, b: f64| 0.5 * (a + b);
+        let mut wrench = self.wrench;
+        for (w, b) in wrench.iter_mut().zip(&after.wrench) {
+            *w = mid(*w, *b);
+        }
+        let taxels_n = self
+            .taxels_n
+            .iter()
+            .zip(&after.taxels_n)
+            .map(|(a, b)| [mid(a[0], b[0]), mid(a[1], b[1]), mid(a[2], b[2])])
+            .collect();
+        Offsets {
+            wrench,
+            taxels_n,
+            noise_std_n: [0, 1].map(|k| self.noise_std_n[k].max(after.noise_std_n[k])),
+        }
+    }
 }
 
 /// The offsets of the zeroing phase.
@@ -200,7 +228,12 @@ pub fn zero(frames: &[TactileFrame], c: &CalibrationConfig) -> Result<Offsets, C
     }
     let n = frames.len() as f64;
     let mut wrench = [0.0; WRENCH_DIM];
-    let taxels = frames.iter().map(|f| f.taxels_n.len()).min().unwrap_or(0);
+    let taxels = frames.first().map_or(0, |f| f.taxels_n.len());
+    if frames.iter().any(|f| f.taxels_n.len() != taxels) || !taxels.is_multiple_of(2) {
+        return Err(CalibrationError::Layout(
+            "zeroing frames carry different taxel counts (or an odd one)".into(),
+        ));
+    }
     let mut taxels_n = vec![[0.0; 3]; taxels];
     for f in frames {
         for (w, x) in wrench.iter_mut().zip(&f.wrench) {
@@ -244,8 +277,10 @@ pub fn gain(
     let (b, _) = mean_std(&v[half..]);
     let scale = m.abs().max(1e-9);
     let drift = (b - a).abs() / scale;
-    let max_n = (c.max_noise_ratio * offsets.noise_std_n[pad.min(1)])
-        .max(c.min_weight_relative_std * scale);
+    let noise = offsets.noise_std_n[pad.min(1)];
+    let floor = c.min_weight_relative_std * scale;
+    let max_n = (c.max_noise_ratio * noise).max(floor);
+    let max_drift = (c.max_drift_sigmas * noise * (4.0 / v.len() as f64).sqrt()).max(floor) / scale;
     let g = m / weight_n;
     let [lo, hi] = c.gain_range;
     if !(lo..=hi).contains(&g) {
@@ -258,13 +293,13 @@ pub fn gain(
             hi,
         });
     }
-    if std > max_n || drift > c.max_weight_drift {
+    if std > max_n || drift > max_drift {
         return Err(CalibrationError::Moving {
             pad: name,
             std_n: std,
             max_n,
             drift: 100.0 * drift,
-            max_drift: 100.0 * c.max_weight_drift,
+            max_drift: 100.0 * max_drift,
         });
     }
     Ok(g)
@@ -283,16 +318,22 @@ impl PadCalibration {
     }
 
     /// Corrects `frame` in place: `(raw − offset) / gain` per pad, for the wrench and the taxels
-    /// (the first half of the taxels is the left pad's).
+    /// (the first half of the taxels is the left pad's). Taxel offsets apply only to a frame with
+    /// the calibration's taxel count; a frame with another count gets the gains alone.
     pub fn apply(&self, frame: &mut TactileFrame) {
         let half = WRENCH_DIM / 2;
         for (i, w) in frame.wrench.iter_mut().enumerate() {
             *w = (*w - self.wrench_offset[i]) / self.gain[i / half];
         }
         let per_pad = frame.taxels_n.len() / 2;
+        let frame_matches = frame.taxels_n.len() == self.taxel_offset_n.len();
         for (i, t) in frame.taxels_n.iter_mut().enumerate() {
             let g = self.gain[if i < per_pad { 0 } else { 1 }];
-            let o = self.taxel_offset_n.get(i).copied().unwrap_or([0.0; 3]);
+            let o = if frame_matches {
+                self.taxel_offset_n[i]
+            } else {
+                [0.0; 3]
+            };
             for (x, o) in t.iter_mut().zip(o) {
                 *x = (*x - o) / g;
             }
@@ -316,6 +357,12 @@ impl PadCalibration {
         }
         if !c.gain.iter().all(|g| g.is_finite() && *g > 0.0) {
             return Err(err(format!("gains {:?} must be finite and > 0", c.gain)));
+        }
+        if !c.taxel_offset_n.len().is_multiple_of(2) {
+            return Err(err(format!(
+                "{} taxel offsets: two pads need an even count",
+                c.taxel_offset_n.len()
+            )));
         }
         Ok(c)
     }
@@ -401,6 +448,13 @@ mod tests {
             gain(1, &settling, &offsets, 1.0, &c),
             Err(CalibrationError::Moving { .. })
         ));
+        // A slow settle, with the spread check switched off: the drift check alone refuses it.
+        let lenient = CalibrationConfig {
+            max_noise_ratio: 1e9,
+            ..CalibrationConfig::default()
+        };
+        let e = gain(1, &settling, &offsets, 1.0, &lenient).unwrap_err();
+        assert!(matches!(e, CalibrationError::Moving { .. }), "{e}");
         let nothing: Vec<TactileFrame> = (0..100).map(|_| frame(0.0, 0.0)).collect();
         assert!(matches!(
             gain(0, &nothing, &offsets, 1.0, &c),

@@ -76,6 +76,11 @@ impl ExecutorArgs {
                 "--slurm-profile, --partition, --account, --time, --mem and --dry-run need --executor slurm"
             );
         }
+        if self.executor == Executor::Slurm && !self.dry_run && !slurm::sbatch_on_path() {
+            bail!(
+                "--executor slurm: no `sbatch` on PATH (is Slurm installed here?); --dry-run writes the array without it"
+            );
+        }
         self.slurm().map(|_| ())
     }
 

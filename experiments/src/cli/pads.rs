@@ -69,6 +69,9 @@ pub struct CalibrateArgs {
     /// sim: the weight rolls on the pad (its force swings by ±10%), to see the refusal.
     #[arg(long)]
     sim_moving_weight: bool,
+    /// sim: seconds the operator takes between phases (the sensors drift meanwhile).
+    #[arg(long, default_value_t = 5.0)]
+    sim_gap_s: f64,
     /// TOML overriding the procedure's thresholds (`torl_hw::tactile_cal::CalibrationConfig`).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -91,11 +94,13 @@ trait Frames {
 struct Sim {
     bench: torl_sim::tactile::bench::Bench,
     moving: bool,
+    gap_s: f64,
 }
 
 impl Frames for Sim {
     fn phase(&mut self, prompt: &str, load_n: [f64; 2], n: usize) -> Result<Vec<TactileFrame>> {
         println!("{prompt} (simulated)");
+        self.bench.wait(self.gap_s);
         if !self.moving || load_n == [0.0; 2] {
             return Ok(self.bench.frames(load_n, n));
         }
@@ -111,23 +116,34 @@ impl Frames for Sim {
 struct Udp {
     source: UdpTactileSource,
     clock: Instant,
+    /// Packets accepted when the last frame was taken.
+    seen: u64,
 }
 
 impl Frames for Udp {
     fn phase(&mut self, prompt: &str, _load_n: [f64; 2], n: usize) -> Result<Vec<TactileFrame>> {
         println!("{prompt}, then press Enter");
         let mut line = String::new();
-        std::io::stdin()
+        let read = std::io::stdin()
             .lock()
             .read_line(&mut line)
             .context("reading the operator's Enter")?;
+        if read == 0 {
+            anyhow::bail!("no operator on stdin (end of input): the calibration needs one");
+        }
+        // Let the pads settle after the hands leave them.
+        std::thread::sleep(Duration::from_millis(500));
+        self.seen = self.source.packets_received();
         let mut out: Vec<TactileFrame> = Vec::with_capacity(n);
         let deadline = Instant::now() + Duration::from_secs(30);
         while out.len() < n && Instant::now() < deadline {
             let now = self.clock.elapsed().as_secs_f64();
-            if let Some(f) = self.source.latest(now)
-                && out.last().is_none_or(|l| l.wrench != f.wrench)
+            // One frame per accepted packet: a steady (quantised) reading still counts.
+            let received = self.source.packets_received();
+            if received > self.seen
+                && let Some(f) = self.source.latest(now)
             {
+                self.seen = received;
                 out.push(f);
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -156,6 +172,7 @@ fn calibrate(a: CalibrateArgs) -> Result<()> {
                     a.seed,
                 ),
                 moving: a.sim_moving_weight,
+                gap_s: a.sim_gap_s,
             })
         }
         Source::Udp => Box::new(Udp {
@@ -166,24 +183,36 @@ fn calibrate(a: CalibrateArgs) -> Result<()> {
             )
             .with_context(|| format!("cannot open the tactile input on {}", a.tactile_udp))?,
             clock: Instant::now(),
+            seen: 0,
         }),
     };
     let w = a.weight_n;
-    let quiet = frames.phase(
-        "Clear both pads: nothing may touch them",
-        [0.0; 2],
-        a.frames,
-    )?;
-    let offsets = tactile_cal::zero(&quiet, &cfg)?;
+    if a.frames < cfg.min_frames {
+        anyhow::bail!(
+            "--frames {} is below the {} frames a phase needs (`min_frames`)",
+            a.frames,
+            cfg.min_frames
+        );
+    }
+    // Each weight phase is bracketed by zeroings (nothing on the pads before and after), and its
+    // offsets are taken midway between them: the sensors' bias drifts while the operator places
+    // the weight. The last zeroing's offsets are the file's.
+    let clear = "Clear both pads: nothing may touch them";
+    let mut before = tactile_cal::zero(&frames.phase(clear, [0.0; 2], a.frames)?, &cfg)?;
     let mut gains = [0.0; 2];
+    let mut last = None;
     for (pad, name) in ["left", "right"].iter().enumerate() {
         let mut load = [0.0; 2];
         load[pad] = w;
         let prompt =
             format!("Lay the {w} N weight on the {name} pad (pad facing up) and let it rest");
         let f = frames.phase(&prompt, load, a.frames)?;
-        gains[pad] = tactile_cal::gain(pad, &f, &offsets, w, &cfg)?;
+        let after = tactile_cal::zero(&frames.phase(clear, [0.0; 2], a.frames)?, &cfg)?;
+        gains[pad] = tactile_cal::gain(pad, &f, &before.midway(&after), w, &cfg)?;
+        before = after.clone();
+        last = Some(after);
     }
+    let offsets = last.context("no zeroing phase ran")?;
     let cal = PadCalibration::new(offsets, gains, w);
     cal.save(&a.out)?;
     for (pad, name) in ["left", "right"].iter().enumerate() {

@@ -83,7 +83,7 @@ pub struct PiperArgs {
 
 impl PiperArgs {
     /// The flags that only mean something on the rig, and whether each was given.
-    fn rig_only_flags(&self) -> [(&'static str, bool); 9] {
+    fn rig_only_flags(&self) -> [(&'static str, bool); 10] {
         [
             ("--piper-emulator", self.link.piper_emulator),
             ("--replay", self.link.replay.is_some()),
@@ -92,6 +92,7 @@ impl PiperArgs {
             ("--tactile-udp", self.tactile.udp.is_some()),
             ("--tactile-peer", self.tactile.peer.is_some()),
             ("--tactile-key", self.tactile.key.is_some()),
+            ("--tactile-calibration", self.tactile.calibration.is_some()),
             ("--leader-can", self.leader_can.is_some()),
             ("--piper-config", self.piper_config.is_some()),
         ]

@@ -44,6 +44,12 @@ impl Bench {
         }
     }
 
+    /// Lets `s` seconds pass without sampling (the operator placing or removing a weight): the
+    /// sensors' bias drifts meanwhile.
+    pub fn wait(&mut self, s: f64) {
+        self.t_s += s.max(0.0);
+    }
+
     /// The next `n` frames, one per sensor period, with a normal load of `load_n[k]` newtons on
     /// pad `k` spread evenly over its taxels (0: nothing on it).
     pub fn frames(&mut self, load_n: [f64; 2], n: usize) -> Vec<TactileFrame> {
