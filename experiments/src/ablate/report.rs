@@ -82,6 +82,10 @@ pub struct VariantRow {
     /// ranks the executed chunk above the reference's while the autonomous returns rank it below.
     #[serde(default)]
     pub heldout_task_flips: [usize; 2],
+    /// Held-out: of the same contexts, where the IC critic ranks the executed chunk above the
+    /// reference's while the autonomous returns rank it below (None without an IC critic).
+    #[serde(default)]
+    pub heldout_ic_flips: Option<usize>,
 }
 
 /// `ablation.json`.
@@ -182,6 +186,10 @@ pub(super) fn aggregate(cfg: &AblateConfig, all: &[Job]) -> Result<Aggregate> {
                 .fold([0, 0], |[c, f], h| {
                     [c + h.ranking.contexts, f + h.ranking.task_flips]
                 }),
+            heldout_ic_flips: results
+                .iter()
+                .filter_map(|r| r.diagnostics.heldout.as_ref()?.ranking.ic_flips)
+                .reduce(|a, b| a + b),
             final_success: fs,
         });
     }
@@ -240,7 +248,7 @@ pub fn markdown(a: &Aggregate) -> String {
     );
     s.push_str(
         "\n## Early adaptation and held-out critics\n\n\
-         | variant | success at 10 / 20 online min % | Q_task − G_cf boundary / clean | Q_ic − G_cf boundary / clean | held-out AUC(−Q_ic) / AUC(−Q_task) | task-critic rank flips / boundaries |\n\
+         | variant | success at 10 / 20 online min % | Q_task − G_cf boundary / clean | Q_ic − G_cf boundary / clean | held-out AUC(−Q_ic) / AUC(−Q_task) | rank flips task / IC / boundaries |\n\
          |---|---|---|---|---|---|\n",
     );
     for r in &a.rows {
@@ -248,13 +256,15 @@ pub fn markdown(a: &Aggregate) -> String {
             format!("{} / {}", f(v[0]), f(v[1]))
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} / {} |\n",
+            "| {} | {} | {} | {} | {} | {} / {} / {} |\n",
             r.variant,
             pair(r.early_success, |v| v.map_or_else(|| "–".into(), pct)),
             pair(r.heldout_task_excess, opt3),
             pair(r.heldout_ic_excess, opt3),
             pair(r.heldout_auc, opt3),
             r.heldout_task_flips[1],
+            r.heldout_ic_flips
+                .map_or_else(|| "–".into(), |f| f.to_string()),
             r.heldout_task_flips[0],
         ));
     }
@@ -262,7 +272,7 @@ pub fn markdown(a: &Aggregate) -> String {
         "\nHeld-out: the final trials' chunks, labelled by the operator's shadow (where it would have \
          taken over) and valued by the final critics against their actual autonomous return G_cf \
          (docs/design.md §6.4.2). A rank flip: the executed chunk did worse alone than the \
-         reference's (a re-run from the same state) and the task critic still ranks it higher.\n",
+         reference's (a re-run from the same state) and the critic still ranks it higher.\n",
     );
     if !a.pending.is_empty() {
         s.push_str(&format!(
