@@ -466,20 +466,27 @@ impl SimOperator {
     }
 }
 
+/// The default scene and its nominal start state, for the operator's unit tests.
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+pub(crate) fn test_state() -> (SceneConfig, WorldState) {
+    use crate::robot::SimRobot;
+    use crate::world::StartPoses;
+    use torl_hw::robot::Robot;
+    let scene = SceneConfig::load_default().unwrap();
+    let mut robot = SimRobot::new(&scene, StartPoses::nominal(&scene)).unwrap();
+    robot.configure().unwrap();
+    let s = robot.world().state();
+    (scene, s)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::robot::SimRobot;
-    use crate::world::StartPoses;
-    use torl_hw::robot::Robot;
 
     fn state() -> (SceneConfig, WorldState) {
-        let scene = SceneConfig::load_default().unwrap();
-        let mut robot = SimRobot::new(&scene, StartPoses::nominal(&scene)).unwrap();
-        robot.configure().unwrap();
-        let s = robot.world().state();
-        (scene, s)
+        test_state()
     }
 
     fn seen<'a>(s: &'a WorldState, tcp: &'a Pose, scene: &'a SceneConfig) -> Seen<'a> {

@@ -187,17 +187,7 @@ fn dist_xy(p: &[f64; 3], c: &[f64; 2]) -> f64 {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::robot::SimRobot;
-    use crate::world::StartPoses;
-    use torl_hw::robot::Robot;
-
-    fn state() -> (SceneConfig, WorldState) {
-        let scene = SceneConfig::load_default().unwrap();
-        let mut robot = SimRobot::new(&scene, StartPoses::nominal(&scene)).unwrap();
-        robot.configure().unwrap();
-        let s = robot.world().state();
-        (scene, s)
-    }
+    use crate::operator::test_state as state;
 
     #[test]
     fn triggers_come_from_physical_state() {

@@ -6,7 +6,6 @@
 use super::TactileConfig;
 use super::model::PadGeometry;
 use super::sensor::PadSensor;
-use crate::seed::{Stream, derive};
 use torl_hw::types::{TactileFrame, WRENCH_DIM};
 
 /// Both pads' sensors on the bench, with their own clock.
@@ -21,21 +20,7 @@ impl Bench {
     /// The pads of the scene's `tactile` section and `pad_size_m` (`[width, length, thickness]`),
     /// their noise drawn from `seed`.
     pub fn new(cfg: &TactileConfig, pad_size_m: [f64; 3], seed: u64) -> Self {
-        let geometry = PadGeometry {
-            width_m: pad_size_m[0],
-            length_m: pad_size_m[1],
-            rows: cfg.rows,
-            cols: cfg.cols,
-            kernel_sigma_m: cfg.kernel_sigma_m,
-        };
-        let sensors = [0, 1].map(|k| {
-            PadSensor::new(
-                &cfg.sensor,
-                k,
-                &geometry,
-                derive(seed, Stream::Sensor, k as u64),
-            )
-        });
+        let (geometry, sensors) = super::pad_sensors(cfg, pad_size_m, seed);
         Bench {
             geometry,
             sensors,

@@ -36,6 +36,31 @@ pub struct TactileConfig {
     pub sensor: SensorConfig,
 }
 
+/// The taxel grid of the scene's `tactile` section on pads of `pad_size_m` (`[width, length,
+/// thickness]`), and both pads' sensors with their noise drawn from `seed`.
+pub fn pad_sensors(
+    cfg: &TactileConfig,
+    pad_size_m: [f64; 3],
+    seed: u64,
+) -> (PadGeometry, [PadSensor; 2]) {
+    let geometry = PadGeometry {
+        width_m: pad_size_m[0],
+        length_m: pad_size_m[1],
+        rows: cfg.rows,
+        cols: cfg.cols,
+        kernel_sigma_m: cfg.kernel_sigma_m,
+    };
+    let sensors = [0, 1].map(|k| {
+        PadSensor::new(
+            &cfg.sensor,
+            k,
+            &geometry,
+            derive(seed, Stream::Sensor, k as u64),
+        )
+    });
+    (geometry, sensors)
+}
+
 /// The pads of one world: geometry, where each pad sits on its finger, and the two sensors.
 pub struct Pads {
     geometry: PadGeometry,
@@ -47,22 +72,8 @@ pub struct Pads {
 impl Pads {
     /// Pads of `pad_size_m = [width, length, thickness]` with the scene's grid and sensor; `seed` seeds the noise.
     pub fn new(cfg: &TactileConfig, pad_size_m: [f64; 3], seed: u64) -> Self {
-        let geometry = PadGeometry {
-            width_m: pad_size_m[0],
-            length_m: pad_size_m[1],
-            rows: cfg.rows,
-            cols: cfg.cols,
-            kernel_sigma_m: cfg.kernel_sigma_m,
-        };
+        let (geometry, sensors) = pad_sensors(cfg, pad_size_m, seed);
         let n = geometry.taxels();
-        let sensors = [0, 1].map(|k| {
-            PadSensor::new(
-                &cfg.sensor,
-                k,
-                &geometry,
-                derive(seed, Stream::Sensor, k as u64),
-            )
-        });
         Pads {
             geometry,
             sensors,
