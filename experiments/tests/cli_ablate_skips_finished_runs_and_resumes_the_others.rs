@@ -128,8 +128,12 @@ fn slurm_options_need_the_slurm_executor_and_a_dry_run_submits_nothing() {
     assert!(text.contains("dry run"), "{text}");
     for run in ["ref-only-s1", "ref-only-s2"] {
         let task = out.join("slurm/tasks").join(format!("{run}.json"));
-        let job = json(&task);
-        assert_eq!(job["name"], run);
+        let task = json(&task);
+        assert_eq!(task["job"]["name"], run);
+        assert!(
+            Path::new(task["workdir"].as_str().unwrap()).is_absolute(),
+            "{task}"
+        );
         assert!(!out.join(run).join("results.json").exists(), "{run} ran");
     }
     assert!(
