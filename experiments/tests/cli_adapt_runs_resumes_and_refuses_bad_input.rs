@@ -134,8 +134,13 @@ fn the_diagnostics_aucs_are_numbers_in_the_unit_interval() {
 fn the_final_trials_are_held_out_with_their_autonomous_returns() {
     let h = results(whole())["diagnostics"]["heldout"].clone();
     assert_eq!(h["episodes"], 2, "{h}");
-    let chunks = h["boundary"]["chunks"].as_u64().unwrap() + h["clean"]["chunks"].as_u64().unwrap();
-    assert!(chunks > 0, "no held-out chunk: {h}");
+    let chunks = ["boundary", "clean"]
+        .iter()
+        .map(|g| h[g]["chunks"].as_u64().unwrap())
+        .sum::<u64>()
+        + h["human_chunks"].as_u64().unwrap();
+    assert!(chunks > 0, "no held-out chunk was labelled: {h}");
+    assert!(h["shadow_takeovers"].as_u64().unwrap() <= 2, "{h}");
     for group in ["boundary", "clean"] {
         if let Some(g) = h[group]["g_cf"].as_f64() {
             assert!((0.0..=1.0).contains(&g), "{group} G_cf = {g}");

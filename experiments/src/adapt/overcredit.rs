@@ -154,6 +154,9 @@ pub struct HeldOut {
     pub truncated_left_out: usize,
     /// Episodes the shadow would have taken over.
     pub shadow_takeovers: usize,
+    /// Chunks the human would have driven (after a would-be take-over), in no group.
+    #[serde(default)]
+    pub human_chunks: usize,
     /// Shadow-boundary chunks.
     pub boundary: CreditGroup,
     /// Clean chunks.
@@ -251,6 +254,7 @@ pub fn measure(
     let mut ranking = RankFlips::default();
     let mut cf_rows: Vec<(usize, f64)> = Vec::new();
     let mut truncated = 0;
+    let mut human = 0;
     for log in logs {
         if log.chunks.last().is_some_and(|c| c.truncated) {
             truncated += 1;
@@ -277,7 +281,7 @@ pub fn measure(
                     boundary.push((t, p.g_cf));
                 }
                 Label::Clean => clean.push((t, p.g_cf)),
-                Label::Human => {}
+                Label::Human => human += 1,
             }
         }
     }
@@ -301,6 +305,7 @@ pub fn measure(
     Ok(HeldOut {
         episodes: logs.len(),
         truncated_left_out: truncated,
+        human_chunks: human,
         shadow_takeovers: logs
             .iter()
             .filter(|l| l.shadow_takeover_step.is_some())
