@@ -89,6 +89,11 @@ pub fn row(r: &StepRecord, stage_index: usize) -> Vec<f32> {
     );
     put(
         &mut row,
+        "wrench_stamp_s",
+        &[r.tactile_stamp_s.unwrap_or(0.0)],
+    );
+    put(
+        &mut row,
         "ee_pose",
         &pose7(&r.ee_pose.position_m, &r.ee_pose.quaternion_xyzw),
     );

@@ -9,6 +9,7 @@ pub mod collect;
 pub mod figures;
 pub mod jobs;
 pub mod learned_episode;
+pub mod lerobot;
 pub mod paper_tables;
 pub mod piper_bench;
 pub mod plot;

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
-use torl_policy::dataset::Dataset;
+
 use torl_policy::stage::{HeldoutEpisode, StageEstimatorConfig, train};
 use torl_rl::Device;
 use torl_rl::routing::{GateConfig, RouteGate};
@@ -32,7 +32,7 @@ use torl_sim::task::{ContactWindow, Stage};
 #[serde(deny_unknown_fields)]
 pub struct TrainStageConfig {
     /// The dataset directories (one or more `torl collect` runs, merged by
-    /// [`Dataset::open_all`]).
+    /// [`torl_policy::dataset::Dataset::open_all`]).
     pub datasets: Vec<PathBuf>,
     /// The estimator and its training.
     pub estimator: StageEstimatorConfig,
@@ -122,7 +122,7 @@ fn by_stage(heldout: &[HeldoutEpisode], classes: &[Stage]) -> BTreeMap<String, f
 
 /// Trains and measures `cfg` in `dir`.
 pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageResults> {
-    let data = Dataset::open_all(&cfg.datasets)?;
+    let data = crate::lerobot::import::open_any(&cfg.datasets)?;
     dir.write_json("config.json", cfg)?;
     let bar = ProgressBar::new(cfg.estimator.epochs as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} epoch {pos}/{len}  {msg}  {elapsed}")

@@ -263,6 +263,95 @@ fn a_run_killed_and_resumed_ends_with_the_uninterrupted_runs_replay_state_and_lo
 }
 
 #[test]
+fn a_resumed_runs_rollouts_are_the_uninterrupted_runs_byte_for_byte() {
+    let (k, w) = (
+        files(&killed().join("rollouts")),
+        files(&whole().join("rollouts")),
+    );
+    assert!(w.len() > 2, "rollouts: {:?}", w.keys());
+    assert_eq!(k.keys().collect::<Vec<_>>(), w.keys().collect::<Vec<_>>());
+    assert!(k == w, "the rollouts differ after the resume");
+}
+
+/// `episodes.jsonl` as (steps, human steps, outcome) per episode.
+fn logged_episodes(run: &Path) -> Vec<(u64, u64, String)> {
+    std::fs::read_to_string(run.join("episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: Value = serde_json::from_str(l).unwrap();
+            (
+                v["steps"].as_u64().unwrap(),
+                v["human_steps"].as_u64().unwrap(),
+                v["outcome"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_rollouts_hold_every_online_step_with_who_drove_it() {
+    use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
+    let data = Dataset::open(&whole().join("rollouts")).unwrap();
+    let source = column("source").unwrap().start;
+    let got: Vec<(u64, u64, String)> = data
+        .episodes
+        .iter()
+        .zip(&data.manifest.episodes)
+        .map(|(rows, e)| {
+            let human = rows
+                .chunks_exact(ROW_WIDTH)
+                .filter(|r| r[source] == 1.0)
+                .count() as u64;
+            (e.steps, human, e.outcome.clone())
+        })
+        .collect();
+    assert_eq!(got, logged_episodes(whole()));
+}
+
+#[test]
+fn the_rollouts_export_to_lerobot_and_back_with_the_control_source_intact() {
+    use torl_policy::dataset::Dataset;
+    let (out, back) = (
+        root().join("rollouts-lerobot"),
+        root().join("rollouts-back"),
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&back);
+    let torl = |args: &[&std::ffi::OsStr]| {
+        ok(&Command::new(env!("CARGO_BIN_EXE_torl"))
+            .args(args)
+            .output()
+            .unwrap())
+    };
+    torl(&[
+        "export".as_ref(),
+        "lerobot".as_ref(),
+        whole().as_os_str(),
+        out.as_os_str(),
+    ]);
+    torl(&[
+        "import".as_ref(),
+        "lerobot".as_ref(),
+        out.as_os_str(),
+        back.as_os_str(),
+    ]);
+    let (a, b) = (
+        Dataset::open(&whole().join("rollouts")).unwrap(),
+        Dataset::open(&back).unwrap(),
+    );
+    // The rollouts are a log that plans no episode count; the import lists what it read.
+    assert_eq!(a.manifest.planned_episodes, 0);
+    assert_eq!(b.manifest.planned_episodes, a.manifest.episodes.len());
+    assert_eq!(a.manifest.episodes, b.manifest.episodes);
+    assert_eq!(a.manifest.stages, b.manifest.stages);
+    assert!(
+        a.episodes == b.episodes,
+        "the rollouts differ after the round trip"
+    );
+}
+
+#[test]
 fn evaluating_on_two_threads_gives_the_same_run_as_on_one() {
     let two = root().join("two-jobs");
     ok(&adapt(&two, &["--jobs", "2"]).output().unwrap());

@@ -120,6 +120,16 @@ impl Subtask {
             Subtask::Egg => "egg",
         }
     }
+
+    /// The subtask as a sentence: its task string in exported datasets (a LeRobot dataset's
+    /// `tasks`), where other stacks expect a language instruction.
+    pub fn instruction(self) -> &'static str {
+        match self {
+            Subtask::Cup => "insert the coffee cup into its holder",
+            Subtask::Latch => "flip the latch until it locks",
+            Subtask::Egg => "move the egg into its nest without breaking it",
+        }
+    }
 }
 
 impl Phase {

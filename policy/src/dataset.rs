@@ -24,17 +24,19 @@ use thiserror::Error;
 use torl_hw::stage::Stage;
 
 /// The format version this code reads and writes.
-/// Version 2 added `ee_target`, the commander's TCP target after each step.
-pub const FORMAT_VERSION: u32 = 2;
+/// Version 2 added `ee_target`, the commander's TCP target after each step; version 3
+/// `wrench_stamp_s`, the time of the tactile sample the row's wrench comes from.
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The column groups of a row, in order, with their widths.
-pub const COLUMNS: [(&str, usize); 17] = [
+pub const COLUMNS: [(&str, usize); 18] = [
     ("step", 1),
     ("t_s", 1),
     ("q_rad", 6),
     ("gripper_m", 1),
     ("wrench", 12),
     ("wrench_valid", 1),
+    ("wrench_stamp_s", 1),
     ("ee_pose", 7),
     ("ee_target", 7),
     ("cup_pose", 7),
@@ -269,6 +271,24 @@ impl DatasetWriter {
             dir: dir.to_path_buf(),
             manifest,
         })
+    }
+
+    /// Keeps the first `episodes` listed episodes and forgets the rest (their files are removed):
+    /// a resumed run whose checkpoint is older than its last written episodes.
+    pub fn truncate(&mut self, episodes: usize) -> Result<(), DatasetError> {
+        if self.manifest.episodes.len() <= episodes {
+            return Ok(());
+        }
+        let dropped = self.manifest.episodes.split_off(episodes);
+        self.manifest.complete = self.manifest.episodes.len() >= self.manifest.planned_episodes;
+        self.save()?;
+        for e in dropped {
+            let f = self.dir.join(&e.file);
+            if f.exists() {
+                fs::remove_file(&f).map_err(|err| io(&f, err))?;
+            }
+        }
+        Ok(())
     }
 
     /// The manifest so far.

@@ -265,6 +265,11 @@ pub struct AdaptConfig {
     pub curve_window_min: f64,
     /// Autonomous evaluation trials at each curve point (0 = none). Default 10.
     pub curve_eval_trials: u64,
+    /// Record every online episode's steps into `rollouts/` (a torl dataset: observation, executed
+    /// and reference action, control source, stage; `torl export lerobot RUN` writes it as a
+    /// LeRobot dataset). About 0.3 kB a step. Default true.
+    #[serde(default = "yes")]
+    pub record_rollouts: bool,
     /// Reset time assumed per trial for throughput, s (the operator re-opens the latch and steps
     /// back). Default 20.
     pub reset_overhead_s: f64,
@@ -278,6 +283,10 @@ pub struct AdaptConfig {
     /// compact token `z` enters the refiner's context. Default none (the scripted reference).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference_model: Option<PathBuf>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl AdaptConfig {
@@ -326,6 +335,7 @@ impl AdaptConfig {
             curve_every_min: 5.0,
             curve_window_min: 10.0,
             curve_eval_trials: 10,
+            record_rollouts: true,
             reset_overhead_s: 20.0,
             operator: OperatorConfig::default(),
             expert: ExpertConfig::default(),

@@ -119,6 +119,10 @@ pub struct EpisodeLog {
     /// The control step (steps into the episode) at which a shadow operator would first have
     /// taken over; it may lie past the episode's end (probes only).
     pub shadow_takeover_step: Option<u64>,
+    /// Every step as a dataset row with its stage name (collection only; empty otherwise): the
+    /// run's rollouts (`rollouts/`, [`torl_policy::dataset`]), with the reference's action as the
+    /// row's `label` and the control source as recorded.
+    pub rows: Vec<(String, Vec<f32>)>,
 }
 
 impl EpisodeLog {
@@ -184,13 +188,75 @@ struct SimAdapt<'a, 'r> {
     notes: Option<Option<&'a Refiner>>,
     limit_s: f64,
     subtask: Subtask,
+    /// Steps run of the current chunk.
+    step_in_chunk: usize,
+    /// What observers see of the step just run.
+    view: StepReference,
+}
+
+/// What the adaptation source shows observers of the step just run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepReference {
+    /// The reference's action for it (the chunk's reference step; `None` past the chunk's end).
+    pub action: Option<[f64; 7]>,
+}
+
+/// The loop's observer that turns every step into a rollout row ([`crate::collect::row`]) with
+/// the reference's action as its label.
+#[derive(Default)]
+struct RolloutRows {
+    episode: u64,
+    rows: Vec<(String, Vec<f32>)>,
+}
+
+impl Observer<SimRobot, StepReference, Outcome> for RolloutRows {
+    fn step(&mut self, robot: &SimRobot, view: &StepReference, step: &StepInfo<'_, Outcome>) {
+        let stage = match step.progress {
+            runner::Progress::Running(Some(stage)) => stage.to_string(),
+            runner::Progress::Running(None) => torl_sim::rig_episode::UNLABELLED_STAGE.into(),
+            runner::Progress::Done(o) => o.label(),
+        };
+        let mut record = torl_sim::episode::StepRecord::new(
+            self.episode,
+            step.step,
+            stage.clone(),
+            step.obs.clone(),
+            &step.action,
+            step.source,
+            step.applied.limits.clone(),
+            &robot.world().state(),
+        );
+        record.label = view.action.unwrap_or_else(|| step.label.to_array());
+        self.rows.push((stage, crate::collect::row(&record, 0)));
+    }
+}
+
+/// Two observers as one.
+struct Both<'a, V>(
+    &'a mut dyn Observer<SimRobot, V, Outcome>,
+    &'a mut dyn Observer<SimRobot, V, Outcome>,
+);
+
+impl<V> Observer<SimRobot, V, Outcome> for Both<'_, V> {
+    fn begin(&mut self, robot: &SimRobot) {
+        self.0.begin(robot);
+        self.1.begin(robot);
+    }
+    fn chunk(&mut self, robot: &SimRobot, note: &runner::ChunkNote, step: u64, obs: &Observation) {
+        self.0.chunk(robot, note, step, obs);
+        self.1.chunk(robot, note, step, obs);
+    }
+    fn step(&mut self, robot: &SimRobot, view: &V, step: &StepInfo<'_, Outcome>) {
+        self.0.step(robot, view, step);
+        self.1.step(robot, view, step);
+    }
 }
 
 impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
-    type View = ();
+    type View = StepReference;
 
-    fn view(&self) -> &() {
-        &()
+    fn view(&self) -> &StepReference {
+        &self.view
     }
 
     fn begin(&mut self, _robot: &SimRobot, obs: &Observation) -> Result<(), PartError> {
@@ -221,6 +287,7 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
             notes: self.notes,
         };
+        self.step_in_chunk = 0;
         Ok(Some(self.core.plan(
             &mut *self.reference,
             obs,
@@ -235,6 +302,8 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
         _robot: &SimRobot,
         step: &StepInfo<'_, Outcome>,
     ) -> Result<Flow, PartError> {
+        self.view.action = self.core.reference_action(self.step_in_chunk);
+        self.step_in_chunk += 1;
         self.core.observe(step.obs);
         self.router.observe(step.obs);
         self.reference.observe(step.obs);
@@ -277,6 +346,7 @@ pub fn run_episode<'a>(
     let task = spec.task;
     let scene = robot.world().scene().clone();
     let mut end = TaskEnd::new(task, &scene);
+    let is_collect = matches!(mode, Mode::Collect { .. });
     let (mut operator, noise, keep) = match mode {
         Mode::Collect {
             operator,
@@ -312,6 +382,8 @@ pub fn run_episode<'a>(
         notes,
         limit_s: end.limit_s(),
         subtask: task.subtasks()[0],
+        step_in_chunk: 0,
+        view: StepReference::default(),
     };
     let mut nobody = Nobody;
     let human: &mut dyn Human<SimRobot> = match operator.as_mut() {
@@ -323,9 +395,21 @@ pub fn run_episode<'a>(
         episode: spec.episode,
         observer: &mut **r,
     });
-    let observer: &mut dyn Observer<SimRobot, (), Outcome> = match recorded.as_mut() {
+    let recorded: &mut dyn Observer<SimRobot, StepReference, Outcome> = match recorded.as_mut() {
         Some(r) => r,
         None => &mut unobserved,
+    };
+    // Rollout rows are kept where chunks are: in collection (not in probes or evaluation).
+    let mut rollout = RolloutRows {
+        episode: spec.episode,
+        rows: Vec::new(),
+    };
+    let mut both;
+    let observer: &mut dyn Observer<SimRobot, StepReference, Outcome> = if is_collect {
+        both = Both(recorded, &mut rollout);
+        &mut both
+    } else {
+        recorded
     };
     let run = runner::run_episode(
         robot,
@@ -369,6 +453,7 @@ pub fn run_episode<'a>(
         },
         chunks,
         shadow_takeover_step,
+        rows: rollout.rows,
     };
     if let Some(r) = recording {
         r.end(&episode_result(

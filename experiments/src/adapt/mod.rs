@@ -29,6 +29,7 @@ pub mod evaluate;
 pub mod overcredit;
 pub mod results;
 pub mod rig;
+pub mod rollouts;
 pub mod route;
 pub mod scripted;
 mod trials;
@@ -49,6 +50,7 @@ use anyhow::{Context, Result, bail};
 use config::AdaptConfig;
 use episode::{EpisodeLog, Watch, WindowPolicy};
 use indicatif::{ProgressBar, ProgressStyle};
+use rollouts::{rollout_writer, write_rollout};
 use std::time::Instant;
 use torl_policy::start::Start;
 use torl_rl::Device;
@@ -228,6 +230,7 @@ pub fn adapt(
             (c.state, Store::new(cfg, c.replay, c.refiner, &device))
         }
     };
+    let mut rollouts = rollout_writer(cfg, dir, start, state.episodes_done)?;
     let mut checkpoint_write_s = 0.0;
     let mut snapshots: Vec<(f64, ActorSnapshot)> =
         checkpoint::load_curve_actors(dir.path(), store.refiner(), &state)?;
@@ -282,6 +285,9 @@ pub fn adapt(
             episode(&mut w, cfg, &one, &policy, watch)
                 .with_context(|| format!("online episode {ep}"))?
         };
+        if let Some(w) = rollouts.as_mut() {
+            write_rollout(w, &log).context("recording the rollout")?;
+        }
         state.online_s += log.duration_s;
         state.episodes_done += 1;
         for chunk in log.chunks.iter().cloned() {

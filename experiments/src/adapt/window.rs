@@ -194,6 +194,14 @@ impl<'a> WindowCore<'a> {
         self
     }
 
+    /// The reference's action for step `i` of the current chunk (`None` past its end or before
+    /// the first query).
+    pub(super) fn reference_action(&self, i: usize) -> Option<[f64; ACTION_DIM]> {
+        self.current
+            .as_ref()
+            .and_then(|(q, _, _)| q.a_ref.get(i).copied())
+    }
+
     /// Folds in an observation (the first, and the one after every step).
     pub(super) fn observe(&mut self, obs: &Observation) {
         self.trace.push(wrench_of(obs));

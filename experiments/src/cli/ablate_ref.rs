@@ -104,7 +104,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.tasks.contains(&Task::Full) {
         anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
     }
-    torl_policy::dataset::Dataset::open_all(&a.dataset)?;
+    torl_experiments::lerobot::import::open_any(&a.dataset)?;
     let shift = (a.shift != "none").then_some(a.shift);
     if let Some(s) = &shift {
         SceneConfig::load(&find_scene()?, Some(s)).with_context(|| format!("--shift {s}"))?;

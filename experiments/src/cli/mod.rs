@@ -11,6 +11,7 @@ pub mod collect;
 pub mod evaluate;
 pub mod executor;
 pub mod figures;
+pub mod lerobot;
 pub mod pads;
 pub mod paper_tables;
 pub mod piper;
@@ -104,6 +105,16 @@ enum Command {
     /// measured wrench, the stage estimator along held-out episodes, and the wrench through a cup
     /// insertion from a `torl run --trace` file. PNG and SVG side by side.
     Figures(figures::Args),
+    /// Export a dataset to another stack's format.
+    Export {
+        #[command(subcommand)]
+        what: lerobot::Export,
+    },
+    /// Import a dataset from another stack's format.
+    Import {
+        #[command(subcommand)]
+        what: lerobot::Import,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -129,6 +140,8 @@ impl Cli {
             Command::TrainRef(a) => train_ref::run(*a),
             Command::AblateRef(a) => ablate_ref::run(*a),
             Command::Figures(a) => figures::run(a),
+            Command::Export { what } => lerobot::run_export(what),
+            Command::Import { what } => lerobot::run_import(what),
             Command::Bench { what } => bench::run(what),
         }
     }

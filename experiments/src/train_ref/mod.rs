@@ -144,7 +144,7 @@ pub fn reference_config(
 
 /// Trains and measures `cfg` in `dir`.
 pub fn train_ref(cfg: &TrainRefConfig, dir: &RunDir, start: Start) -> Result<TrainRefResults> {
-    let data = Dataset::open_all(&cfg.datasets)?;
+    let data = crate::lerobot::import::open_any(&cfg.datasets)?;
     // A resumed run may have lengthened `epochs`; the checkpoint keeps the rest.
     dir.write_json("config.json", cfg)?;
     let bar = ProgressBar::new(cfg.reference.epochs as u64);
