@@ -273,6 +273,22 @@ fn a_resumed_runs_rollouts_are_the_uninterrupted_runs_byte_for_byte() {
     assert!(k == w, "the rollouts differ after the resume");
 }
 
+#[test]
+fn a_run_started_before_rollouts_were_recorded_resumes_without_them() {
+    let dir = resumable_copy("pre-rollouts");
+    let cfg = dir.join("config.json");
+    let mut v = json(&cfg);
+    v.as_object_mut()
+        .unwrap()
+        .remove("record_rollouts")
+        .unwrap();
+    std::fs::write(&cfg, v.to_string()).unwrap();
+    std::fs::remove_dir_all(dir.join("rollouts")).unwrap();
+    let out = ok(&adapt(&dir, &["--resume"]).output().unwrap());
+    assert!(out.contains("not recording rollouts"), "{out}");
+    assert!(dir.join("results.json").is_file());
+}
+
 /// `episodes.jsonl` as (steps, human steps, outcome) per episode.
 fn logged_episodes(run: &Path) -> Vec<(u64, u64, String)> {
     std::fs::read_to_string(run.join("episodes.jsonl"))

@@ -1,7 +1,9 @@
 //! The official `lerobot` package (0.4.4, from `.ci/setup-lerobot`, found through
 //! `LEROBOT_PYTHON`) opens a `torl export lerobot` directory from its local root, offline, and
 //! iterates every frame; its frame count, episode lengths, feature names and shapes, and the
-//! values of sampled frames are torl's own (opt-in: `.ci/run` runs it by name).
+//! values of sampled frames are torl's own. Then LeRobot writes the same frames again with its
+//! own recorder, and `torl import lerobot` reads that back value for value (opt-in: `.ci/run`
+//! runs it by name).
 
 #![allow(clippy::unwrap_used)]
 
@@ -52,10 +54,13 @@ fn lerobot_opens_the_exported_dataset_and_reads_torls_values() {
     let frames: usize = data.episodes.iter().map(|e| e.len() / ROW_WIDTH).sum();
     let (first_len, mid, last) = (data.episodes[0].len() / ROW_WIDTH, frames / 2, frames - 1);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/lerobot_check.py");
+    let rewritten = root.join("rewritten");
     let o = Command::new(python())
         .arg(&script)
         .arg(&out)
         .args(["--samples", &format!("0,{mid},{last}")])
+        .arg("--write")
+        .arg(&rewritten)
         .env("HF_HUB_OFFLINE", "1")
         .env("HF_HOME", root.join("hf"))
         .output()
@@ -110,7 +115,7 @@ fn lerobot_opens_the_exported_dataset_and_reads_torls_values() {
         );
         assert_eq!(floats("observation.wrench"), col("wrench"), "frame {i}");
         assert_eq!(floats("action"), col("action"));
-        assert_eq!(floats("action.reference"), col("label"));
+        assert_eq!(floats("reference.action"), col("label"));
         let stage = r[column("stage").unwrap().start] as usize;
         assert_eq!(sample["subtask"], data.manifest.stages[stage].as_str());
         let task = stages
@@ -123,6 +128,19 @@ fn lerobot_opens_the_exported_dataset_and_reads_torls_values() {
         assert_eq!(
             sample["next.done"][0].as_bool().unwrap(),
             i == first_len - 1 || i == last
+        );
+    }
+    // What LeRobot's own writer made of the same frames reads back as the original rows.
+    let back = root.join("rewritten-back");
+    torl(&["import", "lerobot", s(&rewritten), s(&back)]);
+    let b = Dataset::open(&back).unwrap();
+    assert_eq!(b.manifest.stages, data.manifest.stages);
+    assert_eq!(b.episodes.len(), data.episodes.len());
+    for (x, y) in b.episodes.iter().zip(&data.episodes) {
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert!(
+            bits(x) == bits(y),
+            "LeRobot's rewrite reads back differently"
         );
     }
     let _ = std::fs::remove_dir_all(&root);

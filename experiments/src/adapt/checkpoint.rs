@@ -221,8 +221,14 @@ pub fn check_config(run: &Path, cfg: &AdaptConfig) -> Result<()> {
     let path = run.join("config.json");
     let text =
         fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let saved: serde_json::Value = serde_json::from_str(&text)
+    let raw: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    // Read as a configuration where it is one, so that a setting added since the run started
+    // compares at its default (an older run resumes as it ran); otherwise as written.
+    let saved = match serde_json::from_value::<AdaptConfig>(raw.clone()) {
+        Ok(c) => serde_json::to_value(c)?,
+        Err(_) => raw,
+    };
     let given = serde_json::to_value(cfg)?;
     if let Some(field) = first_difference("", &saved, &given) {
         bail!(

@@ -197,7 +197,9 @@ struct SimAdapt<'a, 'r> {
 /// What the adaptation source shows observers of the step just run.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepReference {
-    /// The reference's action for it (the chunk's reference step; `None` past the chunk's end).
+    /// The reference's action for it: the chunk's reference step, `None` where the reference
+    /// planned none (a hold after the plan ran out), and the row's label is then the executed
+    /// action.
     pub action: Option<[f64; 7]>,
 }
 
@@ -346,7 +348,7 @@ pub fn run_episode<'a>(
     let task = spec.task;
     let scene = robot.world().scene().clone();
     let mut end = TaskEnd::new(task, &scene);
-    let is_collect = matches!(mode, Mode::Collect { .. });
+    let record_rows = matches!(mode, Mode::Collect { .. }) && cfg.record_rollouts;
     let (mut operator, noise, keep) = match mode {
         Mode::Collect {
             operator,
@@ -399,13 +401,13 @@ pub fn run_episode<'a>(
         Some(r) => r,
         None => &mut unobserved,
     };
-    // Rollout rows are kept where chunks are: in collection (not in probes or evaluation).
+    // Rollout rows are kept in collection (not in probes or evaluation) when the run records them.
     let mut rollout = RolloutRows {
         episode: spec.episode,
         rows: Vec::new(),
     };
     let mut both;
-    let observer: &mut dyn Observer<SimRobot, StepReference, Outcome> = if is_collect {
+    let observer: &mut dyn Observer<SimRobot, StepReference, Outcome> = if record_rows {
         both = Both(recorded, &mut rollout);
         &mut both
     } else {

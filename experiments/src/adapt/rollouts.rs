@@ -6,7 +6,7 @@
 use super::config::AdaptConfig;
 use super::episode::EpisodeLog;
 use crate::rundir::RunDir;
-use anyhow::Result;
+use anyhow::{Result, bail};
 use torl_policy::dataset::DatasetWriter;
 use torl_policy::start::Start;
 
@@ -26,6 +26,13 @@ pub(super) fn rollout_writer(
         Start::Fresh => Some(DatasetWriter::create(&path, 0)?),
         Start::Resume if path.join("dataset.json").is_file() => {
             let mut w = DatasetWriter::resume(&path)?;
+            let have = w.manifest().episodes.len();
+            if have < episodes as usize {
+                bail!(
+                    "{}: {have} episodes, the checkpoint has {episodes}; the rollouts lost episodes (set record_rollouts = false to resume without them)",
+                    path.display()
+                );
+            }
             w.truncate(episodes as usize)?;
             Some(w)
         }

@@ -38,8 +38,8 @@ pub struct ExportArgs {
 /// `torl import` subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum Import {
-    /// Write a LeRobotDataset v3.0 directory (one torl exported, or one recorded with the same
-    /// features, e.g. on a rig) as a torl dataset directory that `train-stage` and `train-ref`
+    /// Write a LeRobotDataset v3.0 directory (one torl exported, or one recorded elsewhere with
+    /// the features and subtasks torl needs: docs/lerobot.md §3) as a torl dataset that `train-stage` and `train-ref`
     /// read. They also read a LeRobot directory given to --dataset directly; this command makes
     /// the conversion once. OUT must not exist; it appears only once complete.
     Lerobot(ImportArgs),

@@ -128,6 +128,7 @@ fn indexed(index: Vec<String>, column_name: &str) -> Table {
             Column::new("__index_level_0__", Values::Str(index)),
         ],
         metadata: vec![("pandas".into(), pandas.to_string())],
+        ..Table::default()
     }
 }
 
@@ -396,7 +397,7 @@ fn write_all(data: &Dataset, dir: &Path, root: &Path, cfg: &ExportConfig) -> Res
             &path,
             &Table {
                 columns,
-                metadata: Vec::new(),
+                ..Table::default()
             },
         )?;
     }
@@ -467,7 +468,7 @@ fn write_all(data: &Dataset, dir: &Path, root: &Path, cfg: &ExportConfig) -> Res
         &meta_eps,
         &Table {
             columns: ep_columns,
-            metadata: Vec::new(),
+            ..Table::default()
         },
     )?;
     table::write(

@@ -136,39 +136,46 @@ pub fn import(root: &Path) -> Result<Dataset> {
             stages_file.display()
         )
     };
-    // Episode metadata, in episode order.
-    let mut eps = Table::default();
-    for f in parquet_files(&root.join("meta/episodes"))? {
-        let t = table::read(&f)?;
-        if eps.columns.is_empty() {
-            eps = t;
-        } else {
-            for (acc, more) in eps.columns.iter_mut().zip(t.columns) {
-                acc.values = merge(
-                    std::mem::replace(&mut acc.values, Values::Bool(vec![])),
-                    more.values,
-                )?;
-            }
-        }
-    }
+    // Episode metadata, file by file, each column looked up by name.
     let meta_file = root.join("meta/episodes");
-    let ep_index = i64s(&eps, "episode_index", &meta_file)?.to_vec();
-    let from = i64s(&eps, "dataset_from_index", &meta_file)?.to_vec();
-    let to = i64s(&eps, "dataset_to_index", &meta_file)?.to_vec();
-    let outcomes = match eps.column("outcome", &meta_file) {
-        Ok(Values::Str(s)) => Some(s.clone()),
-        _ => None,
-    };
-    let torl_episode = eps
-        .column("torl_episode", &meta_file)
-        .ok()
-        .and_then(|v| match v {
-            Values::I64 { width: 1, data } => Some(data.clone()),
+    let (mut ep_index, mut from, mut to) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut outcomes, mut torl_episode): (Option<Vec<String>>, Option<Vec<i64>>) =
+        (Some(Vec::new()), Some(Vec::new()));
+    for f in parquet_files(&meta_file)? {
+        let t = table::read(&f)?;
+        ep_index.extend_from_slice(i64s(&t, "episode_index", &f)?);
+        from.extend_from_slice(i64s(&t, "dataset_from_index", &f)?);
+        to.extend_from_slice(i64s(&t, "dataset_to_index", &f)?);
+        outcomes = match (outcomes, t.column("outcome", &f)) {
+            (Some(mut o), Ok(Values::Str(s))) => {
+                o.extend_from_slice(s);
+                Some(o)
+            }
             _ => None,
-        });
+        };
+        torl_episode = match (torl_episode, t.column("torl_episode", &f)) {
+            (Some(mut o), Ok(Values::I64 { width: 1, data })) => {
+                o.extend_from_slice(data);
+                Some(o)
+            }
+            _ => None,
+        };
+    }
+    let episode_numbers: Vec<i64> = torl_episode.clone().unwrap_or_else(|| ep_index.clone());
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(d) = episode_numbers
+        .iter()
+        .find(|e| !seen.insert(**e) || **e < 0)
+    {
+        bail!(
+            "{}: episode {d} is listed twice (or is negative)",
+            meta_file.display()
+        );
+    }
     // Frames, all files, in global index order.
     let mut rows: Vec<f32> = Vec::new();
     let mut global: Vec<i64> = Vec::new();
+    let mut frame_episode: Vec<i64> = Vec::new();
     let mut success: Vec<bool> = Vec::new();
     for f in parquet_files(&root.join("data"))? {
         let t = table::read(&f)?;
@@ -216,6 +223,7 @@ pub fn import(root: &Path) -> Result<Dataset> {
             }
         }
         global.extend_from_slice(i64s(&t, "index", &f)?);
+        frame_episode.extend_from_slice(i64s(&t, "episode_index", &f)?);
         match t.column("next.success", &f) {
             Ok(Values::Bool(b)) => success.extend_from_slice(b),
             _ => success.extend(std::iter::repeat_n(false, n)),
@@ -237,12 +245,25 @@ pub fn import(root: &Path) -> Result<Dataset> {
     }
     let mut entries = Vec::new();
     let mut episodes = Vec::new();
+    let mut next = 0i64;
     for (k, (&e, (&a, &b))) in ep_index.iter().zip(from.iter().zip(&to)).enumerate() {
-        if a < 0 || b < a || b as usize > order.len() {
+        if a != next || b < a || b as usize > order.len() {
             bail!(
-                "{}: episode {e} spans frames {a}..{b} of {}",
+                "{}: episode {e} spans frames {a}..{b} of {}; episodes must cover the frames in order, each after the last",
                 meta_file.display(),
                 order.len()
+            );
+        }
+        next = b;
+        if let Some(&i) = order[a as usize..b as usize]
+            .iter()
+            .find(|&&i| frame_episode[i] != e)
+        {
+            bail!(
+                "{}: frame {} says episode {}, the episode metadata says {e}",
+                root.join("data").display(),
+                global[i],
+                frame_episode[i]
             );
         }
         let mut ep_rows = Vec::with_capacity((b - a) as usize * ROW_WIDTH);
@@ -250,11 +271,14 @@ pub fn import(root: &Path) -> Result<Dataset> {
             ep_rows.extend_from_slice(&rows[i * ROW_WIDTH..(i + 1) * ROW_WIDTH]);
         }
         let steps = (b - a) as u64;
-        let episode = torl_episode.as_ref().map_or(e, |t| t[k]) as u64;
-        let outcome = outcomes.as_ref().map(|o| o[k].clone()).unwrap_or_else(|| {
-            let last_ok = b > a && success[order[b as usize - 1]];
-            if last_ok { "success" } else { "failure" }.into()
-        });
+        let episode = episode_numbers[k] as u64;
+        let outcome = outcomes
+            .as_ref()
+            .and_then(|o| o.get(k).cloned())
+            .unwrap_or_else(|| {
+                let last_ok = b > a && success[order[b as usize - 1]];
+                if last_ok { "success" } else { "failure" }.into()
+            });
         entries.push(EpisodeEntry {
             episode,
             steps,
@@ -263,6 +287,13 @@ pub fn import(root: &Path) -> Result<Dataset> {
             bytes: steps * (ROW_WIDTH * 4) as u64,
         });
         episodes.push(ep_rows);
+    }
+    if next as usize != order.len() {
+        bail!(
+            "{}: the episodes cover {next} of {} frames",
+            meta_file.display(),
+            order.len()
+        );
     }
     Ok(Dataset {
         manifest: Manifest {
@@ -274,32 +305,6 @@ pub fn import(root: &Path) -> Result<Dataset> {
             episodes: entries,
         },
         episodes,
-    })
-}
-
-fn merge(a: Values, b: Values) -> Result<Values> {
-    Ok(match (a, b) {
-        (Values::I64 { width, mut data }, Values::I64 { data: d, .. }) => {
-            data.extend(d);
-            Values::I64 { width, data }
-        }
-        (Values::Str(mut x), Values::Str(y)) => {
-            x.extend(y);
-            Values::Str(x)
-        }
-        (Values::StrList(mut x), Values::StrList(y)) => {
-            x.extend(y);
-            Values::StrList(x)
-        }
-        (Values::F32 { width, mut data }, Values::F32 { data: d, .. }) => {
-            data.extend(d);
-            Values::F32 { width, data }
-        }
-        (Values::Bool(mut x), Values::Bool(y)) => {
-            x.extend(y);
-            Values::Bool(x)
-        }
-        _ => bail!("episode metadata files disagree on a column's type"),
     })
 }
 

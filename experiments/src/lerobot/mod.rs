@@ -72,7 +72,7 @@ pub const FEATURES: [Feature; 13] = [
         required: true,
     },
     Feature {
-        key: "observation.ee_target",
+        key: "commander.ee_target",
         dtype: Dtype::F32,
         groups: &["ee_target"],
         required: false,
@@ -84,19 +84,19 @@ pub const FEATURES: [Feature; 13] = [
         required: true,
     },
     Feature {
-        key: "observation.wrench_valid",
+        key: "wrench.valid",
         dtype: Dtype::Bool,
         groups: &["wrench_valid"],
         required: true,
     },
     Feature {
-        key: "observation.wrench_stamp_s",
+        key: "wrench.stamp_s",
         dtype: Dtype::F32,
         groups: &["wrench_stamp_s"],
         required: false,
     },
     Feature {
-        key: "observation.time_s",
+        key: "robot.time_s",
         dtype: Dtype::F32,
         groups: &["t_s"],
         required: false,
@@ -120,7 +120,7 @@ pub const FEATURES: [Feature; 13] = [
         required: true,
     },
     Feature {
-        key: "action.reference",
+        key: "reference.action",
         dtype: Dtype::F32,
         groups: &["label"],
         required: true,

@@ -86,6 +86,8 @@ pub struct Table {
     pub columns: Vec<Column>,
     /// File-level key-value metadata (`pandas` for a data frame's index, for instance).
     pub metadata: Vec<(String, String)>,
+    /// Columns of the file [`read`] left out, with why (written tables: none).
+    pub skipped: Vec<(String, String)>,
 }
 
 impl Table {
@@ -96,11 +98,16 @@ impl Table {
 
     /// The column `name`, or an error naming it and `file`.
     pub fn column(&self, name: &str, file: &Path) -> Result<&Values> {
-        self.columns
-            .iter()
-            .find(|c| c.name == name)
-            .map(|c| &c.values)
-            .ok_or_else(|| anyhow!("{}: no column `{name}`", file.display()))
+        if let Some(c) = self.columns.iter().find(|c| c.name == name) {
+            return Ok(&c.values);
+        }
+        match self.skipped.iter().find(|(n, _)| n == name) {
+            Some((_, why)) => bail!(
+                "{}: column `{name}` is {why}, which torl does not read",
+                file.display()
+            ),
+            None => bail!("{}: no column `{name}`", file.display()),
+        }
     }
 }
 
@@ -246,8 +253,8 @@ pub fn write(path: &Path, table: &Table) -> Result<()> {
     Ok(())
 }
 
-/// A column chunk as read: values, definition levels, repetition levels.
-type Chunk<V> = (Vec<V>, Vec<i16>, Vec<i16>);
+/// A column chunk as read: values, definition levels, repetition levels, records.
+type Chunk<V> = (Vec<V>, Vec<i16>, Vec<i16>, usize);
 
 /// Values and levels of one column chunk of `rows` records.
 fn read_chunk<T: DataType>(reader: ColumnReader, rows: usize) -> Result<Chunk<T::T>> {
@@ -262,45 +269,116 @@ fn read_chunk<T: DataType>(reader: ColumnReader, rows: usize) -> Result<Chunk<T:
         }
         done += records;
     }
-    Ok((values, def, rep))
+    Ok((values, def, rep, done))
 }
 
 /// The fixed width of a list column from its repetition levels, or an error.
-fn width_of(rep: &[i16], rows: usize, what: &str) -> Result<usize> {
+fn width_of(rep: &[i16], rows: usize) -> Result<usize> {
     if rep.is_empty() {
         return Ok(1);
     }
     let starts = rep.iter().filter(|&&r| r == 0).count();
     if starts != rows || rows == 0 || !rep.len().is_multiple_of(rows) {
         bail!(
-            "column `{what}`: rows of different lengths ({} values in {rows} rows)",
+            "rows of different lengths ({} values in {rows} rows)",
             rep.len()
         );
     }
     let width = rep.len() / rows;
     if fixed_levels(rows, width) != rep {
-        bail!("column `{what}`: rows of different lengths");
+        bail!("rows of different lengths");
     }
     Ok(width)
 }
 
-/// What a column of the file's schema is.
-enum Shape {
-    Scalar,
-    List,
-}
-
-fn shape(d: &ColumnDescriptor, name: &str) -> Result<Shape> {
-    match (d.max_def_level(), d.max_rep_level()) {
-        (0, 0) => Ok(Shape::Scalar),
-        (1, 1) => Ok(Shape::List),
-        (def, rep) => bail!(
-            "column `{name}`: nullable or nested (definition level {def}, repetition level {rep}); torl reads non-null scalars and lists only"
-        ),
+/// How a column's leaf sits in the file's schema: a scalar or a list of scalars, each optional
+/// or required (pyarrow writes optional ones; torl required ones). `None`: nested deeper.
+fn leaf(d: &ColumnDescriptor) -> Option<bool> {
+    match (d.max_rep_level(), d.max_def_level()) {
+        (0, 0 | 1) => Some(false),
+        (1, 1..=3) => Some(true),
+        _ => None,
     }
 }
 
-/// Reads every row group of the Parquet file `path` into one table.
+/// Refuses a null value (or an empty list in a column of fixed-width vectors).
+fn no_nulls(def: &[i16], max_def: i16) -> Result<()> {
+    match def.iter().position(|d| *d != max_def) {
+        Some(i) => bail!("a null or empty value at level {i}"),
+        None => Ok(()),
+    }
+}
+
+/// One column chunk of `rows` records, read as [`Values`].
+fn read_values(
+    chunk: ColumnReader,
+    d: &ColumnDescriptor,
+    list: bool,
+    rows: usize,
+) -> Result<Values> {
+    let max_def = d.max_def_level();
+    let check = |n: usize| -> Result<()> {
+        if n != rows {
+            bail!("{n} records where the row group has {rows}");
+        }
+        Ok(())
+    };
+    Ok(match (d.physical_type(), list) {
+        (Physical::FLOAT, _) => {
+            let (v, def, rep, n) = read_chunk::<FloatType>(chunk, rows)?;
+            check(n)?;
+            no_nulls(&def, max_def)?;
+            Values::F32 {
+                width: width_of(&rep, rows)?,
+                data: v,
+            }
+        }
+        (Physical::INT64, _) => {
+            let (v, def, rep, n) = read_chunk::<Int64Type>(chunk, rows)?;
+            check(n)?;
+            no_nulls(&def, max_def)?;
+            Values::I64 {
+                width: width_of(&rep, rows)?,
+                data: v,
+            }
+        }
+        (Physical::BOOLEAN, false) => {
+            let (v, def, _, n) = read_chunk::<BoolType>(chunk, rows)?;
+            check(n)?;
+            no_nulls(&def, max_def)?;
+            Values::Bool(v)
+        }
+        (Physical::BYTE_ARRAY, false) => {
+            let (v, def, _, n) = read_chunk::<ByteArrayType>(chunk, rows)?;
+            check(n)?;
+            no_nulls(&def, max_def)?;
+            Values::Str(strings(&v)?)
+        }
+        (Physical::BYTE_ARRAY, true) => {
+            let (v, def, rep, n) = read_chunk::<ByteArrayType>(chunk, rows)?;
+            check(n)?;
+            let mut all = strings(&v)?.into_iter();
+            let mut lists: Vec<Vec<String>> = Vec::new();
+            for (d, r) in def.iter().zip(&rep) {
+                if *r == 0 {
+                    lists.push(Vec::new());
+                }
+                // Below the maximum level: an empty (or null) list, or a null element.
+                if *d == max_def
+                    && let (Some(l), Some(s)) = (lists.last_mut(), all.next())
+                {
+                    l.push(s);
+                }
+            }
+            Values::StrList(lists)
+        }
+        (t, _) => bail!("Parquet type {t:?} is not one torl reads"),
+    })
+}
+
+/// Reads every row group of the Parquet file `path` into one table. Columns of a type or
+/// nesting torl has no [`Values`] for (LeRobot's float64 per-episode stats, images) are left out
+/// and listed in [`Table::skipped`]; a null value in a column torl reads is an error.
 pub fn read(path: &Path) -> Result<Table> {
     let file = File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let reader = SerializedFileReader::new(file)
@@ -316,84 +394,69 @@ pub fn read(path: &Path) -> Result<Table> {
                 .collect()
         })
         .unwrap_or_default();
-    let mut columns: Vec<Column> = Vec::new();
+    let mut table = Table {
+        metadata,
+        ..Table::default()
+    };
     for (i, d) in schema.columns().iter().enumerate() {
         // A list's leaf is `name.list.element`: the column is named by its top-level field.
         let name = d.path().parts().first().cloned().unwrap_or_default();
-        let kind = shape(d, &name).with_context(|| path.display().to_string())?;
-        let mut values: Option<Values> = None;
-        for g in 0..reader.num_row_groups() {
-            let group = reader.get_row_group(g)?;
-            let rows = group.metadata().num_rows() as usize;
-            let chunk = group.get_column_reader(i)?;
-            let part = match (d.physical_type(), &kind) {
-                (Physical::FLOAT, _) => {
-                    let (v, _, rep) = read_chunk::<FloatType>(chunk, rows)?;
-                    Values::F32 {
-                        width: width_of(&rep, rows, &name)?,
-                        data: v,
-                    }
-                }
-                (Physical::INT64, _) => {
-                    let (v, _, rep) = read_chunk::<Int64Type>(chunk, rows)?;
-                    Values::I64 {
-                        width: width_of(&rep, rows, &name)?,
-                        data: v,
-                    }
-                }
-                (Physical::BOOLEAN, Shape::Scalar) => {
-                    Values::Bool(read_chunk::<BoolType>(chunk, rows)?.0)
-                }
-                (Physical::BYTE_ARRAY, Shape::Scalar) => {
-                    let (v, _, _) = read_chunk::<ByteArrayType>(chunk, rows)?;
-                    Values::Str(strings(&v, &name, path)?)
-                }
-                (Physical::BYTE_ARRAY, Shape::List) => {
-                    let (v, def, rep) = read_chunk::<ByteArrayType>(chunk, rows)?;
-                    let mut all = strings(&v, &name, path)?.into_iter();
-                    let mut lists: Vec<Vec<String>> = Vec::new();
-                    for (d, r) in def.iter().zip(&rep) {
-                        if *r == 0 {
-                            lists.push(Vec::new());
-                        }
-                        if *d == 1
-                            && let (Some(l), Some(s)) = (lists.last_mut(), all.next())
-                        {
-                            l.push(s);
-                        }
-                    }
-                    Values::StrList(lists)
-                }
-                (t, _) => bail!(
-                    "{}: column `{name}` is of Parquet type {t:?}, which torl does not read",
-                    path.display()
+        let supported = matches!(
+            (d.physical_type(), leaf(d)),
+            (Physical::FLOAT | Physical::INT64, Some(_))
+                | (Physical::BOOLEAN, Some(false))
+                | (Physical::BYTE_ARRAY, Some(_))
+        );
+        if !supported || table.columns.iter().any(|c| c.name == name) {
+            table.skipped.push((
+                name,
+                format!(
+                    "{:?} at nesting depth {}",
+                    d.physical_type(),
+                    d.max_rep_level()
                 ),
-            };
-            values = Some(match (values, part) {
-                (None, p) => p,
-                (Some(acc), p) => append(acc, p, &name, path)?,
-            });
+            ));
+            continue;
         }
-        let values = values.unwrap_or(Values::F32 {
-            width: 1,
-            data: Vec::new(),
-        });
-        columns.push(Column { name, values });
+        let list = leaf(d).unwrap_or(false);
+        let read_all = || -> Result<Values> {
+            let mut values: Option<Values> = None;
+            for g in 0..reader.num_row_groups() {
+                let group = reader.get_row_group(g)?;
+                let rows = group.metadata().num_rows() as usize;
+                let part = read_values(group.get_column_reader(i)?, d, list, rows)?;
+                values = Some(match values {
+                    None => part,
+                    Some(acc) => append(acc, part)?,
+                });
+            }
+            Ok(values.unwrap_or(Values::F32 {
+                width: 1,
+                data: Vec::new(),
+            }))
+        };
+        let values = read_all().with_context(|| format!("{}: column `{name}`", path.display()))?;
+        table.columns.push(Column { name, values });
     }
-    Ok(Table { columns, metadata })
+    let rows = table.rows();
+    if let Some(c) = table.columns.iter().find(|c| c.values.rows() != rows) {
+        bail!(
+            "{}: column `{}` has {} rows, the first column {rows}",
+            path.display(),
+            c.name,
+            c.values.rows()
+        );
+    }
+    Ok(table)
 }
 
-fn strings(v: &[ByteArray], name: &str, path: &Path) -> Result<Vec<String>> {
+fn strings(v: &[ByteArray]) -> Result<Vec<String>> {
     v.iter()
-        .map(|b| {
-            b.as_utf8()
-                .map(str::to_owned)
-                .map_err(|e| anyhow!("{}: column `{name}`: {e}", path.display()))
-        })
+        .map(|b| b.as_utf8().map(str::to_owned).map_err(|e| anyhow!("{e}")))
         .collect()
 }
 
-fn append(acc: Values, part: Values, name: &str, path: &Path) -> Result<Values> {
+fn append(acc: Values, part: Values) -> Result<Values> {
     Ok(match (acc, part) {
         (Values::F32 { width, mut data }, Values::F32 { width: w, data: d }) if w == width => {
             data.extend(d);
@@ -415,10 +478,7 @@ fn append(acc: Values, part: Values, name: &str, path: &Path) -> Result<Values> 
             a.extend(b);
             Values::StrList(a)
         }
-        _ => bail!(
-            "{}: column `{name}` changes width between row groups",
-            path.display()
-        ),
+        _ => bail!("the width changes between row groups"),
     })
 }
 
@@ -474,6 +534,7 @@ mod tests {
                 ),
             ],
             metadata: vec![("k".into(), "{\"v\": 1}".into())],
+            skipped: Vec::new(),
         };
         write(&path, &table).unwrap();
         let back = read(&path).unwrap();
