@@ -15,6 +15,7 @@ pub mod piper_bench;
 pub mod plot;
 pub mod procs;
 pub mod rig;
+pub mod rig_collect;
 pub mod run;
 pub mod rundir;
 pub mod slurm;

@@ -349,6 +349,36 @@ fn takeover(setup: &RigSetup, kinematics: &ArmKinematics) -> Result<Option<Leade
     )?))
 }
 
+/// The leader arm on `setup.leader_can` as the demonstrator of every step (its switch held on the
+/// human side: no keyboard switch), for `torl collect --backend piper`.
+pub fn demo_leader(setup: &RigSetup, kinematics: &ArmKinematics) -> Result<LeaderTakeover> {
+    let Some(iface) = &setup.leader_can else {
+        bail!(
+            "--backend piper records demonstrations by leader-arm teleoperation: give --leader-can IFACE (the leader's own CAN interface)"
+        );
+    };
+    let leader =
+        LeaderArm::spawn(open_can(iface).with_context(|| format!("leader arm on `{iface}`"))?);
+    let switch = TakeoverSwitch::new();
+    switch.set_human(true);
+    Ok(LeaderTakeover::new(
+        switch,
+        leader,
+        kinematics.clone(),
+        LeaderTakeoverConfig::default(),
+    )?)
+}
+
+/// Quick-stops the arm on Ctrl-C and SIGTERM (the driver's stop flag).
+pub fn stop_on_signals(rig: &Rig) -> Result<Arc<AtomicBool>> {
+    let interrupted = rig.robot.stop_flag();
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&interrupted))
+        .context("cannot install the Ctrl-C handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&interrupted))
+        .context("cannot install the SIGTERM handler")?;
+    Ok(interrupted)
+}
+
 /// Runs the episodes on the rig and writes the run directory.
 pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<RigResults> {
     dir.write_json("config.json", config)?;
@@ -360,11 +390,7 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         None => None,
     };
     let mut rig = open_rig(&config.rig, &config.scene.rig_config())?;
-    let interrupted = rig.robot.stop_flag();
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&interrupted))
-        .context("cannot install the Ctrl-C handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&interrupted))
-        .context("cannot install the SIGTERM handler")?;
+    let interrupted = stop_on_signals(&rig)?;
     let mut human = takeover(&config.rig, rig.robot.commander().kinematics())?;
     rig.robot.configure().context("cannot bring up the arm")?;
     println!(

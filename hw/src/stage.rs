@@ -121,6 +121,34 @@ impl Subtask {
         }
     }
 
+    /// The subtask's phases in the order a demonstration goes through them (docs/design.md §4.2):
+    /// what a demonstrator on the rig steps through when marking stages.
+    pub fn phases(self) -> &'static [Phase] {
+        match self {
+            Subtask::Cup => &[
+                Phase::Approach,
+                Phase::Grasp,
+                Phase::Transport,
+                Phase::Insert,
+                Phase::Release,
+            ],
+            Subtask::Latch => &[
+                Phase::Approach,
+                Phase::Grip,
+                Phase::Flip,
+                Phase::Lock,
+                Phase::Release,
+            ],
+            Subtask::Egg => &[
+                Phase::Approach,
+                Phase::Grasp,
+                Phase::Transport,
+                Phase::Place,
+                Phase::Release,
+            ],
+        }
+    }
+
     /// The subtask as a sentence: its task string in exported datasets (a LeRobot dataset's
     /// `tasks`), where other stacks expect a language instruction.
     pub fn instruction(self) -> &'static str {

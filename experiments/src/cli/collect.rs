@@ -1,12 +1,14 @@
 //! `torl collect`: expert demonstrations into a dataset directory, resumable.
 
+use super::piper::PiperArgs;
 use super::settings_or_default;
-use super::values::choice;
+use super::values::{RunOn, choice};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::collect;
 use torl_experiments::jobs::Jobs;
 use torl_experiments::rundir::{Finished, RunDir, Start};
+use torl_hw::robot::Robot;
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::find_scene;
 use torl_sim::task::Task;
@@ -40,12 +42,32 @@ pub struct Args {
     /// Continue the collection in --out (repeat the original command and add --resume).
     #[arg(long, requires = "out")]
     resume: bool,
+    /// Who demonstrates: the simulator's privileged expert, or a person on the Piper through
+    /// the leader arm (--leader-can; `n` + Enter marks the next stage, `e` + Enter ends an
+    /// episode, `s`/`f` + Enter judges it).
+    #[arg(long, value_parser = choice::<RunOn>(), default_value = "sim")]
+    backend: RunOn,
+    #[command(flatten)]
+    piper: PiperArgs,
+    /// Piper: longest demonstration, s (default: the task's time limit).
+    #[arg(long)]
+    max_episode_s: Option<f64>,
 }
 
 /// Runs `torl collect`.
 pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1");
+    }
+    super::check_max_episode_s(a.max_episode_s)?;
+    if a.backend == RunOn::Piper {
+        return collect_piper(a);
+    }
+    a.piper.refuse_on_sim()?;
+    if a.max_episode_s.is_some() {
+        anyhow::bail!(
+            "--max-episode-s caps demonstrations on the rig (--backend piper); the expert's episodes end with the task"
+        );
     }
     let jobs = match a.jobs {
         Some(n) => Jobs::new(n).context("--jobs must be at least 1")?,
@@ -71,6 +93,65 @@ pub fn run(a: Args) -> Result<()> {
         s.successes,
         s.steps,
         s.stages.len(),
+        dir.path().display()
+    );
+    Ok(())
+}
+
+/// `torl collect --backend piper`: leader-arm demonstrations on the rig.
+fn collect_piper(a: Args) -> Result<()> {
+    if a.jobs.is_some_and(|n| n > 1) {
+        anyhow::bail!("--jobs runs simulated episodes side by side; the rig has one arm");
+    }
+    if a.coverage.is_some() {
+        anyhow::bail!("--coverage perturbs the simulated expert; on the rig a person demonstrates");
+    }
+    let (_, scene) = super::load_scene(a.scene.clone(), None)?;
+    let setup = a.piper.setup()?;
+    if setup.leader_can.is_none() {
+        anyhow::bail!(
+            "--backend piper records demonstrations by leader-arm teleoperation: give --leader-can IFACE (the leader's own CAN interface)"
+        );
+    }
+    let cfg = torl_experiments::rig_collect::RigCollectConfig {
+        task: a.task,
+        episodes: a.episodes,
+        time_limit_s: a
+            .max_episode_s
+            .unwrap_or(f64::INFINITY)
+            .min(a.task.time_limit_s(&scene)),
+        rig: setup,
+    };
+    let start = Start::from_resume_flag(a.resume);
+    let dir = RunDir::start(a.out.as_deref(), "collect-piper", start, Finished::Continue)?;
+    let mut rig = torl_experiments::rig::open_rig(&cfg.rig, &scene.rig_config())?;
+    let interrupted = torl_experiments::rig::stop_on_signals(&rig)?;
+    let mut leader =
+        torl_experiments::rig::demo_leader(&cfg.rig, rig.robot.commander().kinematics())?;
+    rig.robot.configure().context("cannot bring up the arm")?;
+    let mut console = torl_experiments::rig_collect::TypedConsole::spawn(std::io::BufReader::new(
+        std::io::stdin(),
+    ));
+    let s = torl_experiments::rig_collect::collect_on_rig(
+        &cfg,
+        &mut rig,
+        &mut leader,
+        &mut console,
+        &dir,
+        start,
+    );
+    if s.is_err() && interrupted.load(std::sync::atomic::Ordering::SeqCst) {
+        anyhow::bail!(
+            "interrupted (Ctrl-C): the arm was quick-stopped; --resume continues at the first unjudged demonstration"
+        );
+    }
+    let s = s?;
+    println!(
+        "{} demonstrations ({} judged successes), {} steps ({} held for a stale leader); dataset: {}",
+        s.episodes,
+        s.successes,
+        s.steps,
+        s.held_steps,
         dir.path().display()
     );
     Ok(())
