@@ -25,10 +25,9 @@ use torl_hw::runner::{
     self, Chunk, ChunkSource, EpisodeEnd, Human, Observer, PartError, Parts, Progress, StepInfo,
 };
 use torl_hw::stage::{Stage, Subtask};
-use torl_hw::types::{Action, Observation, Pose};
-use torl_sim::episode::StepRecord;
+use torl_hw::types::{Action, Observation};
+use torl_sim::rig_episode::rig_step_record;
 use torl_sim::task::Task;
-use torl_sim::world::ObjectState;
 
 /// What the demonstrator types during an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -214,36 +213,9 @@ impl<R: ?Sized> Observer<R, (), DemoStop> for DemoRows {
             _ => self.last_stage.clone(),
         };
         self.last_stage.clone_from(&stage);
-        let obs = step.obs;
-        let nothing = ObjectState {
-            position_m: [0.0; 3],
-            quaternion_xyzw: Pose::IDENTITY.quaternion_xyzw,
-            speed_m_s: 0.0,
-            tilt_rad: 0.0,
-        };
-        let record = StepRecord {
-            episode: self.episode,
-            step: step.step,
-            t_s: obs.t_s - self.t0_s,
-            stage: stage.clone(),
-            q_rad: obs.q_rad,
-            gripper_m: obs.gripper_m,
-            ee_pose: obs.ee_pose,
-            ee_target: obs.ee_target,
-            action: step.action.to_array(),
-            label: step.action.to_array(),
-            source: step.source,
-            limits: step.applied.limits.clone(),
-            cup: nothing,
-            egg: nothing,
-            egg_broken: false,
-            latch_angle_rad: 0.0,
-            latch_locked: false,
-            pads_on: [[false; 2]; 3],
-            wrench: obs.tactile.as_ref().map(|t| t.wrench),
-            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s - self.t0_s),
-            taxels_n: Vec::new(),
-        };
+        let mut record = rig_step_record(self.episode, self.t0_s, stage.clone(), step, None);
+        // The stamp on the episode's clock, as its rows' `t_s`.
+        record.tactile_stamp_s = record.tactile_stamp_s.map(|t| t - self.t0_s);
         self.rows.push((stage, crate::collect::row(&record, 0)));
     }
 }

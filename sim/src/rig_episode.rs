@@ -67,30 +67,58 @@ struct BeliefTrace<'f> {
 
 impl<R: ?Sized> Observer<R, WorldState, RigEnd> for BeliefTrace<'_> {
     fn step(&mut self, _robot: &R, s: &WorldState, step: &StepInfo<'_, RigEnd>) {
-        let obs = step.obs;
-        (self.on_step)(&StepRecord {
-            episode: self.episode,
-            step: step.step,
-            t_s: obs.t_s - self.t0_s,
-            stage: UNLABELLED_STAGE.into(),
-            q_rad: obs.q_rad,
-            gripper_m: obs.gripper_m,
-            ee_pose: obs.ee_pose,
-            ee_target: obs.ee_target,
-            action: step.action.to_array(),
-            label: step.action.to_array(),
-            source: step.source,
-            limits: step.applied.limits.clone(),
-            cup: s.cup,
-            egg: s.egg,
-            egg_broken: false,
-            latch_angle_rad: s.latch_angle_rad,
-            latch_locked: s.latch_locked,
-            pads_on: [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch],
-            wrench: obs.tactile.as_ref().map(|t| t.wrench),
-            tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
-            taxels_n: Vec::new(),
-        });
+        (self.on_step)(&rig_step_record(
+            self.episode,
+            self.t0_s,
+            UNLABELLED_STAGE.into(),
+            step,
+            Some(s),
+        ));
+    }
+}
+
+/// The [`StepRecord`] of one step on a backend that cannot see the objects: what the robot
+/// observed and was sent (the sent action is also the label), times from `t0_s` on the robot
+/// clock, `stage`, and the objects as `objects` believes them (`None`: zero poses, nothing
+/// touched).
+pub fn rig_step_record<O>(
+    episode: u64,
+    t0_s: f64,
+    stage: String,
+    step: &StepInfo<'_, O>,
+    objects: Option<&WorldState>,
+) -> StepRecord {
+    let obs = step.obs;
+    let nothing = crate::world::ObjectState {
+        position_m: [0.0; 3],
+        quaternion_xyzw: Pose::IDENTITY.quaternion_xyzw,
+        speed_m_s: 0.0,
+        tilt_rad: 0.0,
+    };
+    StepRecord {
+        episode,
+        step: step.step,
+        t_s: obs.t_s - t0_s,
+        stage,
+        q_rad: obs.q_rad,
+        gripper_m: obs.gripper_m,
+        ee_pose: obs.ee_pose,
+        ee_target: obs.ee_target,
+        action: step.action.to_array(),
+        label: step.action.to_array(),
+        source: step.source,
+        limits: step.applied.limits.clone(),
+        cup: objects.map_or(nothing, |s| s.cup),
+        egg: objects.map_or(nothing, |s| s.egg),
+        egg_broken: false,
+        latch_angle_rad: objects.map_or(0.0, |s| s.latch_angle_rad),
+        latch_locked: objects.is_some_and(|s| s.latch_locked),
+        pads_on: objects.map_or([[false; 2]; 3], |s| {
+            [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch]
+        }),
+        wrench: obs.tactile.as_ref().map(|t| t.wrench),
+        tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+        taxels_n: Vec::new(),
     }
 }
 

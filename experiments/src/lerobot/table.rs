@@ -253,10 +253,10 @@ pub fn write(path: &Path, table: &Table) -> Result<()> {
     Ok(())
 }
 
-/// A column chunk as read: values, definition levels, repetition levels, records.
-type Chunk<V> = (Vec<V>, Vec<i16>, Vec<i16>, usize);
+/// A column chunk as read: values, definition levels, repetition levels.
+type Chunk<V> = (Vec<V>, Vec<i16>, Vec<i16>);
 
-/// Values and levels of one column chunk of `rows` records.
+/// Values and levels of one column chunk of `rows` records (refused if it holds fewer).
 fn read_chunk<T: DataType>(reader: ColumnReader, rows: usize) -> Result<Chunk<T::T>> {
     let mut r = get_typed_column_reader::<T>(reader);
     let (mut values, mut def, mut rep) = (Vec::new(), Vec::new(), Vec::new());
@@ -269,7 +269,10 @@ fn read_chunk<T: DataType>(reader: ColumnReader, rows: usize) -> Result<Chunk<T:
         }
         done += records;
     }
-    Ok((values, def, rep, done))
+    if done != rows {
+        bail!("{done} records where the row group has {rows}");
+    }
+    Ok((values, def, rep))
 }
 
 /// The fixed width of a list column from its repetition levels, or an error.
@@ -309,6 +312,17 @@ fn no_nulls(def: &[i16], max_def: i16) -> Result<()> {
     }
 }
 
+/// Values and repetition levels of a chunk with no null value.
+fn dense<T: DataType>(
+    chunk: ColumnReader,
+    rows: usize,
+    max_def: i16,
+) -> Result<(Vec<T::T>, Vec<i16>)> {
+    let (v, def, rep) = read_chunk::<T>(chunk, rows)?;
+    no_nulls(&def, max_def)?;
+    Ok((v, rep))
+}
+
 /// One column chunk of `rows` records, read as [`Values`].
 fn read_values(
     chunk: ColumnReader,
@@ -317,46 +331,27 @@ fn read_values(
     rows: usize,
 ) -> Result<Values> {
     let max_def = d.max_def_level();
-    let check = |n: usize| -> Result<()> {
-        if n != rows {
-            bail!("{n} records where the row group has {rows}");
-        }
-        Ok(())
-    };
     Ok(match (d.physical_type(), list) {
         (Physical::FLOAT, _) => {
-            let (v, def, rep, n) = read_chunk::<FloatType>(chunk, rows)?;
-            check(n)?;
-            no_nulls(&def, max_def)?;
+            let (v, rep) = dense::<FloatType>(chunk, rows, max_def)?;
             Values::F32 {
                 width: width_of(&rep, rows)?,
                 data: v,
             }
         }
         (Physical::INT64, _) => {
-            let (v, def, rep, n) = read_chunk::<Int64Type>(chunk, rows)?;
-            check(n)?;
-            no_nulls(&def, max_def)?;
+            let (v, rep) = dense::<Int64Type>(chunk, rows, max_def)?;
             Values::I64 {
                 width: width_of(&rep, rows)?,
                 data: v,
             }
         }
-        (Physical::BOOLEAN, false) => {
-            let (v, def, _, n) = read_chunk::<BoolType>(chunk, rows)?;
-            check(n)?;
-            no_nulls(&def, max_def)?;
-            Values::Bool(v)
-        }
+        (Physical::BOOLEAN, false) => Values::Bool(dense::<BoolType>(chunk, rows, max_def)?.0),
         (Physical::BYTE_ARRAY, false) => {
-            let (v, def, _, n) = read_chunk::<ByteArrayType>(chunk, rows)?;
-            check(n)?;
-            no_nulls(&def, max_def)?;
-            Values::Str(strings(&v)?)
+            Values::Str(strings(&dense::<ByteArrayType>(chunk, rows, max_def)?.0)?)
         }
         (Physical::BYTE_ARRAY, true) => {
-            let (v, def, rep, n) = read_chunk::<ByteArrayType>(chunk, rows)?;
-            check(n)?;
+            let (v, def, rep) = read_chunk::<ByteArrayType>(chunk, rows)?;
             let mut all = strings(&v)?.into_iter();
             let mut lists: Vec<Vec<String>> = Vec::new();
             for (d, r) in def.iter().zip(&rep) {
