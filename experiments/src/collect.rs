@@ -212,23 +212,13 @@ pub fn collect(
         .with_context(|| format!("episode {episode}"))?;
         Ok((r, rows))
     };
-    let stage_column = column("stage").context("the dataset layout has no stage column")?;
-    let first = stage_column.start;
     for_each_in_order(
         jobs,
         done as u64..cfg.episodes as u64,
         make,
         episode,
         |i, (r, rows)| {
-            let rows: Vec<Vec<f32>> = rows
-                .rows
-                .into_iter()
-                .map(|(stage, mut row)| {
-                    row[first] = writer.stage_index(&stage) as f32;
-                    row
-                })
-                .collect();
-            writer.push_episode(i, &r.outcome.label(), &rows)?;
+            writer.push_labelled_episode(i, &r.outcome.label(), rows.rows)?;
             bar.inc(1);
             bar.set_message(r.outcome.label());
             Ok(())

@@ -323,7 +323,7 @@ pub fn collect_on_rig(
     start: torl_policy::start::Start,
 ) -> Result<RigCollectSummary> {
     use anyhow::Context;
-    use torl_policy::dataset::{DatasetWriter, column};
+    use torl_policy::dataset::DatasetWriter;
     use torl_policy::start::Start;
     let mut writer = match start {
         Start::Fresh => {
@@ -333,7 +333,6 @@ pub fn collect_on_rig(
         }
         Start::Resume => DatasetWriter::resume(dir.path())?,
     };
-    let stage = column("stage").map_or(0, |c| c.start);
     let mut held_steps = 0;
     for e in writer.manifest().episodes.len()..cfg.episodes {
         let robot = &mut rig.robot;
@@ -350,18 +349,11 @@ pub fn collect_on_rig(
         let demo = demo?;
         parked.context("cannot park the arm")?;
         held_steps += demo.held_steps;
-        let rows: Vec<Vec<f32>> = demo
-            .rows
-            .into_iter()
-            .map(|(name, mut row)| {
-                row[stage] = writer.stage_index(&name) as f32;
-                row
-            })
-            .collect();
-        writer.push_episode(e as u64, demo.verdict.label(), &rows)?;
+        let steps = demo.rows.len();
+        writer.push_labelled_episode(e as u64, demo.verdict.label(), demo.rows)?;
         println!(
             "demonstration {e}: {} steps, {:?}, {}",
-            rows.len(),
+            steps,
             demo.stop,
             demo.verdict.label()
         );

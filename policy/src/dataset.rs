@@ -307,6 +307,28 @@ impl DatasetWriter {
         }
     }
 
+    /// Writes one finished episode whose rows come with their stage names: each row's `stage`
+    /// column is set to the name's vocabulary index ([`Self::stage_index`], first seen first),
+    /// then the episode is written as [`Self::push_episode`] writes it.
+    pub fn push_labelled_episode(
+        &mut self,
+        episode: u64,
+        outcome: &str,
+        rows: Vec<(String, Vec<f32>)>,
+    ) -> Result<(), DatasetError> {
+        let stage = column("stage").map_or(0, |c| c.start);
+        let rows: Vec<Vec<f32>> = rows
+            .into_iter()
+            .map(|(name, mut row)| {
+                if let Some(v) = row.get_mut(stage) {
+                    *v = self.stage_index(&name) as f32;
+                }
+                row
+            })
+            .collect();
+        self.push_episode(episode, outcome, &rows)
+    }
+
     /// Writes one finished episode (`rows`, each [`ROW_WIDTH`] values) and lists it.
     pub fn push_episode(
         &mut self,

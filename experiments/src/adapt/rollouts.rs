@@ -51,16 +51,6 @@ pub const ROLLOUTS: &str = "rollouts";
 
 /// Appends one online episode's rows to the rollouts, numbering stages in first-seen order.
 pub(super) fn write_rollout(w: &mut DatasetWriter, log: &EpisodeLog) -> Result<()> {
-    let stage = torl_policy::dataset::column("stage").map_or(0, |c| c.start);
-    let rows: Vec<Vec<f32>> = log
-        .rows
-        .iter()
-        .map(|(name, row)| {
-            let mut row = row.clone();
-            row[stage] = w.stage_index(name) as f32;
-            row
-        })
-        .collect();
-    w.push_episode(log.episode, &log.outcome.label(), &rows)?;
+    w.push_labelled_episode(log.episode, &log.outcome.label(), log.rows.clone())?;
     Ok(())
 }
