@@ -1,7 +1,7 @@
 //! LeRobotDataset v3.0, both ways (docs/lerobot.md): `torl export lerobot` writes a torl dataset
 //! (demonstrations from `torl collect`, or an adaptation run's rollouts) as a LeRobot v3 directory
 //! that the `lerobot` package opens from its local root, and [`import`] reads such a directory back
-//! into a torl [`Dataset`], so that a dataset recorded elsewhere in LeRobot's layout trains the
+//! into a torl [`Dataset`](torl_policy::dataset::Dataset), so that a dataset recorded elsewhere in LeRobot's layout trains the
 //! stage estimator and the reference (`--dataset` of `train-stage` and `train-ref` takes either).
 //!
 //! The mapping between a torl row ([`torl_policy::dataset::COLUMNS`]) and a LeRobot frame is one
