@@ -223,19 +223,17 @@ impl<R: ?Sized> Observer<R, (), DemoStop> for DemoRows {
 /// One recorded demonstration.
 #[derive(Debug, Clone)]
 pub struct Demonstration {
-    /// Its rows with their stage names; the last one's is the verdict's label.
+    /// Its rows with their stage names (the last one's becomes the verdict's label once judged).
     pub rows: Vec<(String, Vec<f32>)>,
     /// How it stopped.
     pub stop: DemoStop,
-    /// The demonstrator's verdict.
-    pub verdict: Verdict,
     /// Steps during which the leader was stale (the arm held).
     pub held_steps: u64,
 }
 
-/// Records demonstration `episode` of `task` on an Active `robot`, driven by `leader`, marked and
-/// judged on `console`, for at most `time_limit_s`. The caller activates the robot, moves it to the
-/// start pose and parks it afterwards.
+/// Records demonstration `episode` of `task` on an Active `robot`, driven by `leader` and marked
+/// on `console`, for at most `time_limit_s`. The caller activates the robot, moves it to the start
+/// pose, parks it afterwards and then asks for the verdict.
 pub fn record_demonstration(
     robot: &mut dyn Robot,
     leader: &mut dyn HumanInput,
@@ -272,14 +270,9 @@ pub fn record_demonstration(
         )
         .map_err(|e| anyhow!("demonstration {episode}: {e}"))?
     };
-    let verdict = console.verdict(&format!("demonstration {episode}"))?;
-    if let Some(last) = rows.rows.last_mut() {
-        last.0 = verdict.label().to_owned();
-    }
     Ok(Demonstration {
         rows: rows.rows,
         stop: stop.outcome,
-        verdict,
         held_steps: human.holds,
     })
 }
@@ -346,16 +339,21 @@ pub fn collect_on_rig(
         let demo =
             record_demonstration(robot, leader, console, cfg.task, e as u64, cfg.time_limit_s);
         let parked = robot.deactivate();
-        let demo = demo?;
+        let mut demo = demo?;
         parked.context("cannot park the arm")?;
+        // Judged with the arm parked.
+        let verdict = console.verdict(&format!("demonstration {e}"))?;
+        if let Some(last) = demo.rows.last_mut() {
+            last.0 = verdict.label().to_owned();
+        }
         held_steps += demo.held_steps;
         let steps = demo.rows.len();
-        writer.push_labelled_episode(e as u64, demo.verdict.label(), demo.rows)?;
+        writer.push_labelled_episode(e as u64, verdict.label(), demo.rows)?;
         println!(
             "demonstration {e}: {} steps, {:?}, {}",
             steps,
             demo.stop,
-            demo.verdict.label()
+            verdict.label()
         );
     }
     let m = writer.manifest();
