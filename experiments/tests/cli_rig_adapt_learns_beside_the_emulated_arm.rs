@@ -129,4 +129,22 @@ fn rig_adapt_stores_judged_chunks_learns_in_the_background_and_resumes() {
         all.iter().any(|r| r["actor_step"].as_u64().is_some()),
         "{all:?}"
     );
+    // The rollouts hold every judged episode once, with its steps and verdict, across the resume.
+    let data = torl_policy::dataset::Dataset::open(&out.join("rollouts")).unwrap();
+    let got: Vec<(u64, String)> = data
+        .manifest
+        .episodes
+        .iter()
+        .map(|e| (e.steps, e.outcome.clone()))
+        .collect();
+    let want: Vec<(u64, String)> = all
+        .iter()
+        .map(|r| {
+            (
+                r["steps"].as_u64().unwrap(),
+                r["outcome"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect();
+    assert_eq!(got, want);
 }

@@ -4,6 +4,7 @@
 //! episode's chunks by the operator's verdict.
 use super::console::Verdict;
 use crate::adapt::config::{AdaptConfig, Router, Window};
+use crate::adapt::episode::StepReference;
 use crate::adapt::learned_router;
 use crate::adapt::route::{BeliefRouter, EstimatorRouter, WindowRouter};
 use crate::adapt::scripted::Scripted;
@@ -14,8 +15,8 @@ use std::time::Instant;
 use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 use torl_hw::runner::{
-    self, Chunk, ChunkRun, ChunkSource, Flow, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo,
-    Takeover, Unobserved,
+    self, Chunk, ChunkRun, ChunkSource, Flow, Observer, PartError, Parts, PlanOrTimeLimit, RigEnd,
+    StepInfo, Takeover, Unobserved,
 };
 use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
@@ -125,6 +126,35 @@ pub struct RigEpisodeLog {
     pub slowest_boundary_s: f64,
     /// The stored chunks; the last one still waits for the verdict ([`seal_episode`]).
     pub chunks: Vec<ChunkTransition>,
+    /// Every step as a rollout row with its stage name (collection with `record_rollouts`; empty
+    /// otherwise): the reference's action as the label, no object state, no stage (the rig sees
+    /// none); the last row's name becomes the verdict's label.
+    pub rows: Vec<(String, Vec<f32>)>,
+}
+
+/// The rig loop's observer that turns every step into a rollout row.
+struct RigRows {
+    episode: u64,
+    t0_s: f64,
+    rows: Vec<(String, Vec<f32>)>,
+}
+
+impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows {
+    fn step(&mut self, _: &(dyn Robot + 'x), view: &StepReference, step: &StepInfo<'_, RigEnd>) {
+        let stage = torl_sim::rig_episode::UNLABELLED_STAGE.to_owned();
+        let mut record = torl_sim::rig_episode::rig_step_record(
+            self.episode,
+            self.t0_s,
+            stage.clone(),
+            step,
+            None,
+        );
+        record.tactile_stamp_s = record.tactile_stamp_s.map(|t| t - self.t0_s);
+        if let Some(a) = view.action {
+            record.label = a;
+        }
+        self.rows.push((stage, crate::collect::row(&record, 0)));
+    }
 }
 
 /// The settings of one rig episode.
@@ -149,13 +179,17 @@ struct RigAdapt<'a, 'r, 's> {
     actor: &'r mut ActorSlot<'s>,
     noise: Option<(&'r mut ChaCha8Rng, f64)>,
     slowest_boundary_s: f64,
+    /// Steps run of the current chunk.
+    step_in_chunk: usize,
+    /// What observers see of the step just run.
+    view: StepReference,
 }
 
 impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
-    type View = ();
+    type View = StepReference;
 
-    fn view(&self) -> &() {
-        &()
+    fn view(&self) -> &StepReference {
+        &self.view
     }
 
     fn begin(&mut self, _robot: &(dyn Robot + 'x), obs: &Observation) -> Result<(), PartError> {
@@ -184,6 +218,7 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
             notes: None,
         };
+        self.step_in_chunk = 0;
         let chunk = self
             .core
             .plan(&mut *self.reference, obs, route, false, drive)?;
@@ -198,6 +233,8 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         _robot: &(dyn Robot + 'x),
         step: &StepInfo<'_, RigEnd>,
     ) -> Result<Flow, PartError> {
+        self.view.action = self.core.reference_action(self.step_in_chunk);
+        self.step_in_chunk += 1;
         self.core.observe(step.obs);
         self.router.observe(step.obs);
         self.reference.observe(step.obs);
@@ -243,6 +280,7 @@ pub fn run_rig_episode(
         } => (human, Some((noise, noise_std))),
         RigMode::Evaluate => (None, None),
     };
+    let record_rows = noise.is_some() && cfg.record_rollouts;
     let mut source = RigAdapt {
         core: WindowCore::new(
             &cfg.layout,
@@ -258,9 +296,23 @@ pub fn run_rig_episode(
         actor,
         noise: noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
         slowest_boundary_s: 0.0,
+        step_in_chunk: 0,
+        view: StepReference::default(),
     };
-    let mut end = PlanOrTimeLimit::new(robot.now_s(), spec.time_limit_s);
+    let t0 = robot.now_s();
+    let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
     let mut takeover = Takeover(human);
+    let mut rows = RigRows {
+        episode: spec.episode,
+        t0_s: t0,
+        rows: Vec::new(),
+    };
+    let mut unobserved = Unobserved;
+    let observer: &mut dyn Observer<dyn Robot, StepReference, RigEnd> = if record_rows {
+        &mut rows
+    } else {
+        &mut unobserved
+    };
     let run = runner::run_episode(
         robot,
         Parts {
@@ -268,7 +320,7 @@ pub fn run_rig_episode(
             human: &mut takeover,
             perturb: None,
             end: &mut end,
-            observer: &mut Unobserved,
+            observer,
         },
     )?;
     Ok(RigEpisodeLog {
@@ -282,6 +334,7 @@ pub fn run_rig_episode(
         queries: source.core.queries,
         slowest_boundary_s: source.slowest_boundary_s,
         chunks: std::mem::take(&mut source.core.chunks),
+        rows: rows.rows,
     })
 }
 

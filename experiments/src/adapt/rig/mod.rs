@@ -315,6 +315,7 @@ pub fn rig_adapt(
     rig.robot.configure().context("cannot bring up the arm")?;
     let budget_s = cfg.budget_min * 60.0;
     let mut rows = judged_rows(dir, state.episodes_done);
+    let mut rollouts = super::rollouts::rollout_writer(cfg, dir, start, state.episodes_done)?;
     let mut slowest_s: f64 = 0.0;
     while state.online_s < budget_s {
         let i = state.episodes_done;
@@ -360,6 +361,14 @@ pub fn rig_adapt(
         current = slot.current;
         let actor_step = current.as_ref().map(|(_, s)| *s);
         seal_episode(&mut log.chunks, verdict, log.end);
+        if let Some(w) = rollouts.as_mut() {
+            let mut steps = std::mem::take(&mut log.rows);
+            if let Some(last) = steps.last_mut() {
+                last.0 = verdict.label().to_owned();
+            }
+            w.push_labelled_episode(i, verdict.label(), steps)
+                .context("recording the rollout")?;
+        }
         let chunks = log.chunks.len();
         let (mut stopped, steps, behind) = learner.stop(Finish::Now, cfg)?;
         stopped.store(std::mem::take(&mut log.chunks))?;
