@@ -5,7 +5,7 @@
 //!
 //! Every step is the demonstrator's: the follower mirrors the leader arm through the host's safety
 //! layer (the one `Robot::write` path, so its limits hold), and a stale leader holds the arm. The
-//! demonstrator marks stages on the console: each `n` + Enter moves to the next stage of the task's
+//! demonstrator marks stages on the console: each Enter alone moves to the next stage of the task's
 //! list (`Subtask::phases` of each subtask in order, starting at the first), `e` + Enter ends the
 //! episode, and after it a verdict (`s` / `f` + Enter) becomes the episode's outcome. Nothing here
 //! judges success: the verdict is the demonstrator's.
@@ -15,10 +15,14 @@
 //! limit. The console is a trait, so tests script it.
 
 use crate::adapt::rig::{Verdict, parse_verdict};
-use anyhow::{Result, anyhow};
+use anyhow::{Result, anyhow, bail};
 use nalgebra::Isometry3;
 use std::io::BufRead;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::RecvTimeoutError;
 use std::sync::mpsc::{Receiver, channel};
+use std::time::Duration;
 use torl_hw::intervention::{HumanControl, HumanInput};
 use torl_hw::robot::Robot;
 use torl_hw::runner::{
@@ -40,6 +44,8 @@ pub enum DemoKey {
 
 /// The demonstrator's console.
 pub trait DemoConsole {
+    /// A demonstration is about to start: forget anything typed since the last verdict.
+    fn begin(&mut self) {}
     /// The next key typed and not yet taken, if any (called once per control step; never
     /// blocks).
     fn key(&mut self) -> Option<DemoKey>;
@@ -52,10 +58,11 @@ pub trait DemoConsole {
 pub struct TypedConsole {
     keys: Receiver<DemoKey>,
     verdicts: Receiver<Verdict>,
+    stop: Option<Arc<AtomicBool>>,
 }
 
 /// What the console prints for a line it does not know.
-const HINT: &str = "demonstration console: `n` + Enter marks the next stage, `e` + Enter ends the episode, `s` or `f` + Enter judges it";
+const HINT: &str = "demonstration console: Enter marks the next stage, `e` + Enter ends the episode, `s` or `f` + Enter judges it";
 
 impl TypedConsole {
     /// Starts the reader thread on `input`; it ends at EOF.
@@ -66,7 +73,7 @@ impl TypedConsole {
             for line in input.lines() {
                 let Ok(line) = line else { break };
                 let sent = match line.trim().to_ascii_lowercase().as_str() {
-                    "n" | "next" => key_tx.send(DemoKey::NextStage).is_ok(),
+                    "" | "next" => key_tx.send(DemoKey::NextStage).is_ok(),
                     "e" | "end" => key_tx.send(DemoKey::End).is_ok(),
                     other => match parse_verdict(other) {
                         Some(v) => verdict_tx.send(v).is_ok(),
@@ -81,20 +88,47 @@ impl TypedConsole {
                 }
             }
         });
-        TypedConsole { keys, verdicts }
+        TypedConsole {
+            keys,
+            verdicts,
+            stop: None,
+        }
+    }
+
+    /// Gives up waiting for a verdict once `stop` is set (the driver's quick-stop flag, raised
+    /// by Ctrl-C), so an interrupt at the prompt ends the collection.
+    pub fn with_stop(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = Some(stop);
+        self
     }
 }
 
 impl DemoConsole for TypedConsole {
+    fn begin(&mut self) {
+        while self.keys.try_recv().is_ok() || self.verdicts.try_recv().is_ok() {}
+    }
+
     fn key(&mut self) -> Option<DemoKey> {
         self.keys.try_recv().ok()
     }
 
     fn verdict(&mut self, what: &str) -> Result<Verdict> {
         eprintln!("{what}: success? type `s` or `f` + Enter");
-        self.verdicts.recv().map_err(|_| {
-            anyhow!("no verdict for {what}: the console input closed (the episode was not stored)")
-        })
+        // Keys typed before the prompt belong to the episode that ended.
+        while self.keys.try_recv().is_ok() {}
+        loop {
+            match self.verdicts.recv_timeout(Duration::from_millis(100)) {
+                Ok(v) => return Ok(v),
+                Err(RecvTimeoutError::Timeout) => {
+                    if self.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
+                        bail!("interrupted at the verdict of {what} (the episode was not stored)");
+                    }
+                }
+                Err(RecvTimeoutError::Disconnected) => bail!(
+                    "no verdict for {what}: the console input closed (the episode was not stored)"
+                ),
+            }
+        }
     }
 }
 
@@ -213,9 +247,7 @@ impl<R: ?Sized> Observer<R, (), DemoStop> for DemoRows {
             _ => self.last_stage.clone(),
         };
         self.last_stage.clone_from(&stage);
-        let mut record = rig_step_record(self.episode, self.t0_s, stage.clone(), step, None);
-        // The stamp on the episode's clock, as its rows' `t_s`.
-        record.tactile_stamp_s = record.tactile_stamp_s.map(|t| t - self.t0_s);
+        let record = rig_step_record(self.episode, self.t0_s, stage.clone(), step, None);
         self.rows.push((stage, crate::collect::row(&record, 0)));
     }
 }
@@ -286,8 +318,78 @@ pub struct RigCollectConfig {
     pub episodes: usize,
     /// Longest demonstration, s.
     pub time_limit_s: f64,
+    /// How close the leader must be before a demonstration starts.
+    pub align: AlignConfig,
     /// The rig.
     pub rig: crate::rig::RigSetup,
+}
+
+/// How close the leader must come to the follower, parked at its start pose, before a
+/// demonstration records: the follower would otherwise run toward wherever the leader was left (at
+/// up to the take-over's step limits, 0.4 m/s at 20 Hz).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AlignConfig {
+    /// Largest TCP distance, m. Default 0.01.
+    pub translation_m: f64,
+    /// Largest TCP rotation, rad. Default 0.05.
+    pub rotation_rad: f64,
+    /// Largest gripper difference, m. Default 0.01.
+    pub gripper_m: f64,
+    /// Longest wait, s, before the collection stops with the reason. Default 120.
+    pub timeout_s: f64,
+}
+
+impl Default for AlignConfig {
+    fn default() -> Self {
+        AlignConfig {
+            translation_m: 0.01,
+            rotation_rad: 0.05,
+            gripper_m: 0.01,
+            timeout_s: 120.0,
+        }
+    }
+}
+
+/// Holds the Active `robot` where it is until `leader` is within `align` of it; an error after
+/// `align.timeout_s` (or once `stop` is set) says how far the leader still is.
+pub fn wait_for_leader(
+    robot: &mut dyn Robot,
+    leader: &mut dyn HumanInput,
+    align: &AlignConfig,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let period = robot.spec().control_period_s;
+    let t0 = robot.now_s();
+    let mut far = None;
+    loop {
+        let obs = robot.read()?;
+        if let Some(a) = leader.human_action(&obs.ee_pose.to_isometry()) {
+            let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let (dp, dr) = (norm(a.delta_position_m), norm(a.delta_rotation_rad));
+            let dg = (a.gripper_m - obs.gripper_m).abs();
+            if dp <= align.translation_m && dr <= align.rotation_rad && dg <= align.gripper_m {
+                return Ok(());
+            }
+            far = Some((dp, dr, dg));
+        }
+        if stop.load(Ordering::SeqCst) {
+            bail!("interrupted while waiting for the leader arm");
+        }
+        if robot.now_s() - t0 > align.timeout_s {
+            let at = far.map_or("no fresh command from it".to_owned(), |(p, r, g)| {
+                format!("still ≥ {p:.3} m, {r:.3} rad, gripper {g:.3} m away")
+            });
+            bail!(
+                "the leader arm did not come within {} m, {} rad and {} m of the follower's start pose in {} s ({at}); hold the leader there before each demonstration",
+                align.translation_m,
+                align.rotation_rad,
+                align.gripper_m,
+                align.timeout_s
+            );
+        }
+        robot.write(&Action::hold(obs.gripper_m))?;
+        robot.advance(period)?;
+    }
 }
 
 /// What a rig collection recorded.
@@ -324,17 +426,44 @@ pub fn collect_on_rig(
             dir.write_json("config.json", cfg)?;
             w
         }
-        Start::Resume => DatasetWriter::resume(dir.path())?,
+        Start::Resume => {
+            let file = dir.path().join("config.json");
+            let saved: serde_json::Value = std::fs::read_to_string(&file)
+                .map_err(anyhow::Error::from)
+                .and_then(|t| Ok(serde_json::from_str(&t)?))
+                .with_context(|| format!("cannot read {}", file.display()))?;
+            if saved != serde_json::to_value(cfg)? {
+                bail!(
+                    "{}: the collection was started with other settings; repeat its command with --resume",
+                    file.display()
+                );
+            }
+            DatasetWriter::resume(dir.path())?
+        }
     };
     let mut held_steps = 0;
+    let stop = rig.robot.stop_flag();
     for e in writer.manifest().episodes.len()..cfg.episodes {
+        // `activate` clears the quick-stop flag: an interrupt seen so far ends the collection.
+        if stop.load(Ordering::SeqCst) {
+            bail!("interrupted before demonstration {e}");
+        }
         let robot = &mut rig.robot;
         robot.activate()?;
-        robot
+        eprintln!("demonstration {e}: bring the leader arm to the follower's start pose");
+        let ready = robot
             .move_to_joints(&rig.arm.start_pose_rad)
-            .context("cannot reach the start pose")?;
+            .context("cannot reach the start pose")
+            .and_then(|()| wait_for_leader(robot, leader, &cfg.align, &stop));
+        if let Err(err) = ready {
+            return Err(match robot.deactivate() {
+                Ok(()) => err,
+                Err(p) => err.context(format!("and the arm could not be parked: {p}")),
+            });
+        }
+        console.begin();
         eprintln!(
-            "demonstration {e}: drive with the leader arm (`n` + Enter: next stage, `e` + Enter: end)"
+            "demonstration {e}: drive with the leader arm (Enter: next stage, `e` + Enter: end)"
         );
         let demo =
             record_demonstration(robot, leader, console, cfg.task, e as u64, cfg.time_limit_s);
@@ -363,4 +492,36 @@ pub fn collect_on_rig(
         steps: m.episodes.iter().map(|x| x.steps).sum(),
         held_steps,
     })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    /// Enter alone marks a stage and `e` ends; what was typed before a demonstration begins, or
+    /// before its verdict is asked, does not carry into it.
+    #[test]
+    fn the_console_keeps_keys_and_verdicts_to_their_own_episode() {
+        let input = std::io::Cursor::new(b"s\ne\n".to_vec());
+        let mut c = TypedConsole::spawn(input);
+        std::thread::sleep(Duration::from_millis(100));
+        c.begin();
+        assert_eq!(
+            c.key(),
+            None,
+            "the stray `e` and `s` were typed before the episode"
+        );
+        let input = std::io::Cursor::new(b"\nnext\ne\nf\n".to_vec());
+        let mut c = TypedConsole::spawn(input);
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(c.key(), Some(DemoKey::NextStage));
+        assert_eq!(c.key(), Some(DemoKey::NextStage));
+        assert_eq!(c.verdict("d").unwrap(), Verdict::Failure);
+        assert_eq!(
+            c.key(),
+            None,
+            "the `e` before the prompt went with the verdict"
+        );
+    }
 }

@@ -7,12 +7,12 @@
 
 use anyhow::Result;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 use torl_experiments::adapt::rig::Verdict;
 use torl_experiments::rig::{Link, RigSetup, open_rig};
 use torl_experiments::rig_collect::{
-    DemoConsole, DemoKey, RigCollectConfig, collect_on_rig, stage_list,
+    AlignConfig, DemoConsole, DemoKey, RigCollectConfig, collect_on_rig, stage_list,
 };
 use torl_experiments::rundir::RunDir;
 use torl_hw::intervention::{LeaderArm, LeaderTakeover, LeaderTakeoverConfig, TakeoverSwitch};
@@ -25,16 +25,22 @@ use torl_policy::start::Start;
 use torl_sim::scene::{SceneConfig, default_scene_path};
 use torl_sim::task::Task;
 
-/// Marks the next stage every `every` steps, ends at step `end`, and judges from a list.
+/// Marks the next stage every `every` steps, ends at step `end`, and judges from a list; the
+/// scripted demonstrator holds the leader at the start pose until the demonstration's first step,
+/// and returns it there after each verdict.
 struct Script {
     calls: u64,
     every: u64,
     end: u64,
     verdicts: Vec<Verdict>,
+    at_start: Arc<AtomicBool>,
+    /// The gripper the leader shows at the start pose (f64 bits): where the follower's is.
+    home_gripper: Arc<AtomicU64>,
 }
 
 impl DemoConsole for Script {
     fn key(&mut self) -> Option<DemoKey> {
+        self.at_start.store(false, Ordering::SeqCst);
         self.calls += 1;
         if self.calls == self.end {
             self.calls = 0;
@@ -46,6 +52,10 @@ impl DemoConsole for Script {
     }
 
     fn verdict(&mut self, _what: &str) -> Result<Verdict> {
+        // The follower's gripper stays where the demonstration left it.
+        self.home_gripper
+            .store(GRIPPER_M.to_bits(), Ordering::SeqCst);
+        self.at_start.store(true, Ordering::SeqCst);
         Ok(self.verdicts.remove(0))
     }
 }
@@ -71,20 +81,33 @@ fn leader_demonstrations_are_recorded_as_the_demonstrator_marked_and_judged_them
     };
     let mut rig = open_rig(&setup, &arm).unwrap();
     rig.robot.configure().unwrap();
+    rig.robot.activate().unwrap();
+    rig.robot.move_to_joints(&arm.start_pose_rad).unwrap();
+    let start_gripper = rig.robot.read().unwrap().gripper_m;
+    rig.robot.deactivate().unwrap();
     // The scripted leader: its command frames every 5 ms on the leader's own bus.
     let (mut leader_side, host_side) = InProcessBus::pair("leader");
     let stop = Arc::new(AtomicBool::new(false));
+    let at_start = Arc::new(AtomicBool::new(true));
+    let home_gripper = Arc::new(AtomicU64::new(start_gripper.to_bits()));
+    let start = arm.start_pose_rad;
     let mut target = arm.start_pose_rad;
     target[0] += OFFSET_RAD;
     target[2] -= OFFSET_RAD;
     let sender = {
-        let stop = stop.clone();
+        let (stop, at_start, home_gripper) = (stop.clone(), at_start.clone(), home_gripper.clone());
         std::thread::spawn(move || {
             while !stop.load(Ordering::Relaxed) {
-                let mut frames = encode(&Command::JointTargets { q_rad: target }).unwrap();
+                let home = at_start.load(Ordering::SeqCst);
+                let q_rad = if home { start } else { target };
+                let mut frames = encode(&Command::JointTargets { q_rad }).unwrap();
                 frames.extend(
                     encode(&Command::Gripper {
-                        stroke_m: GRIPPER_M,
+                        stroke_m: if home {
+                            f64::from_bits(home_gripper.load(Ordering::SeqCst))
+                        } else {
+                            GRIPPER_M
+                        },
                         effort_nm: 1.0,
                         code: GripperCode::Enable,
                         set_zero: false,
@@ -114,6 +137,8 @@ fn leader_demonstrations_are_recorded_as_the_demonstrator_marked_and_judged_them
         every: 8,
         end: 60,
         verdicts: vec![Verdict::Success, Verdict::Failure],
+        at_start: at_start.clone(),
+        home_gripper: home_gripper.clone(),
     };
     let out = std::env::temp_dir().join(format!("torl-rig-collect-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
@@ -122,6 +147,7 @@ fn leader_demonstrations_are_recorded_as_the_demonstrator_marked_and_judged_them
         task: Task::Cup,
         episodes: 2,
         time_limit_s: 30.0,
+        align: AlignConfig::default(),
         rig: setup,
     };
     let s = collect_on_rig(

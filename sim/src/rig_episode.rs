@@ -78,8 +78,8 @@ impl<R: ?Sized> Observer<R, WorldState, RigEnd> for BeliefTrace<'_> {
 }
 
 /// The [`StepRecord`] of one step on a backend that cannot see the objects: what the robot
-/// observed and was sent (the sent action is also the label), times from `t0_s` on the robot
-/// clock, `stage`, and the objects as `objects` believes them (`None`: zero poses, nothing
+/// observed and was sent (the sent action is also the label), times (the step's and its tactile
+/// sample's) from `t0_s` on the robot clock, `stage`, and the objects as `objects` believes them (`None`: zero poses, nothing
 /// touched).
 pub fn rig_step_record<O>(
     episode: u64,
@@ -117,7 +117,7 @@ pub fn rig_step_record<O>(
             [s.pads_on_cup, s.pads_on_egg, s.pads_on_latch]
         }),
         wrench: obs.tactile.as_ref().map(|t| t.wrench),
-        tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s),
+        tactile_stamp_s: obs.tactile.as_ref().map(|t| t.stamp_s - t0_s),
         taxels_n: Vec::new(),
     }
 }

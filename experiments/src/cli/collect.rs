@@ -43,8 +43,8 @@ pub struct Args {
     #[arg(long, requires = "out")]
     resume: bool,
     /// Who demonstrates: the simulator's privileged expert, or a person on the Piper through
-    /// the leader arm (--leader-can; `n` + Enter marks the next stage, `e` + Enter ends an
-    /// episode, `s`/`f` + Enter judges it).
+    /// the leader arm (--leader-can; each episode waits for the leader at the follower's start
+    /// pose, Enter marks the next stage, `e` + Enter ends the episode, `s`/`f` + Enter judges it).
     #[arg(long, value_parser = choice::<RunOn>(), default_value = "sim")]
     backend: RunOn,
     #[command(flatten)]
@@ -120,6 +120,7 @@ fn collect_piper(a: Args) -> Result<()> {
             .max_episode_s
             .unwrap_or(f64::INFINITY)
             .min(a.task.time_limit_s(&scene)),
+        align: torl_experiments::rig_collect::AlignConfig::default(),
         rig: setup,
     };
     let start = Start::from_resume_flag(a.resume);
@@ -131,7 +132,8 @@ fn collect_piper(a: Args) -> Result<()> {
     rig.robot.configure().context("cannot bring up the arm")?;
     let mut console = torl_experiments::rig_collect::TypedConsole::spawn(std::io::BufReader::new(
         std::io::stdin(),
-    ));
+    ))
+    .with_stop(interrupted.clone());
     let s = torl_experiments::rig_collect::collect_on_rig(
         &cfg,
         &mut rig,

@@ -149,7 +149,6 @@ impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows {
             step,
             None,
         );
-        record.tactile_stamp_s = record.tactile_stamp_s.map(|t| t - self.t0_s);
         if let Some(a) = view.action {
             record.label = a;
         }
