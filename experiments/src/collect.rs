@@ -148,6 +148,39 @@ pub struct CollectSummary {
     pub stages: Vec<String>,
 }
 
+/// The dataset writer of a collection of `episodes` whose settings are `cfg`: a new dataset in
+/// `dir` with `cfg` saved as `config.json` (refused where a dataset already is, before anything is
+/// written), or the one there continued, refused when `config.json` holds other settings. The
+/// simulator's and the rig's collections share it.
+pub fn dataset_writer(
+    dir: &RunDir,
+    start: Start,
+    episodes: usize,
+    cfg: &impl Serialize,
+) -> Result<DatasetWriter> {
+    match start {
+        Start::Fresh => {
+            let w = DatasetWriter::create(dir.path(), episodes)?;
+            dir.write_json("config.json", cfg)?;
+            Ok(w)
+        }
+        Start::Resume => {
+            let file = dir.path().join("config.json");
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("cannot read {}", file.display()))?;
+            let saved: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a collection config", file.display()))?;
+            if saved != serde_json::to_value(cfg)? {
+                bail!(
+                    "{}: the collection was started with other settings; repeat its command with --resume",
+                    file.display()
+                );
+            }
+            Ok(DatasetWriter::resume(dir.path())?)
+        }
+    }
+}
+
 /// Runs (or resumes) the collection `cfg` in `dir`, `jobs` episodes at a time. The dataset is the
 /// same, byte for byte, for any `jobs`: episodes are independent and written in order.
 pub fn collect(
@@ -157,29 +190,7 @@ pub fn collect(
     jobs: Jobs,
 ) -> Result<CollectSummary> {
     cfg.coverage.validate().map_err(anyhow::Error::msg)?;
-    let mut writer = match start {
-        Start::Fresh => {
-            // Refuses a directory that already holds a dataset before anything is written.
-            let w = DatasetWriter::create(dir.path(), cfg.episodes)?;
-            dir.write_json("config.json", cfg)?;
-            w
-        }
-        Start::Resume => {
-            let file = dir.path().join("config.json");
-            let saved: CollectConfig = serde_json::from_str(
-                &std::fs::read_to_string(&file)
-                    .with_context(|| format!("cannot read {}", file.display()))?,
-            )
-            .with_context(|| format!("{} is not a collection config", file.display()))?;
-            if &saved != cfg {
-                bail!(
-                    "{}: the collection was started with other settings; repeat its command",
-                    file.display()
-                );
-            }
-            DatasetWriter::resume(dir.path())?
-        }
-    };
+    let mut writer = dataset_writer(dir, start, cfg.episodes, cfg)?;
     let scene = SceneConfig::load(&cfg.scene, None)
         .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
     let done = writer.manifest().episodes.len();

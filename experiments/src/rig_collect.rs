@@ -418,29 +418,7 @@ pub fn collect_on_rig(
     start: torl_policy::start::Start,
 ) -> Result<RigCollectSummary> {
     use anyhow::Context;
-    use torl_policy::dataset::DatasetWriter;
-    use torl_policy::start::Start;
-    let mut writer = match start {
-        Start::Fresh => {
-            let w = DatasetWriter::create(dir.path(), cfg.episodes)?;
-            dir.write_json("config.json", cfg)?;
-            w
-        }
-        Start::Resume => {
-            let file = dir.path().join("config.json");
-            let saved: serde_json::Value = std::fs::read_to_string(&file)
-                .map_err(anyhow::Error::from)
-                .and_then(|t| Ok(serde_json::from_str(&t)?))
-                .with_context(|| format!("cannot read {}", file.display()))?;
-            if saved != serde_json::to_value(cfg)? {
-                bail!(
-                    "{}: the collection was started with other settings; repeat its command with --resume",
-                    file.display()
-                );
-            }
-            DatasetWriter::resume(dir.path())?
-        }
-    };
+    let mut writer = crate::collect::dataset_writer(dir, start, cfg.episodes, cfg)?;
     let mut held_steps = 0;
     let stop = rig.robot.stop_flag();
     for e in writer.manifest().episodes.len()..cfg.episodes {

@@ -96,6 +96,20 @@ impl Table {
         self.columns.first().map_or(0, |c| c.values.rows())
     }
 
+    /// Refuses columns of different row counts, naming `file` and the first odd column.
+    fn check_rows(&self, file: &Path) -> Result<()> {
+        let rows = self.rows();
+        match self.columns.iter().find(|c| c.values.rows() != rows) {
+            Some(c) => bail!(
+                "{}: column `{}` has {} rows, the first column {rows}",
+                file.display(),
+                c.name,
+                c.values.rows()
+            ),
+            None => Ok(()),
+        }
+    }
+
     /// The column `name`, or an error naming it and `file`.
     pub fn column(&self, name: &str, file: &Path) -> Result<&Values> {
         if let Some(c) = self.columns.iter().find(|c| c.name == name) {
@@ -157,15 +171,8 @@ fn fixed_levels(rows: usize, width: usize) -> Vec<i16> {
 
 /// Writes `table` to `path` (a new file; the caller renames a finished directory into place).
 pub fn write(path: &Path, table: &Table) -> Result<()> {
+    table.check_rows(path)?;
     let rows = table.rows();
-    if let Some(c) = table.columns.iter().find(|c| c.values.rows() != rows) {
-        bail!(
-            "{}: column `{}` has {} rows, the first column {rows}",
-            path.display(),
-            c.name,
-            c.values.rows()
-        );
-    }
     let fields = table
         .columns
         .iter()
@@ -433,15 +440,7 @@ pub fn read(path: &Path) -> Result<Table> {
         let values = read_all().with_context(|| format!("{}: column `{name}`", path.display()))?;
         table.columns.push(Column { name, values });
     }
-    let rows = table.rows();
-    if let Some(c) = table.columns.iter().find(|c| c.values.rows() != rows) {
-        bail!(
-            "{}: column `{}` has {} rows, the first column {rows}",
-            path.display(),
-            c.name,
-            c.values.rows()
-        );
-    }
+    table.check_rows(path)?;
     Ok(table)
 }
 
