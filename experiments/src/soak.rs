@@ -144,6 +144,7 @@ pub fn soak(cfg: &SoakConfig, arm: &RigConfig, dir: &RunDir) -> Result<SoakResul
     let every = secs("sample_s", cfg.sample_s)?;
     dir.write_json("config.json", cfg)?;
     let setup = RigSetup {
+        emulator_world: None,
         link: Link::Emulator,
         can_log: None,
         tactile_udp: None,

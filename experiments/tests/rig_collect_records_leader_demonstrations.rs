@@ -70,6 +70,7 @@ fn leader_demonstrations_are_recorded_as_the_demonstrator_marked_and_judged_them
     let scene = SceneConfig::load(&default_scene_path(), None).unwrap();
     let arm = scene.rig_config();
     let setup = RigSetup {
+        emulator_world: None,
         link: Link::Emulator,
         can_log: None,
         tactile_udp: None,

@@ -39,6 +39,8 @@ pub enum Stream {
     Coverage = 6,
     /// Flow noise of a learned reference in an episode.
     Reference = 7,
+    /// Pad packets a rehearsal's emulated lossy link drops (`--emulator-packet-loss`).
+    PacketLoss = 8,
 }
 
 /// The sub-seed of `stream` for item `index` (e.g. the episode number) of the run seeded `seed`.

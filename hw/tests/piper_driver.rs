@@ -554,3 +554,37 @@ fn another_master_seen_before_activation_refuses_to_start_and_moves_nothing() {
     assert_eq!(r.robot.stats().frames_sent, sent_before, "nothing was sent");
     assert!(r.arm.first_quick_stop().is_none());
 }
+
+#[test]
+fn a_control_step_that_runs_past_the_next_deadline_counts_as_an_overrun() {
+    // The clock jumps over the slow step with nothing on the bus: feedback may be that old.
+    let config = PiperConfig {
+        feedback_timeout_s: 0.25,
+        ..PiperConfig::default()
+    };
+    let mut r = active_with(at_ready(), config);
+    let period = r.robot.spec().control_period_s;
+    hold_for(&mut r, 1.0);
+    let on_time = r.robot.control_timing();
+    assert_eq!(on_time.ticks, 20);
+    assert_eq!(on_time.overruns, 0);
+    assert!(on_time.lateness_max_s < 1e-3, "{on_time:?}");
+    // A step whose work takes 1.4 periods wakes the next one 0.4 periods late: late, no overrun.
+    let slow_step = |r: &mut SimRig, periods: f64| {
+        r.robot.write(&Action::hold(0.05)).unwrap();
+        r.clock.advance(Duration::from_secs_f64(periods * period));
+        r.robot.advance(period).unwrap();
+        r.robot.control_timing()
+    };
+    let late = slow_step(&mut r, 1.4);
+    assert_eq!((late.ticks, late.overruns), (21, 0));
+    assert!(
+        (late.lateness_max_s - 0.4 * period).abs() < 1e-3,
+        "{late:?}"
+    );
+    // One of 2.4 periods runs past the next deadline too: an overrun, and the schedule re-phases
+    // a period after it.
+    let overrun = slow_step(&mut r, 2.4);
+    assert_eq!((overrun.ticks, overrun.overruns), (22, 1));
+    assert!(overrun.lateness_max_s >= 1.4 * period, "{overrun:?}");
+}

@@ -23,6 +23,7 @@ pub mod belief;
 pub mod coverage;
 pub mod episode;
 pub mod expert;
+pub mod follower;
 pub mod operator;
 pub mod parts;
 pub mod reference;

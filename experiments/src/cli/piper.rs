@@ -79,11 +79,52 @@ pub struct PiperArgs {
     /// the rest keep their defaults).
     #[arg(long)]
     piper_config: Option<PathBuf>,
+    #[command(flatten)]
+    world: WorldArgs,
+}
+
+/// The rapier world behind the emulated arm (a rehearsal with physics).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorldArgs {
+    /// Piper emulator: run this scene's rapier world behind the emulated arm, in real time. The
+    /// world's arm follows the emulator's joints, the objects respond, the virtual pads' taxels and
+    /// wrench arrive over the rig's UDP tactile input, and the world's task monitor judges each
+    /// episode (a stand-in for the operator's verdict, marked `task_monitor` in the results).
+    #[arg(long, value_name = "SCENE", requires = "piper_emulator")]
+    emulator_world: Option<PathBuf>,
+    /// Piper emulator: a shift of the world's scene (`[shifts.NAME]`); the plan keeps the nominal
+    /// scene.
+    #[arg(long, value_name = "NAME", requires = "emulator_world")]
+    emulator_shift: Option<String>,
+    /// Piper emulator: seed of the world's hidden per-episode variations and pad noise [default: 0].
+    #[arg(long, value_name = "N", requires = "emulator_world")]
+    emulator_seed: Option<u64>,
+    /// Piper emulator: share of the world's pad packets dropped before sending, in [0, 1)
+    /// [default: 0].
+    #[arg(long, value_name = "P", requires = "emulator_world")]
+    emulator_packet_loss: Option<f64>,
+}
+
+impl WorldArgs {
+    /// The world's settings, checked (its scene loads) before anything is opened.
+    fn world(&self) -> Result<Option<rig::EmulatorWorld>> {
+        let Some(scene_file) = &self.emulator_world else {
+            return Ok(None);
+        };
+        let w = rig::EmulatorWorld {
+            scene_file: scene_file.clone(),
+            shift: self.emulator_shift.clone(),
+            seed: self.emulator_seed.unwrap_or(0),
+            packet_loss: self.emulator_packet_loss.unwrap_or(0.0),
+        };
+        w.check()?;
+        Ok(Some(w))
+    }
 }
 
 impl PiperArgs {
     /// The flags that only mean something on the rig, and whether each was given.
-    fn rig_only_flags(&self) -> [(&'static str, bool); 10] {
+    fn rig_only_flags(&self) -> [(&'static str, bool); 11] {
         [
             ("--piper-emulator", self.link.piper_emulator),
             ("--replay", self.link.replay.is_some()),
@@ -95,6 +136,7 @@ impl PiperArgs {
             ("--tactile-calibration", self.tactile.calibration.is_some()),
             ("--leader-can", self.leader_can.is_some()),
             ("--piper-config", self.piper_config.is_some()),
+            ("--emulator-world", self.world.emulator_world.is_some()),
         ]
     }
 
@@ -145,6 +187,7 @@ impl PiperArgs {
             tactile_key: key,
             leader_can: self.leader_can.clone(),
             tactile_calibration: self.tactile.calibration()?,
+            emulator_world: self.world.world()?,
             driver,
         })
     }
@@ -267,6 +310,7 @@ fn check(link: &LinkArgs, tactile: &TactileArgs, listen_s: f64, json: bool) -> R
         tactile_key: key,
         leader_can: None,
         tactile_calibration: tactile.calibration()?,
+        emulator_world: None,
         driver: Default::default(),
     };
     let listen = std::time::Duration::try_from_secs_f64(listen_s)

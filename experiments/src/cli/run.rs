@@ -227,5 +227,32 @@ fn run_piper(a: Args) -> Result<()> {
         r.frames_sent,
         r.frames_received
     );
+    let c = r.control_timing;
+    println!(
+        "20 Hz control loop: lateness p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} overruns",
+        c.lateness_p50_s * 1e3,
+        c.lateness_p99_s * 1e3,
+        c.lateness_max_s * 1e3,
+        c.overruns
+    );
+    if let Some(a) = r.tactile_age {
+        println!(
+            "tactile sample age at use: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} steps)",
+            a.p50_ms, a.p99_ms, a.max_ms, a.samples
+        );
+    }
+    if let (Some(m), Some(w)) = (&r.task_monitor, &r.world) {
+        println!(
+            "judged by {}: {}/{} success; the world trailed real time by p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {} pad packets sent, {} dropped",
+            m.judged_by,
+            m.successes,
+            m.episodes,
+            w.behind_p50_ms,
+            w.behind_p99_ms,
+            w.behind_max_ms,
+            w.packets_sent,
+            w.packets_dropped
+        );
+    }
     Ok(())
 }

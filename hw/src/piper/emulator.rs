@@ -165,6 +165,17 @@ pub struct Faults {
     pub foreign_frames: Vec<Frame>,
 }
 
+/// Where the emulated arm is and how it moves ([`EmulatorHandle::motion_reader`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmMotion {
+    /// Joint positions, rad.
+    pub q_rad: [f64; JOINT_COUNT],
+    /// Joint speeds over the last step, rad/s.
+    pub qd_rad_s: [f64; JOINT_COUNT],
+    /// Gripper opening, m.
+    pub gripper_m: f64,
+}
+
 /// A snapshot of the emulated arm, for tests.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmulatorState {
@@ -793,6 +804,20 @@ impl EmulatorHandle {
     pub fn gripper_reader(&self) -> impl Fn() -> f64 + Send + 'static {
         let shared = Arc::clone(&self.shared);
         move || lock(&shared).emulator.state().gripper_m
+    }
+
+    /// The joints and gripper as a shareable reader: what a world following the arm needs
+    /// (`--emulator-world`), read every millisecond without copying the rest of the state.
+    pub fn motion_reader(&self) -> impl Fn() -> ArmMotion + Send + Sync + 'static {
+        let shared = Arc::clone(&self.shared);
+        move || {
+            let s = lock(&shared);
+            ArmMotion {
+                q_rad: s.emulator.q,
+                qd_rad_s: s.emulator.qd,
+                gripper_m: s.emulator.gripper_m,
+            }
+        }
     }
 
     /// The wall-clock instant the first quick stop (0x150 B0 = 0x01) was received, for measuring

@@ -53,7 +53,7 @@ pub(crate) struct TimingLog {
 }
 
 impl TimingLog {
-    fn record(&mut self, start: Duration, late: Duration, overrun: bool) {
+    pub(crate) fn record(&mut self, start: Duration, late: Duration, overrun: bool) {
         if self.starts.len() >= TIMING_WINDOW {
             self.starts.pop_front();
             self.lateness_s.pop_front();

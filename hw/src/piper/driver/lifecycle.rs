@@ -291,11 +291,17 @@ impl Robot for PiperRobot {
         crate::robot::require_configured(self.state)?;
         let period = Duration::from_secs_f64(period_s);
         let now = self.clock.now();
-        let deadline = match self.next_deadline {
-            Some(d) if d + period > now => d,
-            _ => now + period,
+        // A step that ran past the next deadline as well re-phases the schedule (an overrun).
+        let (deadline, overrun) = match self.next_deadline {
+            Some(d) if d + period > now => (d, false),
+            Some(_) => (now + period, true),
+            None => (now + period, false),
         };
+        let scheduled = self.next_deadline.unwrap_or(deadline);
         self.wait_until(deadline);
+        let woke = self.clock.now();
+        self.control_timing
+            .record(woke, woke.saturating_sub(scheduled), overrun);
         self.next_deadline = Some(deadline + period);
         self.check_running()
     }

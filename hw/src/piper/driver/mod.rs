@@ -53,7 +53,7 @@ use crate::robot::{Lifecycle, RobotError, RobotSpec};
 use crate::safety::SafetyLimits;
 use crate::tactile_udp::TactileSource;
 use crate::types::ARM_DOF;
-use control::{Runner, Shared, lock};
+use control::{Runner, Shared, TimingLog, lock};
 use feedback::ArmFeedback;
 use serde::Serialize;
 use std::sync::atomic::AtomicBool;
@@ -125,6 +125,8 @@ pub struct PiperRobot {
     /// Clock time `now_s` counts from (set by `configure`).
     epoch: Duration,
     next_deadline: Option<Duration>,
+    /// The control steps' wake-ups against their deadlines (`advance`).
+    control_timing: TimingLog,
     firmware: Option<String>,
     tactile: Option<Box<dyn TactileSource>>,
 }
@@ -180,6 +182,7 @@ impl PiperRobot {
             epoch: clock.now(),
             clock,
             next_deadline: None,
+            control_timing: TimingLog::default(),
             firmware: None,
             tactile: None,
         })
@@ -239,6 +242,13 @@ impl PiperRobot {
         lock(&self.shared)
             .timing
             .summary(self.config.tick().as_secs_f64())
+    }
+
+    /// Timing of the control loop (`advance`: 20 Hz in an episode) over the last steps (up to
+    /// 65 536): how late each step woke after its deadline, and the steps that ran past the next
+    /// deadline too (overruns, after which the schedule re-phases).
+    pub fn control_timing(&self) -> LoopTiming {
+        self.control_timing.summary(self.spec.control_period_s)
     }
 
     /// Forgets the loop timing collected so far (to measure one phase).

@@ -9,10 +9,16 @@
 //! the defaults. Before each episode the arm moves in joint space to the start pose; after it,
 //! the driver parks the arm on its rest pose and quick-stops it. Nothing here can judge success
 //! on the rig, so the run directory records how each episode ended, the human steps and the loop
-//! timing, never a success label.
+//! timing, never a success label — except in a rehearsal with physics (`--piper-emulator
+//! --emulator-world SCENE`, [`WorldFeed`]), where the world's task monitor judges each episode
+//! before the arm parks, written as `task_monitor` (a stand-in for the operator), and the trace
+//! carries the world's ground-truth stage.
 
+mod feed;
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
+use feed::TactileFeed;
+pub use feed::{EmulatorWorld, WorldFeed, WorldReport};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -31,8 +37,7 @@ use torl_hw::piper::emulator::{EmulatorConfig, EmulatorHandle};
 use torl_hw::rig::RigConfig;
 use torl_hw::robot::Robot;
 use torl_hw::tactile_udp::{
-    IntakeConfig, IntakeCounters, PacketKey, SyntheticGripConfig, TactileMonitor, TactileSender,
-    TactileUdpConfig, UdpTactileSource,
+    IntakeConfig, IntakeCounters, PacketKey, TactileMonitor, TactileUdpConfig, UdpTactileSource,
 };
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::StepRecord;
@@ -72,6 +77,8 @@ pub struct RigSetup {
     pub leader_can: Option<String>,
     /// The pads' calibration (`torl pads calibrate`), applied to every tactile frame.
     pub tactile_calibration: Option<torl_hw::tactile_cal::PadCalibration>,
+    /// The rapier world behind the emulated arm (`--emulator-world`), if any.
+    pub emulator_world: Option<EmulatorWorld>,
     /// The driver's settings.
     pub driver: PiperConfig,
 }
@@ -109,9 +116,19 @@ pub struct RigResults {
     /// Episodes run.
     pub episodes: u64,
     /// Per-episode results (success is the operator's call on the rig).
-    pub per_episode: Vec<RigEpisodeResult>,
+    pub per_episode: Vec<RigRunEpisode>,
     /// Timing of the 200 Hz command loop over the run.
     pub loop_timing: LoopTiming,
+    /// Timing of the 20 Hz control loop over the run's episodes (wake-ups against deadlines).
+    pub control_timing: LoopTiming,
+    /// How old the tactile sample a control step used was (since it arrived), over the steps that
+    /// had one (`None`: no tactile input).
+    pub tactile_age: Option<AgeStats>,
+    /// The emulator world's task monitor over the episodes (`--emulator-world` only): a stand-in
+    /// for the operator's verdict.
+    pub task_monitor: Option<MonitorSummary>,
+    /// How the emulator world kept up with real time (`--emulator-world` only).
+    pub world: Option<WorldReport>,
     /// Frames received and sent.
     pub frames_received: u64,
     /// Frames sent.
@@ -125,6 +142,63 @@ pub struct RigResults {
     /// Command frames on the follower's bus from another master (and echoes of the driver's own).
     pub bus_masters: MasterCounters,
 }
+
+/// One episode of a rig run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RigRunEpisode {
+    /// What the rig saw.
+    #[serde(flatten)]
+    pub result: RigEpisodeResult,
+    /// The emulator world's task monitor's outcome label (`--emulator-world` only; a stand-in for
+    /// the operator's verdict, never written for a real arm).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub task_monitor: Option<String>,
+}
+
+/// The task monitor's verdicts over a rehearsal run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MonitorSummary {
+    /// Who judged: always the emulator world's task monitor.
+    pub judged_by: String,
+    /// Episodes judged a success.
+    pub successes: u64,
+    /// Episodes judged.
+    pub episodes: u64,
+}
+
+/// Percentiles of an age, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AgeStats {
+    /// Samples.
+    pub samples: usize,
+    /// Median, ms.
+    pub p50_ms: f64,
+    /// 99th percentile, ms.
+    pub p99_ms: f64,
+    /// Largest, ms.
+    pub max_ms: f64,
+}
+
+impl AgeStats {
+    /// The statistics of `ages_s` (s); `None` when empty.
+    pub fn of(mut ages_s: Vec<f64>) -> Option<AgeStats> {
+        if ages_s.is_empty() {
+            return None;
+        }
+        ages_s.sort_by(f64::total_cmp);
+        let at = |p: f64| ages_s[((ages_s.len() - 1) as f64 * p).round() as usize] * 1e3;
+        Some(AgeStats {
+            samples: ages_s.len(),
+            p50_ms: at(0.5),
+            p99_ms: at(0.99),
+            max_ms: at(1.0),
+        })
+    }
+}
+
+/// Who judges the rehearsal's episodes.
+pub const TASK_MONITOR_JUDGE: &str =
+    "the emulator world's task monitor (a stand-in for the operator's verdict)";
 
 /// The tactile input's account of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -155,6 +229,8 @@ pub struct Rig {
     pub emulator: Option<EmulatorHandle>,
     /// The tactile input's counters and notices, when there is one.
     pub tactile: Option<TactileMonitor>,
+    /// The world behind the emulated arm (`--emulator-world`): it resets and judges episodes.
+    pub world: Option<WorldFeed>,
     // Kept alive for its thread: the emulated pads' UDP stream.
     _tactile_feed: Option<TactileFeed>,
 }
@@ -206,6 +282,7 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
         arm: arm.clone(),
         emulator,
         tactile: None,
+        world: None,
         _tactile_feed: None,
     };
     let addr = match (&setup.tactile_udp, &rig.emulator) {
@@ -230,12 +307,24 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
             source = source.with_calibration(c.clone());
         }
         let local = source.local_addr();
-        if let Some(emu) = &rig.emulator {
-            rig._tactile_feed = Some(TactileFeed::spawn(
-                Box::new(emu.gripper_reader()),
-                &local.to_string(),
-                key,
-            )?);
+        match (&rig.emulator, &setup.emulator_world) {
+            (Some(emu), Some(world)) => {
+                rig.world = Some(WorldFeed::spawn(
+                    world,
+                    Arc::new(emu.motion_reader()),
+                    &local.to_string(),
+                    key,
+                )?);
+            }
+            (Some(emu), None) => {
+                rig._tactile_feed = Some(TactileFeed::spawn(
+                    Box::new(emu.gripper_reader()),
+                    &local.to_string(),
+                    key,
+                )?);
+            }
+            (None, Some(_)) => bail!("--emulator-world needs --piper-emulator"),
+            (None, None) => {}
         }
         rig.tactile = Some(source.monitor());
         rig.robot = rig.robot.with_tactile(Box::new(source));
@@ -251,50 +340,6 @@ pub(crate) fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
 #[cfg(not(target_os = "linux"))]
 pub(crate) fn open_can(iface: &str) -> Result<Box<dyn CanBus>> {
     bail!("SocketCAN interface `{iface}` needs Linux; use --piper-emulator elsewhere")
-}
-
-/// Emulated pads: sends the synthetic grip wrench of the emulator's gripper over UDP at 100 Hz.
-struct TactileFeed {
-    quit: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-/// Period of the emulated tactile stream.
-const TACTILE_FEED_PERIOD: Duration = Duration::from_millis(10);
-
-impl TactileFeed {
-    fn spawn(
-        stroke_m: Box<dyn Fn() -> f64 + Send>,
-        target: &str,
-        key: Option<PacketKey>,
-    ) -> Result<TactileFeed> {
-        let sender = TactileSender::connect_from(target, None, key)?;
-        let quit = Arc::new(AtomicBool::new(false));
-        let q = Arc::clone(&quit);
-        let model = SyntheticGripConfig::default();
-        let t0 = std::time::Instant::now();
-        let thread = std::thread::spawn(move || {
-            while !q.load(Ordering::SeqCst) {
-                let packet = model.packet(t0.elapsed().as_secs_f64(), stroke_m());
-                // A lost packet is a stale sample to the receiver, which is what it checks for.
-                let _ = sender.send(&packet);
-                std::thread::sleep(TACTILE_FEED_PERIOD);
-            }
-        });
-        Ok(TactileFeed {
-            quit,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for TactileFeed {
-    fn drop(&mut self) {
-        self.quit.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
 }
 
 /// What `torl piper check` reports.
@@ -399,9 +444,10 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         config.episodes,
         config.task.name()
     );
-    let mut results = Vec::new();
+    let mut results: Vec<RigRunEpisode> = Vec::new();
     let mut jsonl = String::new();
     let mut steps_with_tactile = 0;
+    let mut ages_s = Vec::new();
     for i in 0..config.episodes {
         let r = rig_episode(
             &mut rig,
@@ -409,7 +455,10 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
             i,
             human.as_mut().map(|h| h as _),
             &mut trace_out,
-            &mut steps_with_tactile,
+            &mut StepTally {
+                with_tactile: &mut steps_with_tactile,
+                ages_s: &mut ages_s,
+            },
         )
         .with_context(|| format!("episode {i} stopped"));
         let r = match r {
@@ -421,13 +470,17 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
             Err(e) => return Err(e),
         };
         println!(
-            "episode {:>3}/{}  {:<14} {:6.2} s  {} steps ({} human)",
+            "episode {:>3}/{}  {:<14} {:6.2} s  {} steps ({} human){}",
             i + 1,
             config.episodes,
-            format!("{:?}", r.end),
-            r.duration_s,
-            r.steps,
-            r.human_steps
+            format!("{:?}", r.result.end),
+            r.result.duration_s,
+            r.result.steps,
+            r.result.human_steps,
+            r.task_monitor
+                .as_deref()
+                .map(|o| format!("  task monitor: {o}"))
+                .unwrap_or_default()
         );
         jsonl.push_str(&serde_json::to_string(&r)?);
         jsonl.push('\n');
@@ -446,8 +499,19 @@ pub fn run(config: &RigRunConfig, dir: &RunDir, trace: Option<&Path>) -> Result<
         },
         firmware: rig.robot.firmware().map(str::to_owned),
         episodes: results.len() as u64,
+        task_monitor: rig.world.as_ref().map(|_| MonitorSummary {
+            judged_by: TASK_MONITOR_JUDGE.into(),
+            successes: results
+                .iter()
+                .filter(|r| r.task_monitor.as_deref() == Some("success"))
+                .count() as u64,
+            episodes: results.len() as u64,
+        }),
         per_episode: results,
         loop_timing: rig.robot.loop_timing(),
+        control_timing: rig.robot.control_timing(),
+        tactile_age: AgeStats::of(ages_s),
+        world: rig.world.as_ref().map(WorldFeed::report),
         frames_received: stats.frames_received,
         frames_sent: stats.frames_sent,
         watchdog_holds: stats.watchdog_holds,
@@ -465,13 +529,17 @@ fn rig_episode(
     episode: u64,
     human: Option<&mut dyn torl_hw::intervention::HumanInput>,
     trace: &mut Option<BufWriter<std::fs::File>>,
-    steps_with_tactile: &mut u64,
-) -> Result<RigEpisodeResult> {
+    tally: &mut StepTally<'_>,
+) -> Result<RigRunEpisode> {
     let robot = &mut rig.robot;
     robot.activate()?;
     robot
         .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
+    if let Some(w) = &rig.world {
+        w.reset(config.task, episode)?;
+    }
+    let world = rig.world.as_ref();
     let mut belief = NominalBelief::new(
         &config.scene,
         StartPoses::nominal(&config.scene),
@@ -487,7 +555,19 @@ fn rig_episode(
     let mut trace_error = None;
     let monitor = rig.tactile.clone();
     let mut on_step = |rec: &StepRecord| {
-        *steps_with_tactile += u64::from(rec.wrench.is_some());
+        tally.step(rec);
+        // The rehearsal's ground truth: the stage the world's task monitor sees now.
+        let labelled;
+        let rec = match world {
+            Some(w) => {
+                labelled = StepRecord {
+                    stage: w.stage().to_string(),
+                    ..rec.clone()
+                };
+                &labelled
+            }
+            None => rec,
+        };
         for n in monitor.iter().flat_map(TactileMonitor::take_notices) {
             eprintln!("{n}");
         }
@@ -499,11 +579,34 @@ fn rig_episode(
         }
     };
     let result = run_belief_episode(robot, &mut belief, &spec, human, &mut on_step);
+    // Judged before the arm parks: what parking does to the objects is no part of the episode.
+    let task_monitor = world.map(|w| w.judge().label());
     let parked = robot.deactivate();
     let result = result?;
     parked.context("cannot park the arm")?;
     if let Some(e) = trace_error {
         bail!("cannot write the trace: {e}");
     }
-    Ok(result)
+    Ok(RigRunEpisode {
+        result,
+        task_monitor,
+    })
+}
+
+/// What a rig run counts over its steps.
+struct StepTally<'a> {
+    /// Steps whose observation carried a tactile sample.
+    with_tactile: &'a mut u64,
+    /// Age of each step's tactile sample (since it arrived), s.
+    ages_s: &'a mut Vec<f64>,
+}
+
+impl StepTally<'_> {
+    fn step(&mut self, rec: &StepRecord) {
+        *self.with_tactile += u64::from(rec.wrench.is_some());
+        // The driver stamps a sample `now − age` on the episode's clock.
+        if let Some(stamp) = rec.tactile_stamp_s {
+            self.ages_s.push((rec.t_s - stamp).max(0.0));
+        }
+    }
 }

@@ -1,0 +1,301 @@
+//! What feeds the rig's UDP tactile input when the arm is the emulator: the emulated pads of the
+//! grip alone ([`TactileFeed`]), or the rapier world following the emulated arm in real time
+//! ([`WorldFeed`], `--emulator-world`), whose virtual pads send taxels and wrench as a pad bridge
+//! would and whose task monitor judges each episode (a stand-in for the operator's verdict,
+//! marked as such wherever it is written).
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+use torl_hw::piper::emulator::ArmMotion;
+use torl_hw::tactile_udp::{PacketKey, SyntheticGripConfig, TactilePacket, TactileSender};
+use torl_sim::follower::{ArmSample, WorldFollower};
+use torl_sim::scene::SceneConfig;
+use torl_sim::seed::{Stream, rng};
+use torl_sim::task::{Outcome, Stage, Task};
+use torl_sim::world::StartPoses;
+
+/// Emulated pads: sends the synthetic grip wrench of the emulator's gripper over UDP at 100 Hz.
+pub(super) struct TactileFeed {
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Period of the emulated tactile stream.
+const TACTILE_FEED_PERIOD: Duration = Duration::from_millis(10);
+
+impl TactileFeed {
+    pub(super) fn spawn(
+        stroke_m: Box<dyn Fn() -> f64 + Send>,
+        target: &str,
+        key: Option<PacketKey>,
+    ) -> Result<TactileFeed> {
+        let sender = TactileSender::connect_from(target, None, key)?;
+        let quit = Arc::new(AtomicBool::new(false));
+        let q = Arc::clone(&quit);
+        let model = SyntheticGripConfig::default();
+        let t0 = std::time::Instant::now();
+        let thread = std::thread::spawn(move || {
+            while !q.load(Ordering::SeqCst) {
+                let packet = model.packet(t0.elapsed().as_secs_f64(), stroke_m());
+                // A lost packet is a stale sample to the receiver, which is what it checks for.
+                let _ = sender.send(&packet);
+                std::thread::sleep(TACTILE_FEED_PERIOD);
+            }
+        });
+        Ok(TactileFeed {
+            quit,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for TactileFeed {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The world behind the emulated arm (`--emulator-world`; saved in `config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmulatorWorld {
+    /// The world's scene file: objects, fixtures, pads and their sensor model.
+    pub scene_file: PathBuf,
+    /// The scene's shift applied to the world (`None`: the file as it is). The rig's plan keeps
+    /// its own nominal scene.
+    pub shift: Option<String>,
+    /// Seed of each episode's hidden variations (keeper edge, holder registration, egg size, where
+    /// the scene varies them) and of the pads' noise. Default 0.
+    pub seed: u64,
+    /// Share of pad packets dropped before they are sent, as a lossy link to a pad bridge would,
+    /// in [0, 1). Default 0.
+    pub packet_loss: f64,
+}
+
+impl EmulatorWorld {
+    /// The world's scene, loaded and checked (the error names the file and the shift).
+    pub fn scene(&self) -> Result<SceneConfig> {
+        SceneConfig::load(&self.scene_file, self.shift.as_deref()).with_context(|| {
+            format!(
+                "cannot load the emulator world {}",
+                self.scene_file.display()
+            )
+        })
+    }
+
+    /// Checks the settings: the scene loads, the loss is a share.
+    pub fn check(&self) -> Result<()> {
+        if !(0.0..1.0).contains(&self.packet_loss) {
+            anyhow::bail!(
+                "--emulator-packet-loss must be in [0, 1), got {}",
+                self.packet_loss
+            );
+        }
+        self.scene().map(|_| ())
+    }
+
+    /// Episode `episode`'s starts: the objects where the nominal scene puts them (the rig's plan
+    /// perceives nothing else), the hidden variations drawn from the seed.
+    fn starts(&self, scene: &SceneConfig, episode: u64) -> StartPoses {
+        StartPoses {
+            cup_xy_m: scene.cup.start.center_xy_m,
+            egg_nest_xy_m: scene.egg.start.center_xy_m,
+            ..StartPoses::sample(scene, self.seed, episode)
+        }
+    }
+}
+
+/// How the world kept up with real time, and what its pads sent.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct WorldReport {
+    /// Physics steps taken.
+    pub physics_steps: u64,
+    /// Pad samples sent over UDP.
+    pub packets_sent: u64,
+    /// Pad samples dropped on purpose (`packet_loss`).
+    pub packets_dropped: u64,
+    /// How far the world's clock trailed real time when a pass of the feed ended: median, ms.
+    pub behind_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub behind_p99_ms: f64,
+    /// Largest, ms.
+    pub behind_max_ms: f64,
+}
+
+/// How many passes of the feed its lag statistics keep.
+const LAG_WINDOW: usize = 1 << 18;
+
+struct WorldShared {
+    follower: WorldFollower,
+    report: WorldReport,
+    behind_s: std::collections::VecDeque<f64>,
+}
+
+/// The world following the emulated arm on its own thread: every millisecond it reads the arm's
+/// joints, steps the physics to real time, and sends each new pad sample to the rig's tactile
+/// input. Episodes are reset and judged from the rig's loop.
+pub struct WorldFeed {
+    config: EmulatorWorld,
+    scene: SceneConfig,
+    t0: Instant,
+    motion: Arc<dyn Fn() -> ArmMotion + Send + Sync>,
+    shared: Arc<Mutex<WorldShared>>,
+    quit: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+fn lock(s: &Mutex<WorldShared>) -> MutexGuard<'_, WorldShared> {
+    s.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn sample(m: ArmMotion) -> ArmSample {
+    ArmSample {
+        q_rad: m.q_rad,
+        qd_rad_s: m.qd_rad_s,
+        gripper_m: m.gripper_m,
+    }
+}
+
+/// Period of the feed's passes.
+const WORLD_FEED_PERIOD: Duration = Duration::from_millis(1);
+
+impl WorldFeed {
+    /// Starts the world of `config` behind the arm `motion` reads, sending to `target`.
+    pub fn spawn(
+        config: &EmulatorWorld,
+        motion: Arc<dyn Fn() -> ArmMotion + Send + Sync>,
+        target: &str,
+        key: Option<PacketKey>,
+    ) -> Result<WorldFeed> {
+        let scene = config.scene()?;
+        let t0 = Instant::now();
+        let follower = WorldFollower::new(
+            &scene,
+            Task::Latch,
+            config.starts(&scene, 0),
+            &sample(motion()),
+            0.0,
+        )
+        .context("cannot build the emulator world")?;
+        let shared = Arc::new(Mutex::new(WorldShared {
+            follower,
+            report: WorldReport::default(),
+            behind_s: Default::default(),
+        }));
+        let sender = TactileSender::connect_from(target, None, key)?;
+        let quit = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (shared, quit, motion) =
+                (Arc::clone(&shared), Arc::clone(&quit), Arc::clone(&motion));
+            let mut loss = rng(config.seed, Stream::PacketLoss, 0);
+            let p_loss = config.packet_loss;
+            std::thread::spawn(move || {
+                use rand::Rng;
+                while !quit.load(Ordering::SeqCst) {
+                    let arm = sample(motion());
+                    let now = t0.elapsed().as_secs_f64();
+                    let frame = {
+                        let mut s = lock(&shared);
+                        let steps = s.follower.follow(now, &arm);
+                        s.report.physics_steps += steps as u64;
+                        let behind = t0.elapsed().as_secs_f64() - s.follower.now_s();
+                        if s.behind_s.len() >= LAG_WINDOW {
+                            s.behind_s.pop_front();
+                        }
+                        s.behind_s.push_back(behind.max(0.0));
+                        let frame = s.follower.take_frame();
+                        if frame.is_some() {
+                            let dropped = p_loss > 0.0 && loss.random::<f64>() < p_loss;
+                            s.report.packets_dropped += u64::from(dropped);
+                            s.report.packets_sent += u64::from(!dropped);
+                            frame.filter(|_| !dropped)
+                        } else {
+                            None
+                        }
+                    };
+                    if let Some(f) = frame {
+                        let packet = TactilePacket {
+                            stamp_s: f.stamp_s,
+                            seq: None,
+                            session: 0,
+                            wrench: f.wrench,
+                            taxels_n: Some(f.taxels_n),
+                        };
+                        // A lost packet is a stale sample to the receiver, which is what it checks for.
+                        let _ = sender.send(&packet);
+                    }
+                    std::thread::sleep(WORLD_FEED_PERIOD);
+                }
+            })
+        };
+        Ok(WorldFeed {
+            config: config.clone(),
+            scene,
+            t0,
+            motion,
+            shared,
+            quit,
+            thread: Some(thread),
+        })
+    }
+
+    /// Starts episode `episode` of `task`: the world rebuilt with the objects at their starts and
+    /// its arm where the emulated arm is now.
+    pub fn reset(&self, task: Task, episode: u64) -> Result<()> {
+        let starts = self.config.starts(&self.scene, episode);
+        let arm = sample((self.motion)());
+        let now = self.t0.elapsed().as_secs_f64();
+        lock(&self.shared)
+            .follower
+            .reset(task, starts, &arm, now)
+            .context("cannot rebuild the emulator world")
+    }
+
+    /// The task monitor's verdict on the episode now (kept while the arm parks).
+    pub fn judge(&self) -> Outcome {
+        lock(&self.shared).follower.judge()
+    }
+
+    /// The ground-truth stage now.
+    pub fn stage(&self) -> Stage {
+        lock(&self.shared).follower.stage()
+    }
+
+    /// Runs `f` on the world as it is now (the scripted operator's view).
+    pub fn with_world<T>(&self, f: impl FnOnce(&WorldFollower) -> T) -> T {
+        f(&lock(&self.shared).follower)
+    }
+
+    /// How the world kept up, so far.
+    pub fn report(&self) -> WorldReport {
+        let s = lock(&self.shared);
+        let mut lag: Vec<f64> = s.behind_s.iter().copied().collect();
+        lag.sort_by(f64::total_cmp);
+        let at = |p: f64| {
+            lag.get(((lag.len().max(1) - 1) as f64 * p).round() as usize)
+                .map_or(0.0, |v| v * 1e3)
+        };
+        WorldReport {
+            behind_p50_ms: at(0.5),
+            behind_p99_ms: at(0.99),
+            behind_max_ms: at(1.0),
+            ..s.report.clone()
+        }
+    }
+}
+
+impl Drop for WorldFeed {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
