@@ -104,6 +104,8 @@ fn a_take_over_in_the_window_is_labelled_and_the_cut_chunk_holds() {
         config: &cfg,
         episode: 7,
         time_limit_s: Task::Latch.time_limit_s(&scene),
+        evaluation: false,
+        truth: None,
     };
     let mut actor = ActorSlot {
         current: None,

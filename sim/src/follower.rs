@@ -37,6 +37,48 @@ pub struct ArmSample {
     pub gripper_m: f64,
 }
 
+/// The speed of an arm whose position arrives in steps (the emulated Piper moves to each 200 Hz
+/// command within a millisecond, so its per-millisecond speed is a train of spikes): the mean
+/// speed over the last `window_s` of positions. Joint motors driven with the spikes shake a held
+/// object out of the grasp; with the windowed speed they follow the arm's actual motion.
+#[derive(Debug, Clone)]
+pub struct WindowedSpeed {
+    window_s: f64,
+    samples: std::collections::VecDeque<(f64, [f64; ARM_DOF])>,
+}
+
+impl WindowedSpeed {
+    /// The mean over `window_s` (s; 0 gives the speed between the last two samples).
+    pub fn new(window_s: f64) -> Self {
+        WindowedSpeed {
+            window_s,
+            samples: Default::default(),
+        }
+    }
+
+    /// Adds the position `q_rad` at time `t_s` and returns the mean speed over the window,
+    /// rad/s (zero until two samples span some time; samples older than the window are dropped,
+    /// keeping one at or before its start).
+    pub fn push(&mut self, t_s: f64, q_rad: [f64; ARM_DOF]) -> [f64; ARM_DOF] {
+        if self.samples.back().is_some_and(|(t, _)| *t > t_s) {
+            self.samples.clear();
+        }
+        self.samples.push_back((t_s, q_rad));
+        while self.samples.len() > 2 && self.samples[1].0 <= t_s - self.window_s {
+            self.samples.pop_front();
+        }
+        let (t0, q0) = self.samples[0];
+        let dt = t_s - t0;
+        let mut qd = [0.0; ARM_DOF];
+        if dt > 0.0 {
+            for j in 0..ARM_DOF {
+                qd[j] = (q_rad[j] - q0[j]) / dt;
+            }
+        }
+        qd
+    }
+}
+
 /// The world following an emulated arm through one episode at a time; see the module docs.
 pub struct WorldFollower {
     scene: SceneConfig,
@@ -217,6 +259,27 @@ mod tests {
             qd_rad_s: [0.0; ARM_DOF],
             gripper_m: scene.gripper.initial_opening_m,
         }
+    }
+
+    #[test]
+    fn the_windowed_speed_averages_a_staircase_over_the_window() {
+        let mut w = WindowedSpeed::new(0.005);
+        let mut q = [0.0; ARM_DOF];
+        assert_eq!(w.push(0.0, q), [0.0; ARM_DOF], "one sample: no speed");
+        // 1 mrad steps every 5 ms, sampled every millisecond: 0.2 rad/s on average, spikes of
+        // 1 rad/s in the millisecond of each step.
+        let mut speeds = Vec::new();
+        for k in 1..=40 {
+            if k % 5 == 0 {
+                q[0] += 1e-3;
+            }
+            speeds.push(w.push(k as f64 * 1e-3, q)[0]);
+        }
+        for v in &speeds[10..] {
+            assert!((v - 0.2).abs() < 1e-6, "{speeds:?}");
+        }
+        // Time going back (a new episode's clock) starts over.
+        assert_eq!(w.push(0.0, q), [0.0; ARM_DOF]);
     }
 
     #[test]

@@ -113,3 +113,13 @@ fn an_arm_that_never_closes_its_gripper_leaves_the_cup_where_it_was() {
     assert_ne!(outcome, Outcome::Success);
     assert!(peak_n < 0.5, "nothing was squeezed: {peak_n} N");
 }
+
+#[test]
+fn the_egg_is_carried_and_seated_by_the_recorded_joints_alone() {
+    let scene = SceneConfig::load_default().unwrap();
+    let samples = recorded(Task::Egg, &scene);
+    let (outcome, peak_n, phases) = follow(Task::Egg, &scene, &samples);
+    assert_eq!(outcome, Outcome::Success, "stages seen: {phases:?}");
+    assert!(phases.contains(&Phase::Place), "{phases:?}");
+    assert!(peak_n > 0.5, "the pads felt the egg: {peak_n} N");
+}

@@ -27,6 +27,12 @@ pub trait WindowRouter {
         objects: &WorldState,
         stage: Option<Stage>,
     ) -> Result<Option<ContactWindow>>;
+
+    /// The stage this router believes `obs` is in, without routing or advancing anything (for an
+    /// audit against a ground truth); `None` when it has no per-step estimate. Default `None`.
+    fn estimate(&mut self, _obs: &Observation, _objects: &WorldState) -> Result<Option<Stage>> {
+        Ok(None)
+    }
 }
 
 /// The true stage's contact window (the simulator's diagnosis route).
@@ -77,6 +83,24 @@ impl WindowRouter for EstimatorRouter<'_> {
         objects: &WorldState,
         _: Option<Stage>,
     ) -> Result<Option<ContactWindow>> {
+        let (class, confidence) = self.predict(obs, objects)?;
+        let window = self
+            .estimator
+            .classes()
+            .get(class)
+            .and_then(|s| s.contact_window());
+        Ok(self.gate.update(window, confidence))
+    }
+
+    fn estimate(&mut self, obs: &Observation, objects: &WorldState) -> Result<Option<Stage>> {
+        let (class, _) = self.predict(obs, objects)?;
+        Ok(self.estimator.classes().get(class).copied())
+    }
+}
+
+impl EstimatorRouter<'_> {
+    /// The estimator's class index and confidence for `obs` with `objects`.
+    fn predict(&self, obs: &Observation, objects: &WorldState) -> Result<(usize, f64)> {
         let q = obs.q_rad;
         let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], obs.gripper_m];
         let pose = |o: &ObjectState| {
@@ -95,12 +119,7 @@ impl WindowRouter for EstimatorRouter<'_> {
             .estimator
             .predict(&f)
             .context("running the stage estimator")?;
-        let window = self
-            .estimator
-            .classes()
-            .get(p.class)
-            .and_then(|s| s.contact_window());
-        Ok(self.gate.update(window, f64::from(p.confidence)))
+        Ok((p.class, f64::from(p.confidence)))
     }
 }
 

@@ -12,9 +12,9 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 use torl_hw::piper::emulator::ArmMotion;
 use torl_hw::tactile_udp::{PacketKey, SyntheticGripConfig, TactilePacket, TactileSender};
-use torl_sim::follower::{ArmSample, WorldFollower};
+use torl_sim::follower::{ArmSample, WindowedSpeed, WorldFollower};
 use torl_sim::scene::SceneConfig;
-use torl_sim::seed::{Stream, rng};
+use torl_sim::seed::{Stream, derive, rng};
 use torl_sim::task::{Outcome, Stage, Task};
 use torl_sim::world::StartPoses;
 
@@ -77,6 +77,15 @@ pub struct EmulatorWorld {
     /// Share of pad packets dropped before they are sent, as a lossy link to a pad bridge would,
     /// in [0, 1). Default 0.
     pub packet_loss: f64,
+    /// Window of the arm's speed that drives the world's joint motors, s ([`WindowedSpeed`]).
+    /// Default 0.02: four of the emulated arm's 5 ms feedback periods.
+    #[serde(default = "default_speed_window_s")]
+    pub speed_window_s: f64,
+}
+
+/// The default [`EmulatorWorld::speed_window_s`], s.
+pub fn default_speed_window_s() -> f64 {
+    0.02
 }
 
 impl EmulatorWorld {
@@ -92,6 +101,12 @@ impl EmulatorWorld {
 
     /// Checks the settings: the scene loads, the loss is a share.
     pub fn check(&self) -> Result<()> {
+        if !(self.speed_window_s.is_finite() && self.speed_window_s >= 0.0) {
+            anyhow::bail!(
+                "emulator world: speed_window_s must be a finite number of seconds ≥ 0, got {}",
+                self.speed_window_s
+            );
+        }
         if !(0.0..1.0).contains(&self.packet_loss) {
             anyhow::bail!(
                 "--emulator-packet-loss must be in [0, 1), got {}",
@@ -102,12 +117,17 @@ impl EmulatorWorld {
     }
 
     /// Episode `episode`'s starts: the objects where the nominal scene puts them (the rig's plan
-    /// perceives nothing else), the hidden variations drawn from the seed.
-    fn starts(&self, scene: &SceneConfig, episode: u64) -> StartPoses {
+    /// perceives nothing else), the hidden variations drawn from the seed — for evaluation trial
+    /// set `evaluation`, from its own stream (as the simulator's evaluation draws them).
+    fn starts(&self, scene: &SceneConfig, episode: u64, evaluation: Option<u64>) -> StartPoses {
+        let seed = match evaluation {
+            Some(set) => derive(self.seed, Stream::Evaluation, set),
+            None => self.seed,
+        };
         StartPoses {
             cup_xy_m: scene.cup.start.center_xy_m,
             egg_nest_xy_m: scene.egg.start.center_xy_m,
-            ..StartPoses::sample(scene, self.seed, episode)
+            ..StartPoses::sample(scene, seed, episode)
         }
     }
 }
@@ -179,7 +199,7 @@ impl WorldFeed {
         let follower = WorldFollower::new(
             &scene,
             Task::Latch,
-            config.starts(&scene, 0),
+            config.starts(&scene, 0, None),
             &sample(motion()),
             0.0,
         )
@@ -196,11 +216,13 @@ impl WorldFeed {
                 (Arc::clone(&shared), Arc::clone(&quit), Arc::clone(&motion));
             let mut loss = rng(config.seed, Stream::PacketLoss, 0);
             let p_loss = config.packet_loss;
+            let mut speed = WindowedSpeed::new(config.speed_window_s);
             std::thread::spawn(move || {
                 use rand::Rng;
                 while !quit.load(Ordering::SeqCst) {
-                    let arm = sample(motion());
+                    let mut arm = sample(motion());
                     let now = t0.elapsed().as_secs_f64();
+                    arm.qd_rad_s = speed.push(now, arm.q_rad);
                     let frame = {
                         let mut s = lock(&shared);
                         let steps = s.follower.follow(now, &arm);
@@ -246,10 +268,16 @@ impl WorldFeed {
         })
     }
 
-    /// Starts episode `episode` of `task`: the world rebuilt with the objects at their starts and
-    /// its arm where the emulated arm is now.
-    pub fn reset(&self, task: Task, episode: u64) -> Result<()> {
-        let starts = self.config.starts(&self.scene, episode);
+    /// A handle on the world for readers beside the rig's loop (the ground-truth stage, the
+    /// scripted operator), valid while the feed runs.
+    pub fn view(&self) -> WorldView {
+        WorldView(Arc::clone(&self.shared))
+    }
+
+    /// Starts episode `episode` of `task` (of evaluation trial set `evaluation`, if one): the
+    /// world rebuilt with the objects at their starts and its arm where the emulated arm is now.
+    pub fn reset(&self, task: Task, episode: u64, evaluation: Option<u64>) -> Result<()> {
+        let starts = self.config.starts(&self.scene, episode, evaluation);
         let arm = sample((self.motion)());
         let now = self.t0.elapsed().as_secs_f64();
         lock(&self.shared)
@@ -265,12 +293,7 @@ impl WorldFeed {
 
     /// The ground-truth stage now.
     pub fn stage(&self) -> Stage {
-        lock(&self.shared).follower.stage()
-    }
-
-    /// Runs `f` on the world as it is now (the scripted operator's view).
-    pub fn with_world<T>(&self, f: impl FnOnce(&WorldFollower) -> T) -> T {
-        f(&lock(&self.shared).follower)
+        self.view().stage()
     }
 
     /// How the world kept up, so far.
@@ -288,6 +311,22 @@ impl WorldFeed {
             behind_max_ms: at(1.0),
             ..s.report.clone()
         }
+    }
+}
+
+/// A reader's handle on the world of a [`WorldFeed`] ([`WorldFeed::view`]).
+#[derive(Clone)]
+pub struct WorldView(Arc<Mutex<WorldShared>>);
+
+impl WorldView {
+    /// The ground-truth stage now.
+    pub fn stage(&self) -> Stage {
+        lock(&self.0).follower.stage()
+    }
+
+    /// Runs `f` on the world as it is now (what the scripted operator sees).
+    pub fn with_world<T>(&self, f: impl FnOnce(&WorldFollower) -> T) -> T {
+        f(&lock(&self.0).follower)
     }
 }
 

@@ -18,7 +18,7 @@ mod feed;
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use feed::TactileFeed;
-pub use feed::{EmulatorWorld, WorldFeed, WorldReport};
+pub use feed::{EmulatorWorld, WorldFeed, WorldReport, WorldView, default_speed_window_s};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -537,7 +537,7 @@ fn rig_episode(
         .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
     if let Some(w) = &rig.world {
-        w.reset(config.task, episode)?;
+        w.reset(config.task, episode, None)?;
     }
     let world = rig.world.as_ref();
     let mut belief = NominalBelief::new(

@@ -128,20 +128,70 @@ pub struct RigEpisodeLog {
     pub chunks: Vec<ChunkTransition>,
     /// Every step as a rollout row with its stage name (collection with `record_rollouts`; empty
     /// otherwise): the reference's action as the label, no object state, no stage (the rig sees
-    /// none); the last row's name becomes the verdict's label.
+    /// none; a rehearsal's world gives its ground truth); the last row's name becomes the
+    /// verdict's label.
     pub rows: Vec<(String, Vec<f32>)>,
+    /// The router's per-step stage estimate against the ground truth (a rehearsal with a
+    /// learned router only).
+    pub stage_audit: Option<StageAudit>,
 }
 
+/// Per-step stage estimates against a ground truth, by true stage.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageAudit {
+    /// Steps audited.
+    pub steps: u64,
+    /// Steps whose estimate was the true stage.
+    pub correct: u64,
+    /// Per true stage: `[steps, correct]`.
+    pub by_stage: std::collections::BTreeMap<String, [u64; 2]>,
+}
+
+impl StageAudit {
+    /// Counts one step.
+    pub fn count(&mut self, truth: Stage, estimate: Stage) {
+        let hit = u64::from(truth == estimate);
+        self.steps += 1;
+        self.correct += hit;
+        let e = self.by_stage.entry(truth.to_string()).or_default();
+        e[0] += 1;
+        e[1] += hit;
+    }
+
+    /// Adds `other`'s counts.
+    pub fn merge(&mut self, other: &StageAudit) {
+        self.steps += other.steps;
+        self.correct += other.correct;
+        for (k, [n, c]) in &other.by_stage {
+            let e = self.by_stage.entry(k.clone()).or_default();
+            e[0] += n;
+            e[1] += c;
+        }
+    }
+
+    /// The share of steps estimated right (0 with none).
+    pub fn accuracy(&self) -> f64 {
+        self.correct as f64 / self.steps.max(1) as f64
+    }
+}
+
+/// Where a rehearsal's ground-truth stage comes from (the world behind the emulated arm).
+pub type Truth<'a> = &'a (dyn Fn() -> Stage + Sync);
+
 /// The rig loop's observer that turns every step into a rollout row.
-struct RigRows {
+struct RigRows<'t> {
     episode: u64,
     t0_s: f64,
+    truth: Option<Truth<'t>>,
     rows: Vec<(String, Vec<f32>)>,
 }
 
-impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows {
+impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows<'_> {
     fn step(&mut self, _: &(dyn Robot + 'x), view: &StepReference, step: &StepInfo<'_, RigEnd>) {
-        let stage = torl_sim::rig_episode::UNLABELLED_STAGE.to_owned();
+        let stage = match self.truth {
+            Some(t) => t().to_string(),
+            None => torl_sim::rig_episode::UNLABELLED_STAGE.to_owned(),
+        };
         let mut record = torl_sim::rig_episode::rig_step_record(
             self.episode,
             self.t0_s,
@@ -164,12 +214,16 @@ pub struct RigEpisodeSpec<'a> {
     pub episode: u64,
     /// Longest episode, s.
     pub time_limit_s: f64,
+    /// An evaluation trial (its episode index counts the trials).
+    pub evaluation: bool,
+    /// The ground-truth stage, in a rehearsal with physics (`None` on a real arm).
+    pub truth: Option<Truth<'a>>,
 }
 
 /// The rig's adaptation chunk source: the window core, routed by a [`WindowRouter`] on what the
 /// rig sees, the newest actor snapshot picked up at every boundary. Nothing is left to plan once
 /// the scripted reference's plan has run out.
-struct RigAdapt<'a, 'r, 's> {
+struct RigAdapt<'a, 'r, 's, 't> {
     core: WindowCore<'a>,
     reference: &'r mut Scripted,
     router: &'r mut dyn WindowRouter,
@@ -182,9 +236,11 @@ struct RigAdapt<'a, 'r, 's> {
     step_in_chunk: usize,
     /// What observers see of the step just run.
     view: StepReference,
+    /// The ground truth the router's estimates are audited against, and the audit.
+    audit: Option<(Truth<'t>, StageAudit)>,
 }
 
-impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
+impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
     type View = StepReference;
 
     fn view(&self) -> &StepReference {
@@ -237,6 +293,11 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_> {
         self.core.observe(step.obs);
         self.router.observe(step.obs);
         self.reference.observe(step.obs);
+        if let Some((truth, audit)) = self.audit.as_mut()
+            && let Some(estimate) = self.router.estimate(step.obs, self.reference.belief())?
+        {
+            audit.count(truth(), estimate);
+        }
         Ok(Flow::Continue)
     }
 
@@ -297,6 +358,7 @@ pub fn run_rig_episode(
         slowest_boundary_s: 0.0,
         step_in_chunk: 0,
         view: StepReference::default(),
+        audit: spec.truth.map(|t| (t, StageAudit::default())),
     };
     let t0 = robot.now_s();
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
@@ -304,6 +366,7 @@ pub fn run_rig_episode(
     let mut rows = RigRows {
         episode: spec.episode,
         t0_s: t0,
+        truth: spec.truth,
         rows: Vec::new(),
     };
     let mut unobserved = Unobserved;
@@ -334,6 +397,7 @@ pub fn run_rig_episode(
         slowest_boundary_s: source.slowest_boundary_s,
         chunks: std::mem::take(&mut source.core.chunks),
         rows: rows.rows,
+        stage_audit: source.audit.take().map(|(_, a)| a).filter(|a| a.steps > 0),
     })
 }
 

@@ -25,6 +25,7 @@
 
 mod console;
 mod episode;
+mod rehearsal;
 use super::checkpoint;
 use super::config::{AdaptConfig, Window};
 pub use super::route::{BeliefRouter, EstimatorRouter, WindowRouter};
@@ -35,6 +36,7 @@ use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 pub use console::{Judge, OperatorConsole, Verdict, parse_verdict};
 pub use episode::*;
+pub use rehearsal::{WorldOperator, verdict_of};
 use serde::Serialize;
 use std::io::BufRead;
 use std::sync::Arc;
@@ -48,6 +50,7 @@ use torl_rl::Device;
 use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::{ChunkTransition, Replay};
+use torl_sim::operator::SimOperator;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
 use torl_sim::world::StartPoses;
@@ -81,6 +84,14 @@ pub struct RigEpisodeRow {
     pub actor_step: Option<u64>,
     /// Longest chunk boundary, ms.
     pub slowest_boundary_ms: f64,
+    /// The emulator world's task monitor's outcome label, which made the verdict (rehearsal
+    /// only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub task_monitor: Option<String>,
+    /// The learned router's per-step stage estimates against the world's ground truth
+    /// (rehearsal with `--router learned` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage_audit: Option<StageAudit>,
 }
 
 /// `results.json` of a rig run.
@@ -90,7 +101,9 @@ pub struct RigAdaptResults {
     pub variant: String,
     /// Backend name.
     pub backend: String,
-    /// Operator-judged success over the evaluation trials.
+    /// Who judged the episodes: the operator, or in a rehearsal the world's task monitor.
+    pub judged_by: String,
+    /// Success over the evaluation trials.
     pub final_success: f64,
     /// 95% Wilson interval.
     pub final_success_interval: [f64; 2],
@@ -112,6 +125,13 @@ pub struct RigAdaptResults {
     pub slowest_boundary_ms: f64,
     /// Ticks on which the driver's watchdog held.
     pub watchdog_holds: u64,
+    /// Timing of the 20 Hz control loop over the run.
+    pub control_timing: torl_hw::piper::driver::LoopTiming,
+    /// The learned router's per-step stage estimates against the ground truth, over the online
+    /// episodes and the evaluation (rehearsal with `--router learned` only).
+    pub stage_audit: Option<StageAudit>,
+    /// How the emulator world kept up with real time (rehearsal only).
+    pub world: Option<crate::rig::WorldReport>,
     /// The tactile input: who was heard and what was refused (`None` without one).
     pub tactile: Option<crate::rig::TactileReport>,
     /// Command frames on the follower's bus from another master (and echoes of the driver's own).
@@ -240,12 +260,20 @@ fn judged_episode(
     mode: RigMode<'_>,
     judge: &mut dyn Judge,
     what: &str,
-) -> Result<(RigEpisodeLog, Verdict)> {
+) -> Result<Judged> {
     let robot = &mut rig.robot;
     robot.activate()?;
     robot
         .move_to_joints(&rig.arm.start_pose_rad)
         .context("cannot reach the start pose")?;
+    if let Some(w) = &rig.world {
+        // Evaluation trials draw their hidden variations from their own stream, as in sim.
+        let set = match spec.evaluation {
+            true => Some(0),
+            false => None,
+        };
+        w.reset(cfg.stage.task(), spec.episode, set)?;
+    }
     let obs = robot.read()?;
     let mut reference = scripted::scripted(
         cfg,
@@ -255,11 +283,28 @@ fn judged_episode(
         &obs,
     )?;
     let log = run_rig_episode(robot, &mut reference, router, actor, spec, mode);
+    // A rehearsal's world is judged before the arm parks: parking is no part of the episode.
+    let monitor = rig.world.as_ref().map(crate::rig::WorldFeed::judge);
     let parked = robot.deactivate();
     let log = log?;
     parked.context("cannot park the arm")?;
-    let verdict = judge.verdict(what)?;
-    Ok((log, verdict))
+    let verdict = match monitor {
+        Some(o) => verdict_of(o),
+        None => judge.verdict(what)?,
+    };
+    Ok(Judged {
+        log,
+        verdict,
+        task_monitor: monitor.map(|o| o.label()),
+    })
+}
+
+/// A rig episode with its verdict.
+struct Judged {
+    log: RigEpisodeLog,
+    verdict: Verdict,
+    /// The world's task monitor's outcome label that made the verdict (rehearsal only).
+    task_monitor: Option<String>,
 }
 
 /// Runs (or resumes) online refinement on the rig in `dir`, the operator at `console`.
@@ -317,15 +362,41 @@ pub fn rig_adapt(
     let mut rows = judged_rows(dir, state.episodes_done);
     let mut rollouts = super::rollouts::rollout_writer(cfg, dir, start, state.episodes_done)?;
     let mut slowest_s: f64 = 0.0;
+    let view = rig.world.as_ref().map(crate::rig::WorldFeed::view);
+    let truth_of = view.clone().map(|v| move || v.stage());
+    let truth = truth_of.as_ref().map(|t| t as Truth<'_>);
+    let mut audit: Option<StageAudit> = None;
+    let judged_by = match &rig.world {
+        Some(_) => crate::rig::TASK_MONITOR_JUDGE.to_owned(),
+        None => "the operator at the console".to_owned(),
+    };
+    if rig.world.is_some() {
+        eprintln!("rehearsal: {judged_by} judges every episode");
+    }
     while state.online_s < budget_s {
         let i = state.episodes_done;
         let spec = RigEpisodeSpec {
             config: cfg,
             episode: i,
             time_limit_s: setup.time_limit_s,
+            evaluation: false,
+            truth,
         };
+        // Without a leader arm, a rehearsal's scripted operator takes over.
+        let mut scripted = match (&view, &human) {
+            (Some(v), None) => Some(WorldOperator::new(
+                v.clone(),
+                SimOperator::new(
+                    cfg.operator.clone(),
+                    cfg.expert.clone(),
+                    rng(cfg.seed, Stream::Operator, i),
+                ),
+            )),
+            _ => None,
+        };
+        let person = human.as_mut().map(|h| h as &mut dyn HumanInput);
         let mode = RigMode::Collect {
-            human: human.as_mut().map(|h| h as &mut dyn HumanInput),
+            human: person.or(scripted.as_mut().map(|h| h as &mut dyn HumanInput)),
             noise: Box::new(rng(cfg.seed, Stream::Exploration, i)),
             noise_std: if cfg.variant.learns() {
                 cfg.exploration_std
@@ -349,7 +420,11 @@ pub fn rig_adapt(
             &mut judge,
             &format!("online episode {i}"),
         );
-        let (mut log, verdict) = match r {
+        let Judged {
+            mut log,
+            verdict,
+            task_monitor,
+        } = match r {
             Ok(x) => x,
             Err(_) if interrupted.load(Ordering::SeqCst) => {
                 bail!(
@@ -380,6 +455,9 @@ pub fn rig_adapt(
         stopped.save(dir, &mut state, current.as_ref())?;
         learner = stopped.restart(cfg)?;
         slowest_s = slowest_s.max(log.slowest_boundary_s);
+        if let Some(a) = &log.stage_audit {
+            audit.get_or_insert_default().merge(a);
+        }
         let row = RigEpisodeRow {
             summary,
             end: log.end,
@@ -387,6 +465,8 @@ pub fn rig_adapt(
             learner_behind_steps: behind,
             actor_step,
             slowest_boundary_ms: log.slowest_boundary_s * 1e3,
+            task_monitor,
+            stage_audit: log.stage_audit.clone(),
         };
         println!(
             "episode {i:>3}  {:<7}  {:6.1} s  {} chunks stored  {} human steps  learner {} steps ({} behind)  {:.1}/{:.1} online min",
@@ -420,13 +500,19 @@ pub fn rig_adapt(
             config: cfg,
             episode: t,
             time_limit_s: setup.time_limit_s,
+            evaluation: true,
+            truth,
         };
         let mut router = routing.episode(&nominal, cfg.stage);
         let mut slot = ActorSlot {
             current: final_actor.clone(),
             learner: None,
         };
-        let (log, verdict) = judged_episode(
+        let Judged {
+            log,
+            verdict,
+            task_monitor,
+        } = judged_episode(
             &mut rig,
             cfg,
             &nominal,
@@ -439,7 +525,16 @@ pub fn rig_adapt(
         )
         .with_context(|| format!("evaluation trial {t} stopped"))?;
         slowest_s = slowest_s.max(log.slowest_boundary_s);
-        println!("evaluation {t:>3}  {}", verdict.label());
+        if let Some(a) = &log.stage_audit {
+            audit.get_or_insert_default().merge(a);
+        }
+        println!(
+            "evaluation {t:>3}  {}{}",
+            verdict.label(),
+            task_monitor
+                .map(|o| format!("  (task monitor: {o})"))
+                .unwrap_or_default()
+        );
         evaluation.push(verdict);
     }
     let successes = evaluation
@@ -451,6 +546,7 @@ pub fn rig_adapt(
     let human: u64 = state.episodes.iter().map(|e| e.human_steps).sum();
     let results = RigAdaptResults {
         variant: cfg.variant.name().into(),
+        judged_by,
         backend: match setup.rig.link {
             crate::rig::Link::Emulator => "piper-emulator".into(),
             _ => "piper".into(),
@@ -466,6 +562,9 @@ pub fn rig_adapt(
         human_step_ratio: human as f64 / steps.max(1) as f64,
         slowest_boundary_ms: slowest_s * 1e3,
         watchdog_holds: rig.robot.stats().watchdog_holds,
+        control_timing: rig.robot.control_timing(),
+        stage_audit: audit,
+        world: rig.world.as_ref().map(crate::rig::WorldFeed::report),
         tactile: rig.tactile.as_ref().map(crate::rig::TactileReport::of),
         bus_masters: rig.robot.stats().bus_masters,
     };
