@@ -37,29 +37,33 @@ pub struct ArmSample {
     pub gripper_m: f64,
 }
 
-/// The speed of an arm whose position arrives in steps (the emulated Piper moves to each 200 Hz
-/// command within a millisecond, so its per-millisecond speed is a train of spikes): the mean
-/// speed over the last `window_s` of positions. Joint motors driven with the spikes shake a held
-/// object out of the grasp; with the windowed speed they follow the arm's actual motion.
+/// The motion of an arm whose position arrives in steps (the emulated Piper moves to each 200 Hz
+/// command within a millisecond, so its position is a staircase and its per-millisecond speed a
+/// train of spikes), smoothed over the last `window_s`: the mean position and the mean speed.
+/// Joint motors driven with the staircase and the spikes shake a held object out of the grasp
+/// and make the pads chatter on a handle; with the window they follow the arm's actual motion,
+/// as a real arm's servo smooths between its commands, `window_s / 2` late.
 #[derive(Debug, Clone)]
-pub struct WindowedSpeed {
+pub struct MotionWindow {
     window_s: f64,
     samples: std::collections::VecDeque<(f64, [f64; ARM_DOF])>,
 }
 
-impl WindowedSpeed {
-    /// The mean over `window_s` (s; 0 gives the speed between the last two samples).
+impl MotionWindow {
+    /// The means over `window_s` (s; 0: the latest position and the speed between the last two
+    /// samples).
     pub fn new(window_s: f64) -> Self {
-        WindowedSpeed {
+        MotionWindow {
             window_s,
             samples: Default::default(),
         }
     }
 
-    /// Adds the position `q_rad` at time `t_s` and returns the mean speed over the window,
-    /// rad/s (zero until two samples span some time; samples older than the window are dropped,
-    /// keeping one at or before its start).
-    pub fn push(&mut self, t_s: f64, q_rad: [f64; ARM_DOF]) -> [f64; ARM_DOF] {
+    /// Adds the position `q_rad` at time `t_s`; returns the mean position over the window (rad)
+    /// and the mean speed over it (rad/s; zero until two samples span some time). Samples older
+    /// than the window are dropped, keeping one at or before its start; time going back starts
+    /// over.
+    pub fn push(&mut self, t_s: f64, q_rad: [f64; ARM_DOF]) -> ([f64; ARM_DOF], [f64; ARM_DOF]) {
         if self.samples.back().is_some_and(|(t, _)| *t > t_s) {
             self.samples.clear();
         }
@@ -69,13 +73,18 @@ impl WindowedSpeed {
         }
         let (t0, q0) = self.samples[0];
         let dt = t_s - t0;
-        let mut qd = [0.0; ARM_DOF];
-        if dt > 0.0 {
-            for j in 0..ARM_DOF {
+        let n = self.samples.len() as f64;
+        let (mut q, mut qd) = ([0.0; ARM_DOF], [0.0; ARM_DOF]);
+        for j in 0..ARM_DOF {
+            q[j] = self.samples.iter().map(|(_, s)| s[j]).sum::<f64>() / n;
+            if dt > 0.0 {
                 qd[j] = (q_rad[j] - q0[j]) / dt;
             }
         }
-        qd
+        if self.window_s == 0.0 {
+            q = q_rad;
+        }
+        (q, qd)
     }
 }
 
@@ -262,24 +271,30 @@ mod tests {
     }
 
     #[test]
-    fn the_windowed_speed_averages_a_staircase_over_the_window() {
-        let mut w = WindowedSpeed::new(0.005);
+    fn the_motion_window_smooths_a_staircase_into_a_ramp() {
+        let mut w = MotionWindow::new(0.005);
         let mut q = [0.0; ARM_DOF];
-        assert_eq!(w.push(0.0, q), [0.0; ARM_DOF], "one sample: no speed");
+        assert_eq!(w.push(0.0, q), (q, [0.0; ARM_DOF]), "one sample: no speed");
         // 1 mrad steps every 5 ms, sampled every millisecond: 0.2 rad/s on average, spikes of
         // 1 rad/s in the millisecond of each step.
-        let mut speeds = Vec::new();
+        let (mut speeds, mut means) = (Vec::new(), Vec::new());
         for k in 1..=40 {
             if k % 5 == 0 {
                 q[0] += 1e-3;
             }
-            speeds.push(w.push(k as f64 * 1e-3, q)[0]);
+            let (mean, qd) = w.push(k as f64 * 1e-3, q);
+            means.push(mean[0]);
+            speeds.push(qd[0]);
         }
         for v in &speeds[10..] {
             assert!((v - 0.2).abs() < 1e-6, "{speeds:?}");
         }
+        // The mean position climbs in sixths of a step, never the whole step at once.
+        for m in means[10..].windows(2) {
+            assert!((0.0..=0.2e-3).contains(&(m[1] - m[0])), "{means:?}");
+        }
         // Time going back (a new episode's clock) starts over.
-        assert_eq!(w.push(0.0, q), [0.0; ARM_DOF]);
+        assert_eq!(w.push(0.0, q), (q, [0.0; ARM_DOF]));
     }
 
     #[test]

@@ -61,8 +61,21 @@ pub(crate) fn learned_router(cfg: &AdaptConfig) -> Result<Option<(StageEstimator
     let Some(r) = &cfg.learned_router else {
         return Ok(None);
     };
-    let est = StageEstimator::load(&r.model, &Device::flex())
-        .with_context(|| format!("cannot load the stage estimator in {}", r.model.display()))?;
+    let est = StageEstimator::load(&r.model, &Device::flex()).with_context(|| {
+        let inner = r.model.join("model");
+        let hint = if inner.is_dir() {
+            format!(
+                " (a `torl train-stage` run keeps it in {})",
+                inner.display()
+            )
+        } else {
+            String::new()
+        };
+        format!(
+            "cannot load the stage estimator in {}{hint}",
+            r.model.display()
+        )
+    })?;
     let window = cfg.stage.contact_window();
     if !est
         .classes()

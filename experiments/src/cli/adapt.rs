@@ -276,7 +276,7 @@ fn run_piper(a: Args) -> Result<()> {
     let console = Box::new(std::io::BufReader::new(std::io::stdin()));
     let r = adapt::rig::rig_adapt(&cfg, &setup, &dir, start, console)?;
     println!(
-        "{} on {}: final success {}/{} (operator-judged) after {} online episodes ({:.1} min), {} learner steps; slowest chunk boundary {:.2} ms",
+        "{} on {}: final success {}/{} (judged by {}) after {} online episodes ({:.1} min), {} learner steps; slowest chunk boundary {:.2} ms",
         r.variant,
         r.backend,
         r.evaluation
@@ -284,10 +284,18 @@ fn run_piper(a: Args) -> Result<()> {
             .filter(|v| **v == adapt::rig::Verdict::Success)
             .count(),
         r.trials,
+        r.judged_by,
         r.online_episodes,
         r.online_min,
         r.learner_steps,
         r.slowest_boundary_ms
     );
+    if let Some(a) = &r.stage_audit {
+        println!(
+            "stage estimator against the world's ground truth: {:.1}% of {} steps",
+            100.0 * a.accuracy(),
+            a.steps
+        );
+    }
     Ok(())
 }

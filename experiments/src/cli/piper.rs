@@ -116,7 +116,7 @@ impl WorldArgs {
             shift: self.emulator_shift.clone(),
             seed: self.emulator_seed.unwrap_or(0),
             packet_loss: self.emulator_packet_loss.unwrap_or(0.0),
-            speed_window_s: rig::default_speed_window_s(),
+            motion_window_s: rig::default_motion_window_s(),
         };
         w.check()?;
         Ok(Some(w))

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 use torl_hw::piper::emulator::ArmMotion;
 use torl_hw::tactile_udp::{PacketKey, SyntheticGripConfig, TactilePacket, TactileSender};
-use torl_sim::follower::{ArmSample, WindowedSpeed, WorldFollower};
+use torl_sim::follower::{ArmSample, MotionWindow, WorldFollower};
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, derive, rng};
 use torl_sim::task::{Outcome, Stage, Task};
@@ -77,14 +77,15 @@ pub struct EmulatorWorld {
     /// Share of pad packets dropped before they are sent, as a lossy link to a pad bridge would,
     /// in [0, 1). Default 0.
     pub packet_loss: f64,
-    /// Window of the arm's speed that drives the world's joint motors, s ([`WindowedSpeed`]).
-    /// Default 0.02: four of the emulated arm's 5 ms feedback periods.
-    #[serde(default = "default_speed_window_s")]
-    pub speed_window_s: f64,
+    /// Window over which the emulated arm's position and speed are averaged before they drive
+    /// the world's joint motors, s ([`MotionWindow`]). Default 0.02: four of the emulated arm's
+    /// 5 ms command periods.
+    #[serde(default = "default_motion_window_s")]
+    pub motion_window_s: f64,
 }
 
-/// The default [`EmulatorWorld::speed_window_s`], s.
-pub fn default_speed_window_s() -> f64 {
+/// The default [`EmulatorWorld::motion_window_s`], s.
+pub fn default_motion_window_s() -> f64 {
     0.02
 }
 
@@ -101,10 +102,10 @@ impl EmulatorWorld {
 
     /// Checks the settings: the scene loads, the loss is a share.
     pub fn check(&self) -> Result<()> {
-        if !(self.speed_window_s.is_finite() && self.speed_window_s >= 0.0) {
+        if !(self.motion_window_s.is_finite() && self.motion_window_s >= 0.0) {
             anyhow::bail!(
-                "emulator world: speed_window_s must be a finite number of seconds ≥ 0, got {}",
-                self.speed_window_s
+                "emulator world: motion_window_s must be a finite number of seconds ≥ 0, got {}",
+                self.motion_window_s
             );
         }
         if !(0.0..1.0).contains(&self.packet_loss) {
@@ -187,10 +188,13 @@ fn sample(m: ArmMotion) -> ArmSample {
 const WORLD_FEED_PERIOD: Duration = Duration::from_millis(1);
 
 impl WorldFeed {
-    /// Starts the world of `config` behind the arm `motion` reads, sending to `target`.
+    /// Starts the world of `config` behind the arm `motion` reads, sending to `target`; the
+    /// world's finger opening goes back to the arm through `gripper_stop` (the jaws stop on what
+    /// they hold, so the arm reports the opening the world measures).
     pub fn spawn(
         config: &EmulatorWorld,
         motion: Arc<dyn Fn() -> ArmMotion + Send + Sync>,
+        gripper_stop: Box<dyn Fn(Option<f64>) + Send>,
         target: &str,
         key: Option<PacketKey>,
     ) -> Result<WorldFeed> {
@@ -216,13 +220,13 @@ impl WorldFeed {
                 (Arc::clone(&shared), Arc::clone(&quit), Arc::clone(&motion));
             let mut loss = rng(config.seed, Stream::PacketLoss, 0);
             let p_loss = config.packet_loss;
-            let mut speed = WindowedSpeed::new(config.speed_window_s);
+            let mut window = MotionWindow::new(config.motion_window_s);
             std::thread::spawn(move || {
                 use rand::Rng;
                 while !quit.load(Ordering::SeqCst) {
                     let mut arm = sample(motion());
                     let now = t0.elapsed().as_secs_f64();
-                    arm.qd_rad_s = speed.push(now, arm.q_rad);
+                    (arm.q_rad, arm.qd_rad_s) = window.push(now, arm.q_rad);
                     let frame = {
                         let mut s = lock(&shared);
                         let steps = s.follower.follow(now, &arm);
@@ -232,6 +236,7 @@ impl WorldFeed {
                             s.behind_s.pop_front();
                         }
                         s.behind_s.push_back(behind.max(0.0));
+                        gripper_stop(Some(s.follower.world().gripper_opening_m()));
                         let frame = s.follower.take_frame();
                         if frame.is_some() {
                             let dropped = p_loss > 0.0 && loss.random::<f64>() < p_loss;

@@ -18,7 +18,7 @@ mod feed;
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use feed::TactileFeed;
-pub use feed::{EmulatorWorld, WorldFeed, WorldReport, WorldView, default_speed_window_s};
+pub use feed::{EmulatorWorld, WorldFeed, WorldReport, WorldView, default_motion_window_s};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -251,13 +251,18 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
     let log = setup.can_log.as_deref();
     let (robot, emulator) = match &setup.link {
         Link::Emulator => {
-            let (r, h) = emulated_piper(
-                EmulatorConfig::default(),
-                kin,
-                limits,
-                setup.driver.clone(),
-                |b| wrap_log(Box::new(b), log),
-            )?;
+            // The arm in a rehearsal's world is that world's arm: its gripper closes at the
+            // world's gripper speed.
+            let emulator = match &setup.emulator_world {
+                Some(w) => EmulatorConfig {
+                    gripper_speed_m_s: w.scene()?.gripper.speed_m_s,
+                    ..EmulatorConfig::default()
+                },
+                None => EmulatorConfig::default(),
+            };
+            let (r, h) = emulated_piper(emulator, kin, limits, setup.driver.clone(), |b| {
+                wrap_log(Box::new(b), log)
+            })?;
             (r, Some(h))
         }
         Link::Can(iface) => {
@@ -312,6 +317,7 @@ pub fn open_rig(setup: &RigSetup, arm: &RigConfig) -> Result<Rig> {
                 rig.world = Some(WorldFeed::spawn(
                     world,
                     Arc::new(emu.motion_reader()),
+                    Box::new(emu.gripper_stop_setter()),
                     &local.to_string(),
                     key,
                 )?);

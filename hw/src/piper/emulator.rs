@@ -172,7 +172,7 @@ pub struct ArmMotion {
     pub q_rad: [f64; JOINT_COUNT],
     /// Joint speeds over the last step, rad/s.
     pub qd_rad_s: [f64; JOINT_COUNT],
-    /// Gripper opening, m.
+    /// The jaw's own position (where its servo has driven it, whatever stops it), m.
     pub gripper_m: f64,
 }
 
@@ -290,6 +290,10 @@ pub struct PiperEmulator {
     qd: [f64; JOINT_COUNT],
     q_target: [f64; JOINT_COUNT],
     gripper_m: f64,
+    /// Opening at which something between the jaws stops them (set from outside, e.g. by a world
+    /// following the arm); the jaw's own position keeps moving, the reported opening does not
+    /// close below it.
+    gripper_stop_m: Option<f64>,
     gripper_target_m: f64,
     gripper_effort_cmd_nm: f64,
     gripper_enabled: bool,
@@ -323,6 +327,7 @@ impl PiperEmulator {
             qd: [0.0; JOINT_COUNT],
             q_target: config.q_initial_rad,
             gripper_m: gripper,
+            gripper_stop_m: None,
             gripper_target_m: gripper,
             gripper_effort_cmd_nm: 0.0,
             gripper_enabled: false,
@@ -348,6 +353,21 @@ impl PiperEmulator {
     /// Replaces the injected faults.
     pub fn set_faults(&mut self, faults: Faults) {
         self.faults = faults;
+    }
+
+    /// Something between the jaws at opening `stop_m` (m; `None`: nothing): the reported opening
+    /// (0x2A8 and [`PiperEmulator::state`]) does not close below it, as a real gripper's jaws stop
+    /// on an object while its servo keeps pushing toward the target.
+    pub fn set_gripper_stop(&mut self, stop_m: Option<f64>) {
+        self.gripper_stop_m = stop_m;
+    }
+
+    /// The opening the gripper reports: the jaw's position, or where an object stops it.
+    fn reported_gripper_m(&self) -> f64 {
+        match self.gripper_stop_m {
+            Some(stop) if stop.is_finite() => self.gripper_m.max(stop),
+            _ => self.gripper_m,
+        }
     }
 
     /// The injected faults in effect.
@@ -455,7 +475,7 @@ impl PiperEmulator {
             q_rad: self.q,
             qd_rad_s: self.qd,
             q_target_rad: self.q_target,
-            gripper_m: self.gripper_m,
+            gripper_m: self.reported_gripper_m(),
             gripper_target_m: self.gripper_target_m,
             gripper_effort_nm: self.gripper_effort_nm(),
             gripper_enabled: self.gripper_enabled,
@@ -647,7 +667,7 @@ impl PiperEmulator {
                 q_rad: [q5, q6],
             },
             Feedback::Gripper {
-                stroke_m: self.gripper_m,
+                stroke_m: self.reported_gripper_m(),
                 effort_nm: self.gripper_effort_nm(),
                 status: 0,
                 enabled: self.gripper_enabled,
@@ -818,6 +838,12 @@ impl EmulatorHandle {
                 gripper_m: s.emulator.gripper_m,
             }
         }
+    }
+
+    /// A shareable setter of [`PiperEmulator::set_gripper_stop`] (for a world following the arm).
+    pub fn gripper_stop_setter(&self) -> impl Fn(Option<f64>) + Send + Sync + 'static {
+        let shared = Arc::clone(&self.shared);
+        move |stop| lock(&shared).emulator.set_gripper_stop(stop)
     }
 
     /// The wall-clock instant the first quick stop (0x150 B0 = 0x01) was received, for measuring
@@ -1286,6 +1312,34 @@ mod tests {
         let s = emu.state();
         assert!((s.gripper_m - 0.05).abs() < 1e-12, "disabled gripper holds");
         assert_eq!(s.gripper_effort_nm, 0.0);
+    }
+
+    #[test]
+    fn an_object_between_the_jaws_stops_the_reported_opening_not_the_servo() {
+        let mut emu = PiperEmulator::new(EmulatorConfig {
+            gripper_initial_m: 0.06,
+            ..EmulatorConfig::default()
+        });
+        let close = Command::Gripper {
+            stroke_m: 0.0,
+            effort_nm: 1.0,
+            code: GripperCode::Enable,
+            set_zero: false,
+        };
+        send(&mut emu, close, 0.0);
+        emu.set_gripper_stop(Some(0.04));
+        emu.step(2.0);
+        assert!(
+            (emu.state().gripper_m - 0.04).abs() < 1e-12,
+            "stopped on the object"
+        );
+        match out_gripper(&mut emu, 2.0) {
+            Feedback::Gripper { stroke_m, .. } => assert!((stroke_m - 0.04).abs() < 1e-6),
+            other => panic!("{other:?}"),
+        }
+        // The object gone, the jaw is where its servo drove it meanwhile: closed.
+        emu.set_gripper_stop(None);
+        assert!(emu.state().gripper_m.abs() < 1e-12);
     }
 
     fn out_gripper(emu: &mut PiperEmulator, t_s: f64) -> Feedback {

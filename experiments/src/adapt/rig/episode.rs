@@ -15,8 +15,8 @@ use std::time::Instant;
 use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 use torl_hw::runner::{
-    self, Chunk, ChunkRun, ChunkSource, Flow, Observer, PartError, Parts, PlanOrTimeLimit, RigEnd,
-    StepInfo, Takeover, Unobserved,
+    self, Chunk, ChunkRun, ChunkSource, Flow, PartError, Parts, PlanOrTimeLimit, RigEnd, StepInfo,
+    Takeover, Unobserved,
 };
 use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
@@ -28,6 +28,7 @@ use torl_rl::replay::ChunkTransition;
 use torl_rl::routing::GateConfig;
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::ContactWindow;
+use torl_sim::world::WorldState;
 
 // ---------------------------------------------------------------------------------------------
 // Routing and the actor on the rig
@@ -127,9 +128,9 @@ pub struct RigEpisodeLog {
     /// The stored chunks; the last one still waits for the verdict ([`seal_episode`]).
     pub chunks: Vec<ChunkTransition>,
     /// Every step as a rollout row with its stage name (collection with `record_rollouts`; empty
-    /// otherwise): the reference's action as the label, no object state, no stage (the rig sees
-    /// none; a rehearsal's world gives its ground truth); the last row's name becomes the
-    /// verdict's label.
+    /// otherwise): the reference's action as the label, the objects as the reference's belief
+    /// holds them (what the rig's router sees), no stage (the rig sees none; a rehearsal's world
+    /// gives its ground truth); the last row's name becomes the verdict's label.
     pub rows: Vec<(String, Vec<f32>)>,
     /// The router's per-step stage estimate against the ground truth (a rehearsal with a
     /// learned router only).
@@ -178,7 +179,7 @@ impl StageAudit {
 /// Where a rehearsal's ground-truth stage comes from (the world behind the emulated arm).
 pub type Truth<'a> = &'a (dyn Fn() -> Stage + Sync);
 
-/// The rig loop's observer that turns every step into a rollout row.
+/// What the rig loop keeps of every step: a rollout row.
 struct RigRows<'t> {
     episode: u64,
     t0_s: f64,
@@ -186,8 +187,10 @@ struct RigRows<'t> {
     rows: Vec<(String, Vec<f32>)>,
 }
 
-impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows<'_> {
-    fn step(&mut self, _: &(dyn Robot + 'x), view: &StepReference, step: &StepInfo<'_, RigEnd>) {
+impl RigRows<'_> {
+    /// The row of `step`, with the reference's `action` as its label and the objects as
+    /// `belief` holds them (what the rig's router sees of them).
+    fn push(&mut self, action: Option<[f64; 7]>, belief: &WorldState, step: &StepInfo<'_, RigEnd>) {
         let stage = match self.truth {
             Some(t) => t().to_string(),
             None => torl_sim::rig_episode::UNLABELLED_STAGE.to_owned(),
@@ -197,9 +200,9 @@ impl<'x> Observer<dyn Robot + 'x, StepReference, RigEnd> for RigRows<'_> {
             self.t0_s,
             stage.clone(),
             step,
-            None,
+            Some(belief),
         );
-        if let Some(a) = view.action {
+        if let Some(a) = action {
             record.label = a;
         }
         self.rows.push((stage, crate::collect::row(&record, 0)));
@@ -238,6 +241,8 @@ struct RigAdapt<'a, 'r, 's, 't> {
     view: StepReference,
     /// The ground truth the router's estimates are audited against, and the audit.
     audit: Option<(Truth<'t>, StageAudit)>,
+    /// Every step as a rollout row, when recording.
+    rows: Option<RigRows<'t>>,
 }
 
 impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
@@ -289,6 +294,9 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
         step: &StepInfo<'_, RigEnd>,
     ) -> Result<Flow, PartError> {
         self.view.action = self.core.reference_action(self.step_in_chunk);
+        if let Some(rows) = self.rows.as_mut() {
+            rows.push(self.view.action, self.reference.belief(), step);
+        }
         self.step_in_chunk += 1;
         self.core.observe(step.obs);
         self.router.observe(step.obs);
@@ -359,22 +367,17 @@ pub fn run_rig_episode(
         step_in_chunk: 0,
         view: StepReference::default(),
         audit: spec.truth.map(|t| (t, StageAudit::default())),
+        rows: None,
     };
     let t0 = robot.now_s();
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
     let mut takeover = Takeover(human);
-    let mut rows = RigRows {
+    source.rows = record_rows.then(|| RigRows {
         episode: spec.episode,
         t0_s: t0,
         truth: spec.truth,
         rows: Vec::new(),
-    };
-    let mut unobserved = Unobserved;
-    let observer: &mut dyn Observer<dyn Robot, StepReference, RigEnd> = if record_rows {
-        &mut rows
-    } else {
-        &mut unobserved
-    };
+    });
     let run = runner::run_episode(
         robot,
         Parts {
@@ -382,7 +385,7 @@ pub fn run_rig_episode(
             human: &mut takeover,
             perturb: None,
             end: &mut end,
-            observer,
+            observer: &mut Unobserved,
         },
     )?;
     Ok(RigEpisodeLog {
@@ -396,7 +399,7 @@ pub fn run_rig_episode(
         queries: source.core.queries,
         slowest_boundary_s: source.slowest_boundary_s,
         chunks: std::mem::take(&mut source.core.chunks),
-        rows: rows.rows,
+        rows: source.rows.take().map(|r| r.rows).unwrap_or_default(),
         stage_audit: source.audit.take().map(|(_, a)| a).filter(|a| a.steps > 0),
     })
 }
