@@ -439,6 +439,10 @@ pub fn collect_on_rig(
                 Err(p) => err.context(format!("and the arm could not be parked: {p}")),
             });
         }
+        // A rehearsal's world starts each demonstration afresh (docs/piper.md §8).
+        if let Some(w) = &rig.world {
+            w.reset(cfg.task, e as u64, None)?;
+        }
         console.begin();
         eprintln!(
             "demonstration {e}: drive with the leader arm (Enter: next stage, `e` + Enter: end)"

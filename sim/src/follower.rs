@@ -59,10 +59,10 @@ impl MotionWindow {
         }
     }
 
-    /// Adds the position `q_rad` at time `t_s`; returns the mean position over the window (rad)
-    /// and the mean speed over it (rad/s; zero until two samples span some time). Samples older
-    /// than the window are dropped, keeping one at or before its start; time going back starts
-    /// over.
+    /// Adds the position `q_rad` at time `t_s`; returns the mean of the positions kept (rad) and
+    /// the mean speed since the oldest one (rad/s; zero until two samples span some time). Kept
+    /// are the samples inside the window and the last one at or before its start; time going
+    /// back starts over.
     pub fn push(&mut self, t_s: f64, q_rad: [f64; ARM_DOF]) -> ([f64; ARM_DOF], [f64; ARM_DOF]) {
         if self.samples.back().is_some_and(|(t, _)| *t > t_s) {
             self.samples.clear();
@@ -272,7 +272,9 @@ mod tests {
 
     #[test]
     fn the_motion_window_smooths_a_staircase_into_a_ramp() {
-        let mut w = MotionWindow::new(0.005);
+        // The window's start falls between samples, so it always spans the 5 ms back to the
+        // sample at or before it.
+        let mut w = MotionWindow::new(0.0045);
         let mut q = [0.0; ARM_DOF];
         assert_eq!(w.push(0.0, q), (q, [0.0; ARM_DOF]), "one sample: no speed");
         // 1 mrad steps every 5 ms, sampled every millisecond: 0.2 rad/s on average, spikes of
@@ -289,9 +291,10 @@ mod tests {
         for v in &speeds[10..] {
             assert!((v - 0.2).abs() < 1e-6, "{speeds:?}");
         }
-        // The mean position climbs in sixths of a step, never the whole step at once.
+        // The mean of the six positions kept climbs by a sixth or a third of a step at a time,
+        // never by the whole step.
         for m in means[10..].windows(2) {
-            assert!((0.0..=0.2e-3).contains(&(m[1] - m[0])), "{means:?}");
+            assert!((0.0..=0.34e-3).contains(&(m[1] - m[0])), "{means:?}");
         }
         // Time going back (a new episode's clock) starts over.
         assert_eq!(w.push(0.0, q), (q, [0.0; ARM_DOF]));

@@ -103,6 +103,10 @@ pub struct WorldArgs {
     /// [default: 0].
     #[arg(long, value_name = "P", requires = "emulator_world")]
     emulator_packet_loss: Option<f64>,
+    /// Piper emulator: window over which the emulated arm's position and speed are averaged
+    /// before they drive the world's joints, s (docs/piper.md §8) [default: 0.02].
+    #[arg(long, value_name = "S", requires = "emulator_world")]
+    emulator_motion_window_s: Option<f64>,
 }
 
 impl WorldArgs {
@@ -116,7 +120,9 @@ impl WorldArgs {
             shift: self.emulator_shift.clone(),
             seed: self.emulator_seed.unwrap_or(0),
             packet_loss: self.emulator_packet_loss.unwrap_or(0.0),
-            motion_window_s: rig::default_motion_window_s(),
+            motion_window_s: self
+                .emulator_motion_window_s
+                .unwrap_or_else(rig::default_motion_window_s),
         };
         w.check()?;
         Ok(Some(w))

@@ -104,7 +104,7 @@ impl EmulatorWorld {
     pub fn check(&self) -> Result<()> {
         if !(self.motion_window_s.is_finite() && self.motion_window_s >= 0.0) {
             anyhow::bail!(
-                "emulator world: motion_window_s must be a finite number of seconds ≥ 0, got {}",
+                "--emulator-motion-window-s must be a finite number of seconds ≥ 0, got {}",
                 self.motion_window_s
             );
         }

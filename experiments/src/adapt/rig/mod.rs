@@ -1,7 +1,8 @@
 //! `torl adapt --backend piper`: online refinement on the rig (paper §3.2 on the real robot). The
 //! refiner, replay, schedule, variants and checkpoints are the simulator's `torl adapt`; what the rig
 //! changes:
-//! - **The learner runs beside the 20 Hz loop** ([`BackgroundLearner`]): each finished episode's
+//! - **The learner runs beside the 20 Hz loop**
+//!   ([`BackgroundLearner`](torl_rl::background::BackgroundLearner)): each finished episode's
 //!   chunks are handed over, the newest actor snapshot is picked up at every chunk boundary, and
 //!   the loop never waits for a gradient step. When updates are slower than chunks arrive, the
 //!   learner falls behind the schedule (`learner_behind_steps` in the log) instead of stalling the
@@ -15,7 +16,10 @@
 //! - **The human is a real one**: take-over with the leader arm (`t` / `h` + Enter), every executed
 //!   step labelled `policy` or `human`, with the same hold-after-hand-back rule as in sim.
 //! - **Success is the operator's verdict**, typed after each episode (`s` or `f` + Enter, taken in
-//!   the order typed): nothing on the rig can judge it.
+//!   the order typed): nothing on the rig can judge it. In a rehearsal with physics
+//!   (`--emulator-world`, docs/piper.md §8) the world's task monitor judges instead, the run's
+//!   simulated operator takes over where no leader arm is connected ([`WorldOperator`]), and a
+//!   learned router is audited step by step against the world's stages ([`StageAudit`]).
 //! - **The final evaluation** is `eval_trials` autonomous episodes (no take-over, no exploration
 //!   noise, no updates), judged the same way.
 //!
@@ -25,6 +29,7 @@
 
 mod console;
 mod episode;
+mod learner;
 mod rehearsal;
 use super::checkpoint;
 use super::config::{AdaptConfig, Window};
@@ -36,6 +41,7 @@ use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 pub use console::{Judge, OperatorConsole, Verdict, parse_verdict};
 pub use episode::*;
+use learner::{LearnerSlot, Stopped};
 pub use rehearsal::{WorldOperator, verdict_of};
 use serde::Serialize;
 use std::io::BufRead;
@@ -47,9 +53,8 @@ use torl_hw::intervention::{
 use torl_hw::robot::Robot;
 use torl_hw::runner::RigEnd;
 use torl_rl::Device;
-use torl_rl::background::{BackgroundLearner, Finish, Learn, RefinerLearner};
-use torl_rl::refiner::ActorSnapshot;
-use torl_rl::replay::{ChunkTransition, Replay};
+use torl_rl::background::Finish;
+use torl_rl::replay::Replay;
 use torl_sim::operator::SimOperator;
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
@@ -136,102 +141,6 @@ pub struct RigAdaptResults {
     pub tactile: Option<crate::rig::TactileReport>,
     /// Command frames on the follower's bus from another master (and echoes of the driver's own).
     pub bus_masters: torl_hw::piper::driver::master::MasterCounters,
-}
-
-/// The learner of a rig run: on its thread while episodes run, at hand between them.
-enum LearnerSlot {
-    /// `ref-only`: nothing learns; the replay is kept for the record.
-    None(Replay),
-    /// On its thread.
-    Running(BackgroundLearner<RefinerLearner>),
-}
-
-impl LearnerSlot {
-    fn start(learner: RefinerLearner, cfg: &AdaptConfig) -> Result<Self> {
-        let b = BackgroundLearner::spawn(learner, cfg.schedule())
-            .context("cannot start the learner thread")?;
-        Ok(LearnerSlot::Running(b))
-    }
-
-    fn running(&self) -> Option<&BackgroundLearner<RefinerLearner>> {
-        match self {
-            LearnerSlot::Running(b) => Some(b),
-            LearnerSlot::None(_) => None,
-        }
-    }
-
-    /// Stops the learner thread (`how`). Returns it with its learner steps and how many steps it
-    /// was behind its schedule: the updates already owed that the control loop did not wait for.
-    fn stop(self, how: Finish, cfg: &AdaptConfig) -> Result<(Stopped, u64, u64)> {
-        match self {
-            LearnerSlot::None(replay) => Ok((Stopped::None(replay), 0, 0)),
-            LearnerSlot::Running(b) => {
-                let learner = b.finish(how)?;
-                let steps = learner.refiner.learner_step();
-                let behind = cfg
-                    .schedule()
-                    .owed(learner.replay.len())
-                    .saturating_sub(steps);
-                Ok((Stopped::Learner(Box::new(learner)), steps, behind))
-            }
-        }
-    }
-}
-
-/// The learner between episodes, its thread stopped.
-enum Stopped {
-    /// `ref-only`.
-    None(Replay),
-    /// The refiner on its replay.
-    Learner(Box<RefinerLearner>),
-}
-
-impl Stopped {
-    /// Stores an episode's chunks.
-    fn store(&mut self, chunks: Vec<ChunkTransition>) -> Result<()> {
-        for c in chunks {
-            match self {
-                Stopped::None(r) => r.push(c)?,
-                Stopped::Learner(l) => l.store(c)?,
-            }
-        }
-        Ok(())
-    }
-
-    /// Checkpoints the run with `state`; `actor` is the executing snapshot (None: the refiner's
-    /// own actor, at the end of the run).
-    fn save(
-        &self,
-        dir: &RunDir,
-        state: &mut AdaptState,
-        actor: Option<&(ActorSnapshot, u64)>,
-    ) -> Result<()> {
-        match self {
-            Stopped::None(replay) => checkpoint::save(dir.path(), state, replay, None),
-            Stopped::Learner(l) => {
-                let snapshot = match actor {
-                    Some((a, step)) => {
-                        state.snapshot_step = *step;
-                        state.warmed_up = true;
-                        a.clone()
-                    }
-                    None => {
-                        state.snapshot_step = state.learner_steps;
-                        l.refiner.actor_snapshot()
-                    }
-                };
-                checkpoint::save(dir.path(), state, &l.replay, Some((&l.refiner, &snapshot)))
-            }
-        }
-    }
-
-    /// Starts the learner thread again.
-    fn restart(self, cfg: &AdaptConfig) -> Result<LearnerSlot> {
-        match self {
-            Stopped::None(r) => Ok(LearnerSlot::None(r)),
-            Stopped::Learner(l) => LearnerSlot::start(*l, cfg),
-        }
-    }
 }
 
 /// The human take-over with `switch`, when a leader arm is configured.
