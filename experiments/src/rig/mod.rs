@@ -123,6 +123,27 @@ pub struct Rig {
     _tactile_feed: Option<TactileFeed>,
 }
 
+impl Rig {
+    /// Starts an episode of `task`: activates the arm, moves it to the start pose in joint
+    /// space, and rebuilds a rehearsal's world there (episode `episode` of evaluation set
+    /// `evaluation`, if one). The caller deactivates the arm after the episode.
+    pub fn begin_episode(
+        &mut self,
+        task: Task,
+        episode: u64,
+        evaluation: Option<u64>,
+    ) -> Result<()> {
+        self.robot.activate()?;
+        self.robot
+            .move_to_joints(&self.arm.start_pose_rad)
+            .context("cannot reach the start pose")?;
+        if let Some(w) = &self.world {
+            w.reset(task, episode, evaluation)?;
+        }
+        Ok(())
+    }
+}
+
 fn wrap_log(bus: Box<dyn CanBus>, log: Option<&Path>) -> Result<Box<dyn CanBus>, BusError> {
     match log {
         Some(path) => Ok(Box::new(LoggingBus::create(bus, path)?)),
@@ -425,14 +446,8 @@ fn rig_episode(
     trace: &mut Option<BufWriter<std::fs::File>>,
     tally: &mut StepTally<'_>,
 ) -> Result<RigRunEpisode> {
+    rig.begin_episode(config.task, episode, None)?;
     let robot = &mut rig.robot;
-    robot.activate()?;
-    robot
-        .move_to_joints(&rig.arm.start_pose_rad)
-        .context("cannot reach the start pose")?;
-    if let Some(w) = &rig.world {
-        w.reset(config.task, episode, None)?;
-    }
     let world = rig.world.as_ref();
     let mut belief = NominalBelief::new(
         &config.scene,

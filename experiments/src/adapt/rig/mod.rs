@@ -170,19 +170,10 @@ fn judged_episode(
     judge: &mut dyn Judge,
     what: &str,
 ) -> Result<Judged> {
+    // Evaluation trials draw a rehearsal's hidden variations from their own stream, as in sim.
+    let set = spec.evaluation.then_some(0);
+    rig.begin_episode(cfg.stage.task(), spec.episode, set)?;
     let robot = &mut rig.robot;
-    robot.activate()?;
-    robot
-        .move_to_joints(&rig.arm.start_pose_rad)
-        .context("cannot reach the start pose")?;
-    if let Some(w) = &rig.world {
-        // Evaluation trials draw their hidden variations from their own stream, as in sim.
-        let set = match spec.evaluation {
-            true => Some(0),
-            false => None,
-        };
-        w.reset(cfg.stage.task(), spec.episode, set)?;
-    }
     let obs = robot.read()?;
     let mut reference = scripted::scripted(
         cfg,
