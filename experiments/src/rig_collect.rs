@@ -432,16 +432,17 @@ pub fn collect_on_rig(
         let ready = robot
             .move_to_joints(&rig.arm.start_pose_rad)
             .context("cannot reach the start pose")
-            .and_then(|()| wait_for_leader(robot, leader, &cfg.align, &stop));
+            .and_then(|()| wait_for_leader(robot, leader, &cfg.align, &stop))
+            // A rehearsal's world starts each demonstration afresh (docs/piper.md §8).
+            .and_then(|()| match &rig.world {
+                Some(w) => w.reset(cfg.task, e as u64, None),
+                None => Ok(()),
+            });
         if let Err(err) = ready {
             return Err(match robot.deactivate() {
                 Ok(()) => err,
                 Err(p) => err.context(format!("and the arm could not be parked: {p}")),
             });
-        }
-        // A rehearsal's world starts each demonstration afresh (docs/piper.md §8).
-        if let Some(w) = &rig.world {
-            w.reset(cfg.task, e as u64, None)?;
         }
         console.begin();
         eprintln!(

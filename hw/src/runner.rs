@@ -425,22 +425,38 @@ pub enum RigEnd {
     TimeLimit,
 }
 
+/// Whether what the arm did has settled, asked while the arm holds after the plan's end.
+pub type Settled<'a> = &'a mut dyn FnMut() -> bool;
+
 /// The rig's episode end: the time limit on the robot clock, or the plan's end. Steps carry no
-/// stage (the rig cannot observe one).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlanOrTimeLimit {
+/// stage (the rig cannot observe one). With [`PlanOrTimeLimit::until_settled`] the plan's end
+/// holds the arm, step by step, until an observer of the objects says they have settled (a
+/// rehearsal's world, whose task monitor then decides), as the simulator's episode end does.
+pub struct PlanOrTimeLimit<'a> {
     t0_s: f64,
     limit_s: f64,
+    settle: Option<(Settled<'a>, u32)>,
 }
 
-impl PlanOrTimeLimit {
+impl<'a> PlanOrTimeLimit<'a> {
     /// An episode starting at robot time `t0_s` that may last `limit_s`, s.
     pub fn new(t0_s: f64, limit_s: f64) -> Self {
-        PlanOrTimeLimit { t0_s, limit_s }
+        PlanOrTimeLimit {
+            t0_s,
+            limit_s,
+            settle: None,
+        }
+    }
+
+    /// After the plan's end, holds the arm until `settled` says so, for at most `max_steps`
+    /// control steps (and never past the time limit).
+    pub fn until_settled(mut self, settled: Settled<'a>, max_steps: u32) -> Self {
+        self.settle = Some((settled, max_steps));
+        self
     }
 }
 
-impl<R: ?Sized> EpisodeEnd<R> for PlanOrTimeLimit {
+impl<R: ?Sized> EpisodeEnd<R> for PlanOrTimeLimit<'_> {
     type Outcome = RigEnd;
 
     fn stage(&self) -> Option<Stage> {
@@ -456,6 +472,13 @@ impl<R: ?Sized> EpisodeEnd<R> for PlanOrTimeLimit {
     }
 
     fn plan_exhausted(&mut self) -> Option<RigEnd> {
+        if let Some((settled, left)) = self.settle.as_mut()
+            && *left > 0
+            && !settled()
+        {
+            *left -= 1;
+            return None;
+        }
         Some(RigEnd::PlanComplete)
     }
 }

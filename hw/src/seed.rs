@@ -76,7 +76,7 @@ mod tests {
     /// implicit discriminants (declaration order) the enum had before they were made explicit.
     #[test]
     fn derived_seeds_are_pinned_for_every_stream() {
-        let pinned: [(Stream, u64, u64); 8] = [
+        let pinned: [(Stream, u64, u64); 9] = [
             (
                 Stream::Starts,
                 0x44e5_b981_00c6_7fb0,
@@ -116,6 +116,11 @@ mod tests {
                 Stream::Reference,
                 0xeea5_1011_2912_43eb,
                 6_977_424_263_833_836_186,
+            ),
+            (
+                Stream::PacketLoss,
+                4_315_592_076_730_608_222,
+                1_007_535_059_185_870_046,
             ),
         ];
         for (i, (stream, seed0_index0, seed7_index3)) in pinned.into_iter().enumerate() {

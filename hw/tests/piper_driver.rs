@@ -588,3 +588,18 @@ fn a_control_step_that_runs_past_the_next_deadline_counts_as_an_overrun() {
     assert_eq!((overrun.ticks, overrun.overruns), (22, 1));
     assert!(overrun.lateness_max_s >= 1.4 * period, "{overrun:?}");
 }
+
+#[test]
+fn the_pause_between_two_episodes_is_not_counted_as_control_period_jitter() {
+    let mut r = active(at_ready());
+    hold_for(&mut r, 0.5);
+    // Parking the arm between the episodes takes seconds of the clock.
+    let parked_from = r.clock.now();
+    r.robot.deactivate().unwrap();
+    assert!(r.clock.now() - parked_from > Duration::from_millis(500));
+    r.robot.activate().unwrap();
+    hold_for(&mut r, 0.5);
+    let t = r.robot.control_timing();
+    assert_eq!(t.ticks, 20);
+    assert!(t.period_jitter_p99_s < 1e-3, "{t:?}");
+}

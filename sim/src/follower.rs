@@ -14,8 +14,10 @@
 //!   by a few milliseconds and yields a little to contact. The emulated arm never feels the
 //!   objects: it is a perfect position servo, so a jam the real arm would stall on shows here as
 //!   a contact force on the pads and the objects, not as a tracking error on the bus.
-//! - The world's gripper target is the emulated gripper's measured opening, so a grasp squeezes
-//!   with the world's gripper stiffness and force limit where the emulated jaws close freely.
+//! - The world's gripper target is the opening the caller gives (on the rig path, where the
+//!   emulated jaw's servo has driven it), so a grasp squeezes with the world's gripper stiffness
+//!   and force limit; the caller reads the world's blocked opening back
+//!   ([`World::gripper_opening_m`]).
 //! - Pad frames carry the sim's sensor model (rate, noise, drift, gain error, saturation: the
 //!   scene's `[tactile.sensor]`); their stamps are on the caller's clock.
 
@@ -107,6 +109,8 @@ pub struct WorldFollower {
     judged: Option<Outcome>,
     /// Stamp (world time) of the last tactile frame handed out.
     last_frame_s: Option<f64>,
+    /// A human is dealing with a failure they may still undo: such a failure is not final yet.
+    human_engaged: bool,
 }
 
 impl WorldFollower {
@@ -134,6 +138,7 @@ impl WorldFollower {
             decided: None,
             judged: None,
             last_frame_s: None,
+            human_engaged: false,
         };
         f.drive(arm);
         Ok(f)
@@ -157,6 +162,7 @@ impl WorldFollower {
         self.decided = None;
         self.judged = None;
         self.last_frame_s = None;
+        self.human_engaged = false;
         self.drive(arm);
         Ok(())
     }
@@ -191,8 +197,18 @@ impl WorldFollower {
         }
         match self.monitor.update(&self.world.state(), self.world.scene()) {
             Progress::Running(stage) => self.stage = stage,
+            // As in the simulator's episode end: while a human deals with a failure they may
+            // still undo, it is not the outcome.
+            Progress::Done(o)
+                if self.human_engaged && o != Outcome::Success && !o.is_irreversible() => {}
             Progress::Done(o) => self.decided = Some(o),
         }
+    }
+
+    /// Whether a human is dealing with a failure they may still undo (the run's operator says);
+    /// such a failure does not end the judging meanwhile.
+    pub fn set_human_engaged(&mut self, engaged: bool) {
+        self.human_engaged = engaged;
     }
 
     /// The pads' newest sample, once per sample, stamped on the caller's clock (`None` when no

@@ -19,7 +19,7 @@ use torl_hw::intervention::HumanInput;
 use torl_hw::robot::Robot;
 pub use torl_hw::runner::RigEnd;
 use torl_hw::runner::{
-    Observer, Parts, PlanOrTimeLimit, RunError, StepInfo, Takeover, run_episode,
+    Observer, Parts, PlanOrTimeLimit, RunError, Settled, StepInfo, Takeover, run_episode,
 };
 use torl_hw::types::Pose;
 
@@ -130,6 +130,19 @@ pub fn run_belief_episode(
     human: Option<&mut dyn HumanInput>,
     on_step: &mut dyn FnMut(&StepRecord),
 ) -> Result<RigEpisodeResult, RunError> {
+    run_belief_episode_settled(robot, belief, spec, human, on_step, None)
+}
+
+/// [`run_belief_episode`], holding the arm after the plan's end until `settle` says the objects
+/// have settled, for at most its number of steps ([`PlanOrTimeLimit::until_settled`]).
+pub fn run_belief_episode_settled(
+    robot: &mut dyn Robot,
+    belief: &mut NominalBelief,
+    spec: &RigEpisodeSpec,
+    human: Option<&mut dyn HumanInput>,
+    on_step: &mut dyn FnMut(&StepRecord),
+    settle: Option<(Settled<'_>, u32)>,
+) -> Result<RigEpisodeResult, RunError> {
     let t0 = robot.now_s();
     let obs = robot.read()?;
     let base = *belief.base_pose();
@@ -145,6 +158,9 @@ pub fn run_belief_episode(
     let initial = belief.state().clone();
     let mut source = ExpertSource::new(plan, base, PlanFrom::Belief(belief), initial);
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
+    if let Some((settled, steps)) = settle {
+        end = end.until_settled(settled, steps);
+    }
     let mut takeover = Takeover(human);
     let mut observer = BeliefTrace {
         episode: spec.episode,

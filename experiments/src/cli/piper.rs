@@ -123,6 +123,7 @@ impl WorldArgs {
             motion_window_s: self
                 .emulator_motion_window_s
                 .unwrap_or_else(rig::default_motion_window_s),
+            settle_s: rig::default_settle_s(),
         };
         w.check()?;
         Ok(Some(w))

@@ -72,17 +72,31 @@ pub struct EmulatorWorld {
     /// its own nominal scene.
     pub shift: Option<String>,
     /// Seed of each episode's hidden variations (keeper edge, holder registration, egg size, where
-    /// the scene varies them) and of the pads' noise. Default 0.
+    /// the scene varies them) and of the pads' noise; independent of a run's own seed. Default 0.
+    #[serde(default)]
     pub seed: u64,
     /// Share of pad packets dropped before they are sent, as a lossy link to a pad bridge would,
     /// in [0, 1). Default 0.
+    #[serde(default)]
     pub packet_loss: f64,
+    /// Longest hold of the arm after the plan's end while the world's task monitor has not
+    /// decided, s (the simulator's episode holds until the outcome settles). Default 2.
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
     /// Window over which the emulated arm's position and speed are averaged before they drive
     /// the world's joint motors, s ([`MotionWindow`]). Default 0.02: four of the emulated arm's
     /// 5 ms command periods.
     #[serde(default = "default_motion_window_s")]
     pub motion_window_s: f64,
 }
+
+/// The default [`EmulatorWorld::settle_s`], s.
+pub fn default_settle_s() -> f64 {
+    2.0
+}
+
+/// Longest [`EmulatorWorld::motion_window_s`], s.
+const MAX_MOTION_WINDOW_S: f64 = 1.0;
 
 /// The default [`EmulatorWorld::motion_window_s`], s.
 pub fn default_motion_window_s() -> f64 {
@@ -102,10 +116,16 @@ impl EmulatorWorld {
 
     /// Checks the settings: the scene loads, the loss is a share.
     pub fn check(&self) -> Result<()> {
-        if !(self.motion_window_s.is_finite() && self.motion_window_s >= 0.0) {
+        if !(0.0..=MAX_MOTION_WINDOW_S).contains(&self.motion_window_s) {
             anyhow::bail!(
-                "--emulator-motion-window-s must be a finite number of seconds ≥ 0, got {}",
+                "--emulator-motion-window-s must be in [0, {MAX_MOTION_WINDOW_S}] s, got {}",
                 self.motion_window_s
+            );
+        }
+        if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
+            anyhow::bail!(
+                "emulator world: settle_s must be a finite number of seconds ≥ 0, got {}",
+                self.settle_s
             );
         }
         if !(0.0..1.0).contains(&self.packet_loss) {
@@ -119,7 +139,7 @@ impl EmulatorWorld {
 
     /// Episode `episode`'s starts: the objects where the nominal scene puts them (the rig's plan
     /// perceives nothing else), the hidden variations drawn from the seed — for evaluation trial
-    /// set `evaluation`, from its own stream (as the simulator's evaluation draws them).
+    /// set `evaluation`, from the evaluation stream (disjoint from the episodes').
     fn starts(&self, scene: &SceneConfig, episode: u64, evaluation: Option<u64>) -> StartPoses {
         let seed = match evaluation {
             Some(set) => derive(self.seed, Stream::Evaluation, set),
@@ -150,7 +170,7 @@ pub struct WorldReport {
     pub behind_max_ms: f64,
 }
 
-/// How many passes of the feed its lag statistics keep.
+/// How many passes of the feed its lag statistics keep (one a millisecond: the last ≈ 4 min).
 const LAG_WINDOW: usize = 1 << 18;
 
 struct WorldShared {
@@ -282,6 +302,7 @@ impl WorldFeed {
     /// Starts episode `episode` of `task` (of evaluation trial set `evaluation`, if one): the
     /// world rebuilt with the objects at their starts and its arm where the emulated arm is now.
     pub fn reset(&self, task: Task, episode: u64, evaluation: Option<u64>) -> Result<()> {
+        self.alive()?;
         let starts = self.config.starts(&self.scene, episode, evaluation);
         let arm = sample((self.motion)());
         let now = self.t0.elapsed().as_secs_f64();
@@ -291,14 +312,33 @@ impl WorldFeed {
             .context("cannot rebuild the emulator world")
     }
 
-    /// The task monitor's verdict on the episode now (kept while the arm parks).
-    pub fn judge(&self) -> Outcome {
-        lock(&self.shared).follower.judge()
+    /// The task monitor's verdict on the episode now (kept while the arm parks); an error when
+    /// the world's thread has died (its world froze).
+    pub fn judge(&self) -> Result<Outcome> {
+        self.alive()?;
+        Ok(lock(&self.shared).follower.judge())
+    }
+
+    /// The task monitor's first decision this episode, if it has reached one.
+    pub fn decided(&self) -> Option<Outcome> {
+        lock(&self.shared).follower.decided()
     }
 
     /// The ground-truth stage now.
     pub fn stage(&self) -> Stage {
         self.view().stage()
+    }
+
+    /// Control steps the arm holds after the plan's end, at most, for the monitor to decide.
+    pub fn settle_steps(&self, control_period_s: f64) -> u32 {
+        (self.config.settle_s / control_period_s).ceil() as u32
+    }
+
+    fn alive(&self) -> Result<()> {
+        if self.thread.as_ref().is_none_or(|t| t.is_finished()) {
+            anyhow::bail!("the emulator world's thread has stopped (its physics failed)");
+        }
+        Ok(())
     }
 
     /// How the world kept up, so far.
@@ -332,6 +372,12 @@ impl WorldView {
     /// Runs `f` on the world as it is now (what the scripted operator sees).
     pub fn with_world<T>(&self, f: impl FnOnce(&WorldFollower) -> T) -> T {
         f(&lock(&self.0).follower)
+    }
+
+    /// Tells the world's judging whether a human deals with a failure they may still undo
+    /// ([`WorldFollower::set_human_engaged`]).
+    pub fn set_human_engaged(&self, engaged: bool) {
+        lock(&self.0).follower.set_human_engaged(engaged);
     }
 }
 

@@ -19,7 +19,9 @@ mod report;
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use feed::TactileFeed;
-pub use feed::{EmulatorWorld, WorldFeed, WorldReport, WorldView, default_motion_window_s};
+pub use feed::{
+    EmulatorWorld, WorldFeed, WorldReport, WorldView, default_motion_window_s, default_settle_s,
+};
 pub use report::{
     AgeStats, MonitorSummary, RigResults, RigRunEpisode, TASK_MONITOR_JUDGE, TactileReport,
 };
@@ -45,7 +47,7 @@ use torl_hw::tactile_udp::{
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::episode::StepRecord;
 use torl_sim::expert::ExpertConfig;
-use torl_sim::rig_episode::{RigEpisodeSpec, run_belief_episode};
+use torl_sim::rig_episode::{RigEpisodeSpec, run_belief_episode_settled};
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::Task;
 use torl_sim::world::StartPoses;
@@ -134,11 +136,19 @@ impl Rig {
         evaluation: Option<u64>,
     ) -> Result<()> {
         self.robot.activate()?;
-        self.robot
+        let ready = self
+            .robot
             .move_to_joints(&self.arm.start_pose_rad)
-            .context("cannot reach the start pose")?;
-        if let Some(w) = &self.world {
-            w.reset(task, episode, evaluation)?;
+            .context("cannot reach the start pose")
+            .and_then(|()| match &self.world {
+                Some(w) => w.reset(task, episode, evaluation),
+                None => Ok(()),
+            });
+        if let Err(e) = ready {
+            return Err(match self.robot.deactivate() {
+                Ok(()) => e,
+                Err(p) => e.context(format!("and the arm could not be parked: {p}")),
+            });
         }
         Ok(())
     }
@@ -487,12 +497,22 @@ fn rig_episode(
             }
         }
     };
-    let result = run_belief_episode(robot, &mut belief, &spec, human, &mut on_step);
+    // A rehearsal holds the arm after the plan's end until the world's monitor decides, as the
+    // simulator's episode does.
+    let mut settled = || world.is_some_and(|w| w.decided().is_some());
+    let settle = world.map(|w| {
+        (
+            &mut settled as torl_hw::runner::Settled<'_>,
+            w.settle_steps(spec.control_period_s),
+        )
+    });
+    let result = run_belief_episode_settled(robot, &mut belief, &spec, human, &mut on_step, settle);
     // Judged before the arm parks: what parking does to the objects is no part of the episode.
-    let task_monitor = world.map(|w| w.judge().label());
+    let task_monitor = world.map(WorldFeed::judge).transpose();
     let parked = robot.deactivate();
     let result = result?;
     parked.context("cannot park the arm")?;
+    let task_monitor = task_monitor?.map(|o| o.label());
     if let Some(e) = trace_error {
         bail!("cannot write the trace: {e}");
     }

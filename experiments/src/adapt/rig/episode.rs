@@ -294,13 +294,14 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
         step: &StepInfo<'_, RigEnd>,
     ) -> Result<Flow, PartError> {
         self.view.action = self.core.reference_action(self.step_in_chunk);
-        if let Some(rows) = self.rows.as_mut() {
-            rows.push(self.view.action, self.reference.belief(), step);
-        }
         self.step_in_chunk += 1;
         self.core.observe(step.obs);
         self.router.observe(step.obs);
         self.reference.observe(step.obs);
+        // The belief after the step, as the router reads it at the next query.
+        if let Some(rows) = self.rows.as_mut() {
+            rows.push(self.view.action, self.reference.belief(), step);
+        }
         if let Some((truth, audit)) = self.audit.as_mut()
             && let Some(estimate) = self.router.estimate(step.obs, self.reference.belief())?
         {
@@ -337,6 +338,7 @@ pub fn run_rig_episode(
     actor: &mut ActorSlot<'_>,
     spec: &RigEpisodeSpec<'_>,
     mode: RigMode<'_>,
+    settle: Option<(torl_hw::runner::Settled<'_>, u32)>,
 ) -> Result<RigEpisodeLog> {
     let cfg = spec.config;
     let base = *reference.base_pose();
@@ -371,6 +373,9 @@ pub fn run_rig_episode(
     };
     let t0 = robot.now_s();
     let mut end = PlanOrTimeLimit::new(t0, spec.time_limit_s);
+    if let Some((settled, steps)) = settle {
+        end = end.until_settled(settled, steps);
+    }
     let mut takeover = Takeover(human);
     source.rows = record_rows.then(|| RigRows {
         episode: spec.episode,
@@ -440,6 +445,27 @@ mod tests {
             next_context: vec![0.0; 2],
             sources: vec![ControlSource::Policy; 3],
         }
+    }
+
+    #[test]
+    fn the_stage_audit_counts_by_true_stage_and_merges() {
+        use torl_hw::stage::{Phase, Subtask};
+        let stage = |phase| Stage {
+            subtask: Subtask::Latch,
+            phase,
+        };
+        let mut a = StageAudit::default();
+        a.count(stage(Phase::Flip), stage(Phase::Flip));
+        a.count(stage(Phase::Flip), stage(Phase::Approach));
+        a.count(stage(Phase::Lock), stage(Phase::Lock));
+        assert_eq!((a.steps, a.correct), (3, 2));
+        assert_eq!(a.by_stage["latch/flip"], [2, 1]);
+        let mut b = StageAudit::default();
+        b.count(stage(Phase::Flip), stage(Phase::Flip));
+        a.merge(&b);
+        assert_eq!(a.by_stage["latch/flip"], [3, 2]);
+        assert!((a.accuracy() - 0.75).abs() < 1e-12);
+        assert_eq!(StageAudit::default().accuracy(), 0.0);
     }
 
     #[test]

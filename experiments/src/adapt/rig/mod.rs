@@ -170,8 +170,9 @@ fn judged_episode(
     judge: &mut dyn Judge,
     what: &str,
 ) -> Result<Judged> {
-    // Evaluation trials draw a rehearsal's hidden variations from their own stream, as in sim.
-    let set = spec.evaluation.then_some(0);
+    // Evaluation trials draw a rehearsal's hidden variations from the evaluation stream (set
+    // `u64::MAX`, as the simulator's final evaluation).
+    let set = spec.evaluation.then_some(u64::MAX);
     rig.begin_episode(cfg.stage.task(), spec.episode, set)?;
     let robot = &mut rig.robot;
     let obs = robot.read()?;
@@ -182,12 +183,21 @@ fn judged_episode(
         StartPoses::nominal(nominal),
         &obs,
     )?;
-    let log = run_rig_episode(robot, &mut reference, router, actor, spec, mode);
+    let world = rig.world.as_ref();
+    let mut settled = || world.is_some_and(|w| w.decided().is_some());
+    let settle = world.map(|w| {
+        (
+            &mut settled as torl_hw::runner::Settled<'_>,
+            w.settle_steps(robot.spec().control_period_s),
+        )
+    });
+    let log = run_rig_episode(robot, &mut reference, router, actor, spec, mode, settle);
     // A rehearsal's world is judged before the arm parks: parking is no part of the episode.
-    let monitor = rig.world.as_ref().map(crate::rig::WorldFeed::judge);
+    let monitor = world.map(crate::rig::WorldFeed::judge).transpose();
     let parked = robot.deactivate();
     let log = log?;
     parked.context("cannot park the arm")?;
+    let monitor = monitor?;
     let verdict = match monitor {
         Some(o) => verdict_of(o),
         None => judge.verdict(what)?,

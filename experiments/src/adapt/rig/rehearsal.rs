@@ -39,7 +39,7 @@ impl WorldOperator {
 impl HumanInput for WorldOperator {
     fn human_action(&mut self, _commanded_tcp: &Isometry3<f64>) -> Option<Action> {
         let operator = &mut self.operator;
-        self.world.with_world(|f| {
+        let action = self.world.with_world(|f| {
             let world = f.world();
             let state = world.state();
             let tcp = Pose::from_isometry(&world.tcp_pose());
@@ -55,7 +55,10 @@ impl HumanInput for WorldOperator {
             // same one.
             operator.watch(&seen);
             operator.step(&seen)
-        })
+        });
+        // A failure the operator is dealing with is not the outcome yet, as in sim.
+        self.world.set_human_engaged(self.operator.engaged());
+        action
     }
 
     fn human_in_control(&self) -> bool {

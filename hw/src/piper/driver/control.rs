@@ -49,6 +49,11 @@ const TIMING_WINDOW: usize = 1 << 16;
 pub(crate) struct TimingLog {
     starts: VecDeque<Duration>,
     lateness_s: VecDeque<f64>,
+    /// Per start: whether it follows the previous one in the same run of ticks (a period apart,
+    /// nominally), so their gap is a period measurement.
+    follows: VecDeque<bool>,
+    /// The next start begins a new run of ticks ([`TimingLog::break_sequence`]).
+    broken: bool,
     overruns: u64,
 }
 
@@ -57,10 +62,18 @@ impl TimingLog {
         if self.starts.len() >= TIMING_WINDOW {
             self.starts.pop_front();
             self.lateness_s.pop_front();
+            self.follows.pop_front();
         }
         self.starts.push_back(start);
         self.lateness_s.push_back(late.as_secs_f64());
+        self.follows.push_back(!std::mem::take(&mut self.broken));
         self.overruns += u64::from(overrun);
+    }
+
+    /// The next tick starts a new run (e.g. the next episode's control steps): its gap to the
+    /// last one is not a period.
+    pub(crate) fn break_sequence(&mut self) {
+        self.broken = true;
     }
 
     /// The statistics of the ticks kept, against the nominal `period_s`.
@@ -69,7 +82,9 @@ impl TimingLog {
         let starts: Vec<Duration> = self.starts.iter().copied().collect();
         let mut jitter: Vec<f64> = starts
             .windows(2)
-            .map(|w| (w[1].saturating_sub(w[0]).as_secs_f64() - period_s).abs())
+            .zip(self.follows.iter().skip(1))
+            .filter(|(_, follows)| **follows)
+            .map(|(w, _)| (w[1].saturating_sub(w[0]).as_secs_f64() - period_s).abs())
             .collect();
         LoopTiming {
             ticks: late.len(),

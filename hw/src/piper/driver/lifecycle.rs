@@ -227,6 +227,8 @@ impl Robot for PiperRobot {
         }
         self.commander.reset(&q);
         self.next_deadline = None;
+        // The gap since the last episode's control steps is no period of the loop.
+        self.control_timing.break_sequence();
         self.state = Lifecycle::Active;
         Ok(())
     }
