@@ -146,7 +146,9 @@ pub struct Args {
     /// Where the online episodes run: the simulator, or the Piper (`--backend piper`, with
     /// `--router learned`). On the rig the learner runs beside the 20 Hz loop, the operator takes
     /// over with the leader arm and types each episode's verdict (`s`/`f` + Enter); there are no
-    /// curve points (`--curve-eval-trials` and `--shift` do not apply).
+    /// curve points (`--curve-eval-trials` and `--shift` do not apply). Rehearsed on the emulator
+    /// with physics (`--piper-emulator --emulator-world SCENE`), the world's task monitor judges
+    /// and the `--operator` profile takes over where no leader arm is connected.
     #[arg(long, value_parser = choice::<RunOn>(), default_value = "sim")]
     backend: RunOn,
     #[command(flatten)]
