@@ -344,16 +344,12 @@ impl WorldFeed {
     /// How the world kept up, so far.
     pub fn report(&self) -> WorldReport {
         let s = lock(&self.shared);
-        let mut lag: Vec<f64> = s.behind_s.iter().copied().collect();
-        lag.sort_by(f64::total_cmp);
-        let at = |p: f64| {
-            lag.get(((lag.len().max(1) - 1) as f64 * p).round() as usize)
-                .map_or(0.0, |v| v * 1e3)
-        };
+        // The same percentiles as the tactile ages of a run.
+        let lag = super::AgeStats::of(s.behind_s.iter().copied().collect());
         WorldReport {
-            behind_p50_ms: at(0.5),
-            behind_p99_ms: at(0.99),
-            behind_max_ms: at(1.0),
+            behind_p50_ms: lag.map_or(0.0, |l| l.p50_ms),
+            behind_p99_ms: lag.map_or(0.0, |l| l.p99_ms),
+            behind_max_ms: lag.map_or(0.0, |l| l.max_ms),
             ..s.report.clone()
         }
     }
