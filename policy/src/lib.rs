@@ -13,9 +13,12 @@
 //! - [`wrench_ref`]: the learned wrench-aware reference (paper §3.1): the network, its ablation
 //!   switches and baselines, training on a dataset, checkpoints, and the [`ReferencePolicy`] it
 //!   implements.
+//! - [`average`]: weight EMAs (the refiners' target networks, the learned reference's saved
+//!   weights).
 //! - [`config_diff`]: the first differing field of two saved configurations.
 //! - [`start`]: [`start::Start`], fresh or resumed, shared by every resumable run.
 
+pub mod average;
 pub mod backend;
 pub mod config_diff;
 pub mod dataset;

@@ -1,4 +1,5 @@
-//! One-pass Adam and Polyak (EMA) updates for the learner.
+//! One-pass Adam and Polyak (EMA) updates for the learner (the Polyak rule itself is
+//! `torl_policy::average`, shared with the learned reference's weight EMA).
 //!
 //! burn's `Adam` makes about a dozen whole-tensor passes per parameter (each a fresh buffer), and
 //! the target EMA three. Over the critics' 1.2 M parameters every step (and the actor's 0.3 M every 2nd) those memory-bound passes were a
@@ -161,25 +162,7 @@ impl Optimizer for FusedAdam {
     }
 }
 
-/// `θ' ← θ'·(1 − τ) + θ·τ` in one pass (burn's three-pass form for anything but two `f32`
-/// tensors of one shape).
-pub fn polyak_tensor<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f64) -> Tensor<D> {
-    let device = target.device();
-    let (mut t, s) = (target.into_data(), online.to_data());
-    let (keep, take) = ((1.0 - tau) as f32, tau as f32);
-    match (t.as_mut_slice::<f32>(), s.as_slice::<f32>()) {
-        (Ok(ts), Ok(ss)) if ts.len() == ss.len() => {
-            ts.iter_mut()
-                .zip(ss)
-                .for_each(|(t, &s)| *t = *t * keep + s * take);
-            Tensor::from_data(t, &device)
-        }
-        _ => {
-            let (t, s) = (Tensor::from_data(t, &device), Tensor::from_data(s, &device));
-            t.mul_scalar(1.0 - tau) + s.mul_scalar(tau)
-        }
-    }
-}
+pub use torl_policy::average::polyak_tensor;
 
 #[cfg(test)]
 mod tests {
@@ -229,16 +212,6 @@ mod tests {
         assert_eq!(b.time, f.time);
         assert_eq!(bits(&b.moment_1), bits(&f.moment_1));
         assert_eq!(bits(&b.moment_2), bits(&f.moment_2));
-    }
-
-    #[test]
-    fn fused_polyak_is_bit_identical_to_the_three_pass_form() {
-        let device = Device::flex();
-        let (target, online) = (random(40, 2, &device), random(40, 3, &device));
-        let tau = 0.005;
-        let reference = target.clone().mul_scalar(1.0 - tau) + online.clone().mul_scalar(tau);
-        let fused = polyak_tensor(target, online, tau);
-        assert_eq!(bits(&reference), bits(&fused));
     }
 
     #[test]

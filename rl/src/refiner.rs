@@ -14,7 +14,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::relu;
@@ -25,7 +25,8 @@ use serde::{Deserialize, Serialize};
 use torl_policy::config_diff::first_difference;
 
 use crate::config::TargetConfig;
-use crate::fused::{FusedAdam, polyak_tensor};
+use crate::fused::FusedAdam;
+use torl_policy::average::polyak;
 use torl_policy::mlp::{Mlp, mlp_forward};
 
 /// Whether the intervention-censored critics are trained and used.
@@ -478,47 +479,6 @@ impl ActorSnapshot {
         let c = tensor2(context, 1, self.context_dim, &self.device);
         to_vec(actor_forward(&self.actor, c))
     }
-}
-
-/// Collects a module's float parameters (plain values, flattened) in visiting order.
-struct Collect(Vec<Tensor<1>>);
-
-impl ModuleVisitor for Collect {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let t = param.val().inner();
-        let n = t.shape().num_elements();
-        self.0.push(t.reshape([n]));
-    }
-}
-
-/// Polyak-averages each parameter toward the collected online value: `θ' ← θ' + τ(θ − θ')`.
-struct Polyak {
-    src: std::vec::IntoIter<Tensor<1>>,
-    tau: f64,
-}
-
-impl ModuleMapper for Polyak {
-    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        match self.src.next() {
-            Some(src) => {
-                let tau = self.tau;
-                param.map(|t| {
-                    let s: Tensor<D> = src.reshape(t.dims());
-                    polyak_tensor(t, s, tau)
-                })
-            }
-            None => param,
-        }
-    }
-}
-
-fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
-    let mut c = Collect(Vec::new());
-    online.visit(&mut c);
-    target.map(&mut Polyak {
-        src: c.0.into_iter(),
-        tau,
-    })
 }
 
 /// The 2-D tensor of a row-major buffer.

@@ -242,6 +242,11 @@ pub struct WrenchRefConfig {
     /// chunk's endpoint. Default 10 (paper Table "key hyperparameters").
     #[serde(default = "default_executed_steps")]
     pub executed_steps: usize,
+    /// Decay of the exponential moving average of the weights that every saved model and
+    /// held-out figure uses, with the usual warm-up ([`crate::average::ema_weight`]; 0: the raw
+    /// weights). Default 0.999 (0 for a saved config without the field).
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 fn legacy_targets() -> ChunkTargets {
@@ -282,6 +287,7 @@ impl Default for WrenchRefConfig {
             lr_final_fraction: 0.1,
             stride_offset: true,
             executed_steps: default_executed_steps(),
+            ema_decay: 0.999,
         }
     }
 }
@@ -338,6 +344,12 @@ impl WrenchRefConfig {
                 self.lr_final_fraction
             ));
         }
+        if !(0.0..1.0).contains(&self.ema_decay) {
+            return Err(format!(
+                "`ema_decay` must be in [0, 1), got {}",
+                self.ema_decay
+            ));
+        }
         if self.executed_steps > self.horizon {
             return Err(format!(
                 "`executed_steps` ({}) must not exceed `horizon` ({})",
@@ -369,6 +381,7 @@ mod tests {
                 "lr_final_fraction",
                 "stride_offset",
                 "executed_steps",
+                "ema_decay",
             ] {
                 m.remove(f);
             }
@@ -377,6 +390,7 @@ mod tests {
         assert_eq!(old.targets, ChunkTargets::Increments);
         assert!(!old.prefix_every_block && !old.stride_offset);
         assert_eq!((old.lr_final_fraction, old.executed_steps), (1.0, 10));
+        assert_eq!(old.ema_decay, 0.0);
         let new = WrenchRefConfig::default();
         assert_eq!(new.targets, ChunkTargets::RelativeToState);
     }

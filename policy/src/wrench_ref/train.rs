@@ -7,6 +7,10 @@
 //! of epoch `e` comes from a stream seeded by `(seed, e)`, so a run resumed from its checkpoint
 //! (written atomically after every epoch: model, optimizer state, the epochs so far) ends exactly
 //! where an uninterrupted one does.
+//!
+//! With `ema_decay` > 0 the saved model, and every held-out figure, uses an exponential moving
+//! average of the weights ([`crate::average`]); the checkpoint keeps the raw weights beside it
+//! (`online.bpk`) for a resume.
 
 use super::config::WrenchRefConfig;
 use super::data::{
@@ -15,6 +19,7 @@ use super::data::{
 };
 use super::net::{ACTION_DIM, PREFIX_DIM, RefNet, joint_dim, wrench_input_dim};
 use super::{WrenchRef, WrenchRefError, file_err, load_config, standard_normal};
+use crate::average::{ema_weight, polyak};
 use crate::dataset::Dataset;
 use crate::flow::{interpolate, target_velocity};
 use crate::reference::Instruction;
@@ -88,6 +93,8 @@ const CKPT: &str = "checkpoint";
 const CKPT_TMP: &str = "checkpoint.tmp";
 const CKPT_OLD: &str = "checkpoint.old";
 const OPTIMIZER: &str = "optimizer.bpk";
+/// The raw (not averaged) weights of a checkpoint whose model is the EMA.
+const ONLINE: &str = "online.bpk";
 const PROGRESS: &str = "progress.json";
 
 /// A batch on the host.
@@ -253,14 +260,19 @@ pub fn train(
     held_q.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed));
     held_q.truncate(HELDOUT_QUERIES);
     let ad = device.clone().autodiff();
-    let (mut net, mut opt, stats, mut epochs) = match start {
-        Start::Fresh => (
-            RefNet::init(cfg, &ad),
-            AdamConfig::new().init(),
-            standardisation(data, &train_q, cfg),
-            Vec::new(),
-        ),
-        Start::Resume => resume(run, cfg, &ad)?,
+    let (mut net, mut ema, mut opt, stats, mut epochs) = match start {
+        Start::Fresh => {
+            let net = RefNet::init(cfg, &ad);
+            let ema = net.valid();
+            (
+                net,
+                ema,
+                AdamConfig::new().init(),
+                standardisation(data, &train_q, cfg),
+                Vec::new(),
+            )
+        }
+        Start::Resume => resume(run, cfg, device)?,
     };
     let mut report = TrainReport {
         train_episodes: train_eps.len(),
@@ -293,7 +305,13 @@ pub fn train(
             sum_w += lw.map_or(0.0, |l| f64::from(scalar(l.inner())));
             sum += f64::from(scalar(total.clone().inner()));
             let grads = GradientsParams::from_grads(total.backward(), &net);
-            net = opt.step(learning_rate(cfg, epoch * batches + i, steps), net, grads);
+            let step = epoch * batches + i;
+            net = opt.step(learning_rate(cfg, step, steps), net, grads);
+            ema = if cfg.ema_decay > 0.0 {
+                polyak(ema, &net.valid(), ema_weight(cfg.ema_decay, step as u64))
+            } else {
+                net.valid()
+            };
             on_progress(Progress {
                 epoch,
                 batch: i + 1,
@@ -301,8 +319,7 @@ pub fn train(
                 loss: (sum / (i + 1) as f64) as f32,
             });
         }
-        let valid = net.valid();
-        let (ht, ha, hw) = loss(&valid, &held_batch, cfg, device);
+        let (ht, ha, hw) = loss(&ema, &held_batch, cfg, device);
         let k = batches.max(1) as f64;
         epochs.push(EpochStats {
             epoch,
@@ -312,19 +329,28 @@ pub fn train(
             heldout_loss: scalar(ht),
             heldout_action_loss: scalar(ha),
             heldout_wrench_loss: hw.map_or(0.0, scalar),
-            alpha: valid.alpha(),
+            alpha: ema.alpha(),
             wall_s: t0.elapsed().as_secs_f64(),
         });
-        save_checkpoint(run, cfg, &stats, &net, &opt, &epochs)?;
+        save_checkpoint(run, cfg, &stats, (&net, &ema), &opt, &epochs)?;
     }
     report.epochs = epochs;
-    let model = WrenchRef::new(cfg.clone(), stats, net.valid(), device);
+    let model = WrenchRef::new(cfg.clone(), stats, ema, device);
     Ok((model, report))
 }
 
-type Resumed = (RefNet, ModuleOptimizer, Standardisation, Vec<EpochStats>);
+/// The raw weights (autodiff), the saved model's (EMA) weights, Adam, the standardisation and the
+/// epochs so far.
+type Resumed = (
+    RefNet,
+    RefNet,
+    ModuleOptimizer,
+    Standardisation,
+    Vec<EpochStats>,
+);
 
-fn resume(run: &Path, cfg: &WrenchRefConfig, ad: &Device) -> Result<Resumed, WrenchRefError> {
+fn resume(run: &Path, cfg: &WrenchRefConfig, device: &Device) -> Result<Resumed, WrenchRefError> {
+    let ad = &device.clone().autodiff();
     let dir = [CKPT, CKPT_OLD]
         .iter()
         .map(|d| run.join(d))
@@ -332,11 +358,16 @@ fn resume(run: &Path, cfg: &WrenchRefConfig, ad: &Device) -> Result<Resumed, Wre
         .ok_or_else(|| file_err(&run.join(CKPT), "no complete checkpoint to resume from"))?;
     let path = dir.join(super::CONFIG_FILE);
     super::check_config(&path, cfg, &load_config(&dir)?, &["epochs"])?;
-    let saved = WrenchRef::load(&dir, None, ad)?;
-    // The loaded weights on the autodiff device, so training goes on from them.
+    let saved = WrenchRef::load(&dir, None, device)?;
+    // The raw weights on the autodiff device, so training goes on from them (the model's own are
+    // the raw ones without an EMA).
+    let raw = match dir.join(ONLINE) {
+        p if p.is_file() => p,
+        _ => dir.join(super::WEIGHTS_FILE),
+    };
     let net = RefNet::init(cfg, ad)
-        .try_load_file(dir.join(super::WEIGHTS_FILE))
-        .map_err(|e| file_err(&dir.join(super::WEIGHTS_FILE), e))?;
+        .try_load_file(&raw)
+        .map_err(|e| file_err(&raw, e))?;
     let p = dir.join(OPTIMIZER);
     let opt = AdamConfig::new()
         .init()
@@ -345,7 +376,7 @@ fn resume(run: &Path, cfg: &WrenchRefConfig, ad: &Device) -> Result<Resumed, Wre
     let p = dir.join(PROGRESS);
     let text = fs::read_to_string(&p).map_err(|e| file_err(&p, e))?;
     let epochs: Vec<EpochStats> = serde_json::from_str(&text).map_err(|e| file_err(&p, e))?;
-    Ok((net, opt, saved.stats, epochs))
+    Ok((net, saved.net, opt, saved.stats, epochs))
 }
 
 /// Writes the checkpoint whole into `checkpoint.tmp/`, then swaps it in by renames, so a crash at
@@ -354,7 +385,7 @@ fn save_checkpoint(
     run: &Path,
     cfg: &WrenchRefConfig,
     stats: &Standardisation,
-    net: &RefNet,
+    (net, ema): (&RefNet, &RefNet),
     opt: &ModuleOptimizer,
     epochs: &[EpochStats],
 ) -> Result<(), WrenchRefError> {
@@ -362,8 +393,13 @@ fn save_checkpoint(
     if tmp.exists() {
         fs::remove_dir_all(&tmp).map_err(|e| file_err(&tmp, e))?;
     }
-    let model = WrenchRef::new(cfg.clone(), stats.clone(), net.valid(), &Device::flex());
+    let model = WrenchRef::new(cfg.clone(), stats.clone(), ema.clone(), &Device::flex());
     model.save(&tmp)?;
+    if cfg.ema_decay > 0.0 {
+        net.valid()
+            .save_file(tmp.join(ONLINE))
+            .map_err(|e| file_err(&tmp.join(ONLINE), e))?;
+    }
     opt.save(tmp.join(OPTIMIZER))
         .map_err(|e| file_err(&tmp.join(OPTIMIZER), e))?;
     let progress = serde_json::to_string(epochs).map_err(|e| file_err(&tmp.join(PROGRESS), e))?;
@@ -495,6 +531,26 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("1 of 2 episodes"), "{err}");
+    }
+
+    #[test]
+    fn the_saved_model_is_the_weight_average_and_the_raw_weights_stay_beside_it() {
+        let root = scratch("ema");
+        let data = toy(&root.join("data"), 6);
+        let file = |run: &str, f: &str| root.join(run).join(CKPT).join(f);
+        let cfg = |ema_decay| WrenchRefConfig {
+            ema_decay,
+            ..tiny(2)
+        };
+        fresh(&data, &cfg(0.9), &root.join("ema")).unwrap();
+        let (avg, raw) = (
+            fs::read(file("ema", super::super::WEIGHTS_FILE)).unwrap(),
+            fs::read(file("ema", ONLINE)).unwrap(),
+        );
+        assert_eq!(avg.len(), raw.len());
+        assert_ne!(avg, raw, "the saved model is not the raw weights");
+        fresh(&data, &cfg(0.0), &root.join("raw")).unwrap();
+        assert!(!file("raw", ONLINE).exists(), "no average, nothing beside");
     }
 
     #[test]
