@@ -6,25 +6,33 @@
 //! 12-D wrench), the object state, the executed action and the expert's label, the ground-truth
 //! stage and the control source. Failed episodes are kept with their outcome; a trainer chooses.
 //!
+//! With `dagger` set (`--dagger MODEL`), a learned reference drives instead and the expert takes
+//! over from the states it reaches on a schedule ([`torl_sim::dagger`]): the expert's rows are
+//! labelled human, the learner's `source::LEARNER`, which the reference's trainer masks. No
+//! coverage noise then: the learner's own errors are the perturbation.
+//!
 //! The run directory holds `config.json` (written first), `dataset.json` and `episodes/`. An
 //! episode is listed only once its file is in place, so a killed collection resumes with
 //! `--resume` at the first unlisted episode, and the dataset reads as incomplete until then.
 
 use crate::jobs::{Jobs, for_each_in_order};
+use crate::learned_episode::{LearnedEpisode, run_learned_episode_with};
 use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use torl_hw::types::ControlSource;
-use torl_policy::dataset::{DatasetWriter, ROW_WIDTH, column};
+use torl_policy::dataset::{DatasetWriter, ROW_WIDTH, column, source};
 use torl_policy::start::Start;
+use torl_policy::wrench_ref::WrenchRef;
 use torl_sim::SimRobot;
 use torl_sim::coverage::{CoverageConfig, CoverageNoise};
+use torl_sim::dagger::{ExpertTakeover, TakeoverConfig};
 use torl_sim::episode::{Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord};
 use torl_sim::expert::ExpertConfig;
 use torl_sim::scene::SceneConfig;
-use torl_sim::seed::{Stream, rng};
+use torl_sim::seed::{Stream, derive, rng};
 use torl_sim::task::Task;
 use torl_sim::world::{StartPoses, World};
 
@@ -42,8 +50,26 @@ pub struct CollectConfig {
     pub task: Task,
     /// The expert.
     pub expert: ExpertConfig,
-    /// Coverage perturbations.
+    /// Coverage perturbations (not with `dagger`).
     pub coverage: CoverageConfig,
+    /// DAgger-style relabelling: a learned reference drives and the expert takes over (None: the
+    /// expert demonstrates alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dagger: Option<DaggerCollect>,
+}
+
+/// The learner of a DAgger collection and when the expert takes it over.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerCollect {
+    /// The learned reference's model directory (`train-ref`'s `model/`).
+    pub model: PathBuf,
+    /// Actions of each query that run (K). Default: the model's `executed_steps`.
+    pub steps_per_query: usize,
+    /// Scale of the flow's starting noise (1: sample the learned distribution). Default 1.
+    pub flow_noise_scale: f32,
+    /// When the expert takes over and for how long.
+    pub takeover: TakeoverConfig,
 }
 
 /// Rows of one episode, built step by step, each with its stage name: the dataset numbers stages
@@ -51,6 +77,8 @@ pub struct CollectConfig {
 #[derive(Default)]
 struct Rows {
     rows: Vec<(String, Vec<f32>)>,
+    /// A DAgger collection: the policy's rows are the learner's.
+    learner_is_policy: bool,
 }
 
 fn put(row: &mut [f32], name: &str, values: &[f64]) {
@@ -130,9 +158,22 @@ pub fn row(r: &StepRecord, stage_index: usize) -> Vec<f32> {
 impl EpisodeObserver for Rows {
     fn begin(&mut self, _episode: u64, _world: &World) {}
     fn step(&mut self, record: &StepRecord, _world: &World) {
-        self.rows.push((record.stage.clone(), row(record, 0)));
+        let mut r = row(record, 0);
+        if self.learner_is_policy
+            && record.source == ControlSource::Policy
+            && let Some(c) = column("source")
+        {
+            r[c.start] = source::LEARNER;
+        }
+        self.rows.push((record.stage.clone(), r));
     }
     fn end(&mut self, _result: &EpisodeResult) {}
+}
+
+/// One thread's simulator and, in a DAgger collection, its own copy of the learner.
+struct Worker {
+    robot: SimRobot,
+    learner: Option<WrenchRef>,
 }
 
 /// What a collection produced.
@@ -201,10 +242,51 @@ pub fn collect(
         bar.set_style(style);
     }
     bar.set_position(done as u64);
-    let make =
-        || SimRobot::new(&scene, StartPoses::nominal(&scene)).context("cannot build the simulator");
-    let episode = |robot: &mut SimRobot, episode: u64| -> Result<(EpisodeResult, Rows)> {
+    if let Some(d) = &cfg.dagger {
+        d.takeover.validate().map_err(anyhow::Error::msg)?;
+    }
+    let make = || -> Result<Worker> {
+        let robot = SimRobot::new(&scene, StartPoses::nominal(&scene))
+            .context("cannot build the simulator")?;
+        let learner = match &cfg.dagger {
+            Some(d) => Some(
+                WrenchRef::load(&d.model, None, &torl_rl::Device::flex())
+                    .with_context(|| {
+                        format!("cannot load the learned reference in {}", d.model.display())
+                    })?
+                    .with_noise_scale(d.flow_noise_scale),
+            ),
+            None => None,
+        };
+        Ok(Worker { robot, learner })
+    };
+    let episode = |w: &mut Worker, episode: u64| -> Result<(EpisodeResult, Rows)> {
         let starts = StartPoses::sample(&scene, cfg.seed, episode);
+        if let (Some(d), Some(model)) = (&cfg.dagger, w.learner.as_mut()) {
+            model.reseed(derive(cfg.seed, Stream::Reference, episode));
+            let mut expert = ExpertTakeover::new(
+                d.takeover.clone(),
+                cfg.expert.clone(),
+                &scene,
+                cfg.task,
+                d.steps_per_query,
+                rng(cfg.seed, Stream::Takeover, episode),
+            );
+            let mut rows = Rows {
+                learner_is_policy: true,
+                ..Rows::default()
+            };
+            let spec = LearnedEpisode {
+                task: cfg.task,
+                episode,
+                starts,
+                chunk_len: d.steps_per_query,
+            };
+            let r = run_learned_episode_with(&mut w.robot, model, spec, &mut expert, &mut rows)
+                .with_context(|| format!("episode {episode}"))?;
+            return Ok((r, rows));
+        }
+        let robot = &mut w.robot;
         let mut noise = CoverageNoise::new(
             cfg.coverage.clone(),
             rng(cfg.seed, Stream::Coverage, episode),

@@ -6,7 +6,9 @@
 
 use anyhow::{Context, Result};
 use torl_hw::robot::Robot;
-use torl_hw::runner::{Chunk, ChunkSource, Flow, Nobody, PartError, Parts, StepInfo, run_episode};
+use torl_hw::runner::{
+    Chunk, ChunkSource, Flow, Human, Nobody, PartError, Parts, StepInfo, run_episode,
+};
 use torl_hw::types::{Action, Observation, WRENCH_DIM};
 use torl_policy::history::WrenchHistory;
 use torl_policy::wrench_ref::WrenchRef;
@@ -97,6 +99,43 @@ pub fn run_learned_episode(
     chunk_len: usize,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult> {
+    let spec = LearnedEpisode {
+        task,
+        episode,
+        starts,
+        chunk_len,
+    };
+    run_learned_episode_with(robot, model, spec, &mut Nobody, observer)
+}
+
+/// One learned-reference episode: which, from where, and how many actions of each query run.
+#[derive(Debug, Clone, Copy)]
+pub struct LearnedEpisode {
+    /// The task.
+    pub task: Task,
+    /// Episode index (for the observer).
+    pub episode: u64,
+    /// The objects' starts.
+    pub starts: StartPoses,
+    /// Actions of each query that run (K).
+    pub chunk_len: usize,
+}
+
+/// [`run_learned_episode`] with `human` able to take over at any step (the expert of a DAgger
+/// collection, `torl_sim::dagger`); its steps are labelled human.
+pub fn run_learned_episode_with(
+    robot: &mut SimRobot,
+    model: &mut WrenchRef,
+    spec: LearnedEpisode,
+    human: &mut dyn Human<SimRobot>,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult> {
+    let LearnedEpisode {
+        task,
+        episode,
+        starts,
+        chunk_len,
+    } = spec;
     start_episode(robot, starts).context("starting the episode")?;
     let scene = robot.world().scene().clone();
     let history = WrenchHistory::new(model.config().history());
@@ -110,7 +149,7 @@ pub fn run_learned_episode(
         robot,
         Parts {
             source: &mut source,
-            human: &mut Nobody,
+            human,
             perturb: None,
             end: &mut TaskEnd::new(task, &scene),
             observer: &mut Recorded { episode, observer },

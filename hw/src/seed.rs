@@ -41,6 +41,8 @@ pub enum Stream {
     Reference = 7,
     /// Pad packets a rehearsal's emulated lossy link drops (`--emulator-packet-loss`).
     PacketLoss = 8,
+    /// When the privileged expert takes over from a learned reference (DAgger collection).
+    Takeover = 9,
 }
 
 /// The sub-seed of `stream` for item `index` (e.g. the episode number) of the run seeded `seed`.
@@ -76,7 +78,7 @@ mod tests {
     /// implicit discriminants (declaration order) the enum had before they were made explicit.
     #[test]
     fn derived_seeds_are_pinned_for_every_stream() {
-        let pinned: [(Stream, u64, u64); 9] = [
+        let pinned: [(Stream, u64, u64); 10] = [
             (
                 Stream::Starts,
                 0x44e5_b981_00c6_7fb0,
@@ -121,6 +123,11 @@ mod tests {
                 Stream::PacketLoss,
                 4_315_592_076_730_608_222,
                 1_007_535_059_185_870_046,
+            ),
+            (
+                Stream::Takeover,
+                13_384_599_965_048_740_418,
+                5_043_424_772_485_543_242,
             ),
         ];
         for (i, (stream, seed0_index0, seed7_index3)) in pinned.into_iter().enumerate() {

@@ -61,6 +61,18 @@ pub const ROW_WIDTH: usize = {
     w
 };
 
+/// Values of the `source` column: who chose a row's action.
+pub mod source {
+    /// The policy being recorded (the simulator's expert in a demonstration).
+    pub const POLICY: f32 = 0.0;
+    /// A human operator (the leader arm on the rig, the simulated operator, the expert taking over
+    /// in a DAgger collection).
+    pub const HUMAN: f32 = 1.0;
+    /// The model being trained drove (a DAgger collection): the row's action demonstrates
+    /// nothing, and a trainer masks it.
+    pub const LEARNER: f32 = 2.0;
+}
+
 /// The offset of a column group in a row.
 pub fn column(name: &str) -> Option<std::ops::Range<usize>> {
     let mut at = 0;

@@ -21,6 +21,7 @@
 
 pub mod belief;
 pub mod coverage;
+pub mod dagger;
 pub mod episode;
 pub mod expert;
 pub mod follower;

@@ -52,6 +52,24 @@ pub struct Args {
     /// Piper: longest demonstration, s (default: the task's time limit).
     #[arg(long)]
     max_episode_s: Option<f64>,
+    /// DAgger-style relabelling (sim only): the learned reference in this model directory
+    /// (`train-ref`'s `model/`) drives, and the privileged expert takes over from the states it
+    /// reaches on a schedule (--takeover), then hands back. The expert's rows are the
+    /// demonstrations; the learner's are masked in training. No coverage noise. A reference
+    /// trained on such data is stronger than a real one could be (no rig has a privileged
+    /// expert): report it beside the paper's recipe, not instead of it.
+    #[arg(long, value_name = "MODEL")]
+    dagger: Option<PathBuf>,
+    /// With --dagger: TOML overriding when the expert takes over (`learner_chunks = [1, 6]`,
+    /// `expert_chunks = 6`).
+    #[arg(long, requires = "dagger")]
+    takeover: Option<PathBuf>,
+    /// With --dagger: the learner's actions per query, K (default: the model's own).
+    #[arg(long, requires = "dagger")]
+    steps_per_query: Option<usize>,
+    /// With --dagger: scale of the learner's flow noise (1 samples the learned distribution).
+    #[arg(long, requires = "dagger", default_value_t = 1.0)]
+    flow_noise_scale: f32,
 }
 
 /// Runs `torl collect`.
@@ -73,8 +91,37 @@ pub fn run(a: Args) -> Result<()> {
         Some(n) => Jobs::new(n).context("--jobs must be at least 1")?,
         None => Jobs::cores(),
     };
+    if a.dagger.is_some() && a.coverage.is_some() {
+        anyhow::bail!(
+            "--coverage perturbs the expert's own demonstrations; with --dagger the learner's errors are the perturbation"
+        );
+    }
     let coverage: torl_sim::coverage::CoverageConfig =
         settings_or_default(a.coverage.as_deref(), "coverage")?;
+    let dagger = match &a.dagger {
+        None => None,
+        Some(model) => {
+            let saved = torl_policy::wrench_ref::load_config(model).with_context(|| {
+                format!(
+                    "--dagger {}: not a learned reference's model directory (train-ref's `model/`)",
+                    model.display()
+                )
+            })?;
+            let steps_per_query = a.steps_per_query.unwrap_or(saved.executed_steps);
+            if steps_per_query == 0 || steps_per_query > saved.horizon {
+                anyhow::bail!(
+                    "--steps-per-query {steps_per_query}: must be 1 to the model's horizon {}",
+                    saved.horizon
+                );
+            }
+            Some(collect::DaggerCollect {
+                model: model.clone(),
+                steps_per_query,
+                flow_noise_scale: a.flow_noise_scale,
+                takeover: settings_or_default(a.takeover.as_deref(), "takeover")?,
+            })
+        }
+    };
     let cfg = collect::CollectConfig {
         seed: a.seed,
         episodes: a.episodes,
@@ -82,6 +129,7 @@ pub fn run(a: Args) -> Result<()> {
         task: a.task,
         expert: ExpertConfig::default(),
         coverage,
+        dagger,
     };
     let start = Start::from_resume_flag(a.resume);
     // A complete dataset resumes to itself; `collect` refuses other settings.
@@ -105,6 +153,11 @@ fn collect_piper(a: Args) -> Result<()> {
     }
     if a.coverage.is_some() {
         anyhow::bail!("--coverage perturbs the simulated expert; on the rig a person demonstrates");
+    }
+    if a.dagger.is_some() {
+        anyhow::bail!(
+            "--dagger needs the simulator's privileged expert to take over; on the rig a person demonstrates"
+        );
     }
     let (_, scene) = super::load_scene(a.scene.clone(), None)?;
     let setup = a.piper.setup()?;

@@ -12,7 +12,8 @@ use std::collections::BTreeMap;
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
 use torl_policy::wrench_ref::WrenchRef;
 use torl_policy::wrench_ref::chunk::endpoint;
-use torl_policy::wrench_ref::data::pose_at;
+use torl_policy::wrench_ref::config::{ChunkTargets, WrenchRefConfig};
+use torl_policy::wrench_ref::data::{pose_at, target_mask};
 use torl_policy::wrench_ref::train::TrainReport;
 
 /// The first K predicted actions of each held-out query against the demonstration's labels.
@@ -87,6 +88,12 @@ pub(super) fn action_quality(
     let (mut rot, mut rot_zero) = (0.0, 0.0);
     let (mut ends, mut zero_end) = (Vec::new(), 0.0);
     let mut by_stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    // The labels that answer the query's state: none after a coverage-perturbed row, none from
+    // a row the learner drove (the state-relative chain's mask, for either form of target).
+    let chain = WrenchRefConfig {
+        targets: ChunkTargets::RelativeToState,
+        ..cfg.reference.clone()
+    };
     for &(e, t) in &q {
         let r = rows(data, e);
         let steps = r.len() / ROW_WIDTH;
@@ -95,13 +102,10 @@ pub(super) fn action_quality(
         let (measured, commanded) = (pose_at(r, t, "ee_pose"), pose_at(r, t, "ee_target"));
         let executed = model.increments(&pred.actions, &measured, &commanded);
         let mut demo: Vec<[f64; 7]> = Vec::new();
+        let mask = target_mask(r, t, &chain);
         for (k, a) in executed.iter().take(k_exec).enumerate() {
             let i = t + 1 + k;
-            if i >= steps {
-                break;
-            }
-            // A coverage-perturbed row: the labels after it answer another state.
-            if k > 0 && group(r, i - 1, "action") != group(r, i - 1, "label") {
+            if i >= steps || mask[k] == 0.0 {
                 break;
             }
             let l = group(r, i, "label");

@@ -11,7 +11,7 @@
 use super::chunk::relative_from_increments;
 use super::config::{ChunkTargets, WrenchRefConfig};
 use super::net::{ACTION_DIM, PREFIX_DIM, joint_dim, wrench_input_dim};
-use crate::dataset::{Dataset, ROW_WIDTH, column};
+use crate::dataset::{Dataset, ROW_WIDTH, column, source};
 use crate::history::centred;
 use crate::reference::{Instruction, Perception};
 use serde::{Deserialize, Serialize};
@@ -190,23 +190,43 @@ pub fn target_of(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
 /// Which of row `t`'s H target steps are trained (1) or masked (0). A state-relative target
 /// chains the expert's labels, which hold only up to a coverage-perturbed step: after one the
 /// expert plans from the perturbed target, so the chain no longer says where it commands. Steps
-/// after the first perturbed row are masked; increments (each label on its own) never are.
+/// after the first perturbed row are masked; increments (each label on its own) never are. A row
+/// the learner drove (`source` = [`source::LEARNER`], a DAgger collection) has no label at all:
+/// its own step and every later one are masked, whatever the targets.
 pub fn target_mask(rows: &[f32], t: usize, cfg: &WrenchRefConfig) -> Vec<f32> {
     let mut mask = vec![1.0; cfg.horizon];
-    if cfg.targets == ChunkTargets::Increments {
-        return mask;
-    }
     let n = rows.len() / ROW_WIDTH;
-    let (action, label) = (cols("action"), cols("label"));
-    let perturbed = |i: usize| {
-        let r = row(rows, i);
-        r[action.clone()] != r[label.clone()]
+    let src = cols("source").start;
+    // Step k (0-based) is row t + 1 + k.
+    let learner = (t + 1..n.min(t + 1 + cfg.horizon))
+        .find(|i| row(rows, *i)[src] == source::LEARNER)
+        .map(|i| i - t - 1);
+    let perturbed = match cfg.targets {
+        ChunkTargets::Increments => None,
+        ChunkTargets::RelativeToState => {
+            let (action, label) = (cols("action"), cols("label"));
+            // It holds while rows t + 1 ..= t + k ran as labelled.
+            (t + 1..n.min(t + cfg.horizon))
+                .find(|i| {
+                    let r = row(rows, *i);
+                    r[action.clone()] != r[label.clone()]
+                })
+                .map(|i| i - t)
+        }
     };
-    // Step k (0-based) is row t + 1 + k; it holds while rows t + 1 ..= t + k ran as labelled.
-    if let Some(first) = (t + 1..n.min(t + cfg.horizon)).find(|i| perturbed(*i)) {
-        mask.iter_mut().skip(first - t).for_each(|m| *m = 0.0);
+    if let Some(first) = learner.into_iter().chain(perturbed).min() {
+        mask.iter_mut().skip(first).for_each(|m| *m = 0.0);
     }
     mask
+}
+
+/// Whether an episode ended with the learner driving (`source::LEARNER`, a DAgger collection):
+/// its failure is then the learner's, and the expert's rows before it are sound demonstrations
+/// (the learner's own are masked), so a trainer keeps the episode whatever its outcome.
+pub fn learner_failed(rows: &[f32]) -> bool {
+    let src = cols("source").start;
+    let n = rows.len() / ROW_WIDTH;
+    n > 0 && row(rows, n - 1)[src] == source::LEARNER
 }
 
 /// Values per standardised target group: one horizon step (shared moments over the horizon) for
@@ -445,6 +465,33 @@ mod tests {
             ..cfg
         };
         assert_eq!(target_mask(&r, 0, &inc), vec![1.0; 5]);
+    }
+
+    #[test]
+    fn a_row_the_learner_drove_is_masked_from_its_own_step_on_in_either_form() {
+        let cfg = WrenchRefConfig {
+            horizon: 5,
+            ..WrenchRefConfig::default()
+        };
+        let mut r = vec![0.0; 8 * ROW_WIDTH];
+        // Rows 3 and 4: the learner drove (its action is its own label, so nothing is perturbed).
+        put(&mut r, 3, "source", &[source::LEARNER]);
+        put(&mut r, 4, "source", &[source::LEARNER]);
+        assert_eq!(target_mask(&r, 0, &cfg), vec![1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(target_mask(&r, 2, &cfg), vec![0.0; 5]);
+        assert_eq!(
+            target_mask(&r, 4, &cfg),
+            vec![1.0; 5],
+            "the expert's rows after it"
+        );
+        let inc = WrenchRefConfig {
+            targets: ChunkTargets::Increments,
+            ..cfg
+        };
+        assert_eq!(target_mask(&r, 0, &inc), vec![1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert!(!learner_failed(&r), "the expert drove last");
+        put(&mut r, 7, "source", &[source::LEARNER]);
+        assert!(learner_failed(&r));
     }
 
     #[test]

@@ -14,8 +14,8 @@
 
 use super::config::WrenchRefConfig;
 use super::data::{
-    Standardisation, instructions, prefix_of, queries, standardisation, target_mask, target_of,
-    wrench_of,
+    Standardisation, instructions, learner_failed, prefix_of, queries, standardisation,
+    target_mask, target_of, wrench_of,
 };
 use super::net::{ACTION_DIM, PREFIX_DIM, RefNet, joint_dim, wrench_input_dim};
 use super::{WrenchRef, WrenchRefError, file_err, load_config, standard_normal};
@@ -242,7 +242,9 @@ pub fn train(
         .episodes
         .iter()
         .enumerate()
-        .filter(|(_, e)| cfg.demonstrations.admits(&e.outcome))
+        .filter(|(i, e)| {
+            cfg.demonstrations.admits(&e.outcome) || learner_failed(&data.episodes[*i])
+        })
         .map(|(i, _)| i)
         .collect();
     let m = used.len();

@@ -5,7 +5,7 @@
 //! Named [`Perturbation`]s make it fail on purpose, so every failure outcome can be reached and pinned.
 
 use crate::scene::SceneConfig;
-use crate::task::{Subtask, Task};
+use crate::task::{Phase, Subtask, Task};
 use crate::world::WorldState;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -282,6 +282,52 @@ impl Expert {
         {
             self.leg = self.leg.max(lift);
         }
+    }
+
+    /// Starts the plan at `subtask` of the task (the subtasks before it count as done); no
+    /// effect when the task has no such subtask. Call before the first chunk.
+    pub fn start_at(&mut self, subtask: Subtask) {
+        if let Some(i) = self.task.subtasks().iter().position(|t| *t == subtask) {
+            (self.subtask, self.leg) = (i, 0);
+        }
+    }
+
+    /// Enters the current subtask's plan at the leg the physical state `s` in `phase` calls for,
+    /// as an operator taking over there would: letting go when the object is placed (`Release`);
+    /// with the cup or egg in both pads, re-aligning over the holder (from `Insert`/`Place`) or
+    /// lifting and carrying it (otherwise); with the latch handle held, opening once it is
+    /// locked, else flipping on from its current angle; with nothing held, from the hover. The
+    /// latch flip always starts at the angle the latch is at. Call before the first chunk.
+    pub fn resume_from_state(&mut self, s: &WorldState, phase: Phase) {
+        let Some(&subtask) = self.task.subtasks().get(self.subtask) else {
+            return;
+        };
+        let plan = legs(subtask);
+        let at = |leg: Leg| plan.iter().position(|l| *l == leg).unwrap_or(0);
+        let held = |pads: [bool; 2]| pads.iter().all(|p| *p);
+        self.leg = match subtask {
+            Subtask::Cup | Subtask::Egg => {
+                let pads = if subtask == Subtask::Cup {
+                    s.pads_on_cup
+                } else {
+                    s.pads_on_egg
+                };
+                match phase {
+                    Phase::Release => at(Leg::Open),
+                    Phase::Insert | Phase::Place if held(pads) => at(Leg::Align),
+                    _ if held(pads) => at(Leg::Lift),
+                    _ => at(Leg::Hover),
+                }
+            }
+            Subtask::Latch => {
+                self.flip_from_current = true;
+                match held(s.pads_on_latch) {
+                    true if s.latch_locked => at(Leg::Open),
+                    true => at(Leg::Flip),
+                    false => at(Leg::Hover),
+                }
+            }
+        };
     }
 
     /// The configuration.
