@@ -1,15 +1,14 @@
 //! The refiner: a deterministic chunk actor with twin task critics and twin intervention-censored
-//! (IC) critics, trained TD3-style (paper §3.2, eqs. 3–4; Appendix "online adaptation"). One file,
-//! cleanrl style: the config, the networks, the batched targets and losses, the update, and
-//! save/load.
+//! (IC) critics, trained TD3-style (paper §3.2, eqs. 3–4; Appendix "online adaptation"). Cleanrl
+//! style: the config, the networks and the update here, the batched targets and losses beside.
 //!
 //! Backend: burn 0.22's backend-free [`Tensor`] API. The caller passes a plain (non-autodiff)
 //! [`Device`], normally [`Device::flex()`]; the online networks live on `device.autodiff()`, the
 //! target networks on the plain device.
 //!
 //! The batched formulas ([`clip_bootstraps`], [`task_targets`], [`ic_targets`], [`bc_losses`],
-//! [`ic_hinges`], [`actor_objective`]) are exactly the scalar ones of [`crate::targets`] and are
-//! tested against them.
+//! [`ic_hinges`], [`actor_objective`]; `losses`) are exactly the scalar ones of [`crate::targets`]
+//! and are tested against them; `persist` saves and loads a refiner.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -17,17 +16,25 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::optim::ModuleOptimizer;
-use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use torl_policy::config_diff::first_difference;
 
 use crate::config::TargetConfig;
 use crate::fused::FusedAdam;
 use torl_policy::average::polyak;
 use torl_policy::mlp::{Mlp, mlp_forward};
+
+mod batch;
+mod losses;
+mod persist;
+
+pub use batch::Batch;
+pub use losses::{
+    actor_objective, bc_losses, clip_bootstraps, ic_hinges, ic_targets, task_targets,
+};
+pub use persist::CONFIG_FILE;
 
 /// Whether the intervention-censored critics are trained and used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -209,165 +216,8 @@ fn twin_min(pair: &[Mlp], input: &Tensor<2>) -> Tensor<2> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The batched formulas (eqs. 3–4), exactly those of `crate::targets`.
+// Stats and errors.
 // ---------------------------------------------------------------------------------------------
-
-/// A target critic pair's value clipped to `range` before it is bootstrapped from, per sample
-/// ([`crate::targets::clip_bootstrap`]).
-///
-/// # Shapes
-/// - `next_q_min`: `[B, 1]` → `[B, 1]`
-pub fn clip_bootstraps(next_q_min: Tensor<2>, range: [f64; 2]) -> Tensor<2> {
-    next_q_min.clamp(range[0], range[1])
-}
-
-/// `y_task = R + (1 − d) γ^n min_i Q_task^(i)(c', Ā')` per sample ([`crate::targets::task_target`]),
-/// with `discount` = γ^n for the `n` control steps each chunk spans to its successor
-/// ([`crate::targets::span_discount`]; γ^K when the successor follows directly).
-///
-/// # Shapes
-/// - `ret`, `terminated` (0/1), `next_q_min`, `discount`: `[B, 1]` → `[B, 1]`
-pub fn task_targets(
-    ret: Tensor<2>,
-    terminated: Tensor<2>,
-    next_q_min: Tensor<2>,
-    discount: Tensor<2>,
-) -> Tensor<2> {
-    let keep = terminated.neg().add_scalar(1.0);
-    ret + keep * next_q_min * discount
-}
-
-/// `y_ic = R − c_int m + (1 − d)(1 − m) γ^n min_i Q_ic^(i)(c', Ā')` per sample (eq. 3,
-/// [`crate::targets::ic_target`]), `discount` = γ^n as in [`task_targets`].
-///
-/// # Shapes
-/// - `ret`, `boundary` (0/1), `terminated` (0/1), `next_q_min`, `discount`: `[B, 1]` → `[B, 1]`
-pub fn ic_targets(
-    ret: Tensor<2>,
-    boundary: Tensor<2>,
-    terminated: Tensor<2>,
-    next_q_min: Tensor<2>,
-    intervention_cost: f64,
-    discount: Tensor<2>,
-) -> Tensor<2> {
-    let keep = terminated.neg().add_scalar(1.0) * boundary.clone().neg().add_scalar(1.0);
-    ret - boundary.mul_scalar(intervention_cost) + keep * next_q_min * discount
-}
-
-/// `L_bc = Σ_j ‖a_φ,j − a_bc,j‖²` per sample ([`crate::targets::bc_loss`]).
-///
-/// # Shapes
-/// - `actor`, `bc`: `[B, A]` → `[B, 1]`
-pub fn bc_losses(actor: Tensor<2>, bc: Tensor<2>) -> Tensor<2> {
-    let d = actor - bc;
-    (d.clone() * d).sum_dim(1)
-}
-
-/// `ΔQ_ic = [min Q_ic(c, A_ref) − min Q_ic(c, A_φ)]_+` per sample ([`crate::targets::ic_hinge`]).
-///
-/// # Shapes
-/// - `q_ref_min`, `q_actor_min`: `[B, 1]` → `[B, 1]`
-pub fn ic_hinges(q_ref_min: Tensor<2>, q_actor_min: Tensor<2>) -> Tensor<2> {
-    relu(q_ref_min - q_actor_min)
-}
-
-/// The actor loss of eq. (4): `λ_bc mean(L_bc) − λ_task mean(min Q_task(c, A_φ)) + λ_ic mean(ΔQ_ic)`
-/// ([`crate::targets::actor_loss`]); `hinge = None` drops the IC term (`no-ic`).
-///
-/// # Shapes
-/// - `bc`, `q_task_actor_min`, `hinge`: `[B, 1]` → `[1]`
-pub fn actor_objective(
-    bc: Tensor<2>,
-    q_task_actor_min: Tensor<2>,
-    hinge: Option<Tensor<2>>,
-    config: &TargetConfig,
-) -> Tensor<1> {
-    let loss = bc.mean().mul_scalar(config.lambda_bc)
-        - q_task_actor_min.mean().mul_scalar(config.lambda_task);
-    match hinge {
-        Some(h) => loss + h.mean().mul_scalar(config.lambda_ic),
-        None => loss,
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Batch, stats, errors.
-// ---------------------------------------------------------------------------------------------
-
-/// One training batch of `batch_size` chunk transitions, as plain row-major `f32` buffers (the
-/// replay's own layout; no backend types leak into the replay). [`Refiner::update`] copies each
-/// buffer once into a tensor, which is ~1 MB per step at the default sizes and batch 256, small
-/// beside the 3.37 GFLOP of the default update (docs/learner-speed.md §2); the caller can reuse the `Batch` buffers between steps.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Batch {
-    /// B.
-    pub batch_size: usize,
-    /// Context `c_t`, `[B, C]`.
-    pub context: Vec<f32>,
-    /// Executed chunk `A_t^data`, `[B, A]` (the critics' action).
-    pub a_data: Vec<f32>,
-    /// Reference chunk `A_t^ref`, `[B, A]` (the IC hinge's baseline).
-    pub a_ref: Vec<f32>,
-    /// Per-step BC target, `[B, A]`: the reference where the policy acted, the executed action where
-    /// the human did (already selected by the caller, see [`crate::targets::bc_targets`]).
-    pub a_bc: Vec<f32>,
-    /// Chunk return `R_t` over the chunk's span, `[B]`.
-    pub ret: Vec<f32>,
-    /// Bootstrap discount γ^n over the `n` control steps from the chunk's query to its
-    /// successor's, `[B]` ([`crate::targets::span_discount`]).
-    pub discount: Vec<f32>,
-    /// Terminated `d_t` (1.0 / 0.0), `[B]`. A time-limit truncation is not terminal.
-    pub terminated: Vec<f32>,
-    /// Intervention-boundary mask `m_t` (1.0 / 0.0), `[B]`.
-    pub boundary: Vec<f32>,
-    /// Next context `c_{t+K}`, `[B, C]`.
-    pub next_context: Vec<f32>,
-}
-
-impl Batch {
-    /// An all-zero batch of the given sizes (buffers to fill in place).
-    pub fn zeros(batch_size: usize, context_dim: usize, action_dim: usize) -> Batch {
-        let (bc, ba) = (batch_size * context_dim, batch_size * action_dim);
-        Batch {
-            batch_size,
-            context: vec![0.0; bc],
-            a_data: vec![0.0; ba],
-            a_ref: vec![0.0; ba],
-            a_bc: vec![0.0; ba],
-            ret: vec![0.0; batch_size],
-            discount: vec![0.0; batch_size],
-            terminated: vec![0.0; batch_size],
-            boundary: vec![0.0; batch_size],
-            next_context: vec![0.0; bc],
-        }
-    }
-
-    fn check(&self, c: usize, a: usize) -> Result<(), RefinerError> {
-        let b = self.batch_size;
-        let fields: [(&'static str, usize, usize); 9] = [
-            ("context", self.context.len(), b * c),
-            ("discount", self.discount.len(), b),
-            ("a_data", self.a_data.len(), b * a),
-            ("a_ref", self.a_ref.len(), b * a),
-            ("a_bc", self.a_bc.len(), b * a),
-            ("ret", self.ret.len(), b),
-            ("terminated", self.terminated.len(), b),
-            ("boundary", self.boundary.len(), b),
-            ("next_context", self.next_context.len(), b * c),
-        ];
-        if b == 0 {
-            return Err(RefinerError::Batch("empty batch".into()));
-        }
-        for (name, got, want) in fields {
-            if got != want {
-                return Err(RefinerError::Batch(format!(
-                    "{name}: {got} values, expected {want}"
-                )));
-            }
-        }
-        Ok(())
-    }
-}
 
 /// What one learner step did.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -719,213 +569,11 @@ impl Refiner {
             y_task_mean: scalar(y_task.mean()),
         })
     }
-
-    /// Writes the networks (online and target), both optimizers' state, the learner step and
-    /// `refiner_config.json` into `dir` (created if needed). Each file is written under a temporary
-    /// name and renamed into place, so a crash never leaves a half-written file under a final name.
-    pub fn save(&self, dir: &Path) -> Result<(), RefinerError> {
-        fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
-        let put = |name: &str, write: &dyn Fn(&Path) -> Result<(), String>| {
-            let fin = dir.join(name);
-            let tmp = dir.join(format!(".{name}.tmp"));
-            write(&tmp).map_err(|e| file_err(&tmp, e))?;
-            fs::rename(&tmp, &fin).map_err(|e| file_err(&fin, e))
-        };
-        let json = |v: &dyn erased::Json| v.json();
-        put(CONFIG_FILE, &|p| {
-            fs::write(p, json(&self.config)?).map_err(|e| e.to_string())
-        })?;
-        put(STATE_FILE, &|p| {
-            fs::write(
-                p,
-                json(&LearnerState {
-                    learner_step: self.step,
-                })?,
-            )
-            .map_err(|e| e.to_string())
-        })?;
-        put(ACTOR, &|p| {
-            self.actor.clone().save_file(p).map_err(|e| e.to_string())
-        })?;
-        put(CRITICS, &|p| {
-            self.critics.clone().save_file(p).map_err(|e| e.to_string())
-        })?;
-        put(ACTOR_TARGET, &|p| {
-            self.actor_target
-                .clone()
-                .save_file(p)
-                .map_err(|e| e.to_string())
-        })?;
-        put(CRITICS_TARGET, &|p| {
-            self.critics_target
-                .clone()
-                .save_file(p)
-                .map_err(|e| e.to_string())
-        })?;
-        put(ACTOR_OPT, &|p| save_optimizer(&self.actor_opt, p))?;
-        put(CRITIC_OPT, &|p| save_optimizer(&self.critic_opt, p))?;
-        Ok(())
-    }
-
-    /// Loads a refiner saved by [`Refiner::save`]. Refuses a directory whose `refiner_config.json`
-    /// differs from `expected` (every field but `seed`), naming the first differing field, and a
-    /// missing or unreadable file, naming the file.
-    pub fn load(
-        dir: &Path,
-        expected: &RefinerConfig,
-        device: &Device,
-    ) -> Result<Refiner, RefinerError> {
-        let cfg_path = dir.join(CONFIG_FILE);
-        let text = fs::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
-        let saved: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| file_err(&cfg_path, e))?;
-        let want = serde_json::to_value(expected).map_err(|e| file_err(&cfg_path, e))?;
-        if let Some((field, e, f)) = first_difference(&want, &saved, &["seed"]) {
-            return Err(RefinerError::ConfigMismatch {
-                field,
-                expected: e,
-                found: f,
-            });
-        }
-        let mut r = expected.init(device);
-        let state_path = dir.join(STATE_FILE);
-        let state: LearnerState = fs::read_to_string(&state_path)
-            .map_err(|e| e.to_string())
-            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-            .map_err(|e| file_err(&state_path, e))?;
-        r.step = state.learner_step;
-        let need = |name: &str| -> Result<PathBuf, RefinerError> {
-            let p = dir.join(name);
-            if p.is_file() {
-                Ok(p)
-            } else {
-                Err(file_err(&p, "missing"))
-            }
-        };
-        let p = need(ACTOR)?;
-        r.actor = r.actor.try_load_file(&p).map_err(|e| file_err(&p, e))?;
-        let p = need(CRITICS)?;
-        r.critics = r.critics.try_load_file(&p).map_err(|e| file_err(&p, e))?;
-        let p = need(ACTOR_TARGET)?;
-        r.actor_target = r
-            .actor_target
-            .try_load_file(&p)
-            .map_err(|e| file_err(&p, e))?;
-        let p = need(CRITICS_TARGET)?;
-        r.critics_target = r
-            .critics_target
-            .try_load_file(&p)
-            .map_err(|e| file_err(&p, e))?;
-        let p = need(ACTOR_OPT)?;
-        r.actor_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
-        let p = need(CRITIC_OPT)?;
-        r.critic_opt = adam().load(&p).map_err(|e| file_err(&p, e))?;
-        Ok(r)
-    }
 }
 
-/// Writes `opt`'s state to `path` with its tensors in name order. burn lays them out in the order
-/// of a hash map seeded afresh in every process, so the same state would be saved as different
-/// bytes by every run (and a resumed run's checkpoint could not be compared with an
-/// uninterrupted run's); loading looks the tensors up by name, so the order changes nothing else.
-fn save_optimizer(opt: &ModuleOptimizer, path: &Path) -> Result<(), String> {
-    let bytes = opt.into_bytes().map_err(|e| e.to_string())?;
-    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| e.to_string())?;
-    let (scalars, metadata) = (reader.scalars().clone(), reader.metadata().clone());
-    let mut tensors = reader.into_tensors().map_err(|e| e.to_string())?;
-    tensors.sort_by(|a, b| a.name.cmp(&b.name));
-    let mut writer = burn_pack::Writer::new(tensors);
-    for (key, value) in &scalars {
-        writer = writer.with_scalar(key, *value);
-    }
-    for (key, value) in &metadata {
-        writer = writer.with_metadata(key, value);
-    }
-    writer.write_to_file(path).map_err(|e| e.to_string())
-}
-
-/// The file names of a saved refiner.
-pub const CONFIG_FILE: &str = "refiner_config.json";
-const STATE_FILE: &str = "learner_state.json";
-const ACTOR: &str = "actor.bpk";
-const CRITICS: &str = "critics.bpk";
-const ACTOR_TARGET: &str = "actor_target.bpk";
-const CRITICS_TARGET: &str = "critics_target.bpk";
-const ACTOR_OPT: &str = "actor_adam.bpk";
-const CRITIC_OPT: &str = "critics_adam.bpk";
-
-#[derive(Serialize, Deserialize)]
-struct LearnerState {
-    learner_step: u64,
-}
-
-mod erased {
-    /// Object-safe JSON serialisation for the save helper.
-    pub trait Json {
-        fn json(&self) -> Result<String, String>;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn json(&self) -> Result<String, String> {
-            serde_json::to_string_pretty(self).map_err(|e| e.to_string())
-        }
-    }
-}
-
-/// The first field (dotted path) where `found` differs from `want`, ignoring the top-level `seed`.
+/// A tensor read back as a row-major buffer.
 fn to_vec(t: Tensor<2>) -> Result<Vec<f32>, RefinerError> {
     t.into_data()
         .try_to_vec::<f32>()
         .map_err(|e| RefinerError::Batch(format!("tensor read-back: {e:?}")))
-}
-
-#[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod tests {
-    use super::*;
-    use crate::learner_bench::random_batch;
-
-    /// The round trip restores the Adam state: a loaded refiner whose optimizers are replaced by
-    /// fresh ones updates differently from the original, the loaded one identically.
-    #[test]
-    fn loaded_optimizer_state_is_what_makes_the_next_update_match() {
-        let dev = Device::flex();
-        let cfg = RefinerConfig {
-            context_dim: 5,
-            action_dim: 3,
-            hidden: 8,
-            actor_layers: 1,
-            critic_layers: 1,
-            ..RefinerConfig::default()
-        };
-        let batch = random_batch(&cfg, 4, 1);
-        let mut r = cfg.init(&dev);
-        for _ in 0..3 {
-            r.update(&batch).unwrap();
-        }
-        let dir = std::env::temp_dir().join(format!("torl-refiner-opt-{}", std::process::id()));
-        r.save(&dir).unwrap();
-        let mut l = Refiner::load(&dir, &cfg, &dev).unwrap();
-        let mut f = Refiner::load(&dir, &cfg, &dev).unwrap();
-        f.actor_opt = adam();
-        f.critic_opt = adam();
-        let (sr, sl, sf) = (
-            r.update(&batch).unwrap(),
-            l.update(&batch).unwrap(),
-            f.update(&batch).unwrap(),
-        );
-        assert_eq!(sr, sl);
-        assert_eq!(
-            r.act(&batch.context).unwrap(),
-            l.act(&batch.context).unwrap()
-        );
-        assert_ne!(
-            r.act(&batch.context).unwrap(),
-            f.act(&batch.context).unwrap()
-        );
-        assert_eq!(
-            sr.critic_loss_task, sf.critic_loss_task,
-            "same weights before the step"
-        );
-        let _ = fs::remove_dir_all(&dir);
-    }
 }
