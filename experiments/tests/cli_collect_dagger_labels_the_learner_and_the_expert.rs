@@ -6,32 +6,9 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{files, ok};
+use common::{TINY_REFERENCE, collect_latch_demos, err, files, ok, scratch_with_tiny, torl};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use torl_policy::dataset::{Dataset, ROW_WIDTH, column, source};
-
-const TINY: &str = "d_model = 16\nd_action = 16\nexperts = 2\nexpert_blocks = 1\nbatch_size = 32\nholdout_fraction = 0.34\n";
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("torl-dagger-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn torl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_torl"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap()
-}
-
-fn err(o: &Output) -> String {
-    assert!(!o.status.success(), "expected a failure");
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -40,18 +17,7 @@ fn s(p: &Path) -> &str {
 /// A tiny learned reference trained on three latch demonstrations, in `root/run/model`.
 fn tiny_model(root: &Path) -> PathBuf {
     let (data, run, cfg) = (root.join("data"), root.join("run"), root.join("tiny.toml"));
-    std::fs::write(&cfg, TINY).unwrap();
-    ok(&torl(&[
-        "collect",
-        "--task",
-        "latch",
-        "--episodes",
-        "3",
-        "--seed",
-        "5",
-        "--out",
-        s(&data),
-    ]));
+    collect_latch_demos(&data, 3, 5);
     ok(&torl(&[
         "train-ref",
         "--dataset",
@@ -87,7 +53,7 @@ fn source_runs(dir: &Path) -> Vec<Vec<(f32, usize)>> {
 
 #[test]
 fn dagger_collection_labels_learner_and_expert_in_whole_chunks_for_any_jobs() {
-    let root = temp_dir("main");
+    let root = scratch_with_tiny("dagger-main", TINY_REFERENCE);
     let model = tiny_model(&root);
     let takeover = root.join("takeover.toml");
     std::fs::write(&takeover, "learner_chunks = [1, 2]\nexpert_chunks = 2\n").unwrap();
@@ -137,7 +103,7 @@ fn dagger_collection_labels_learner_and_expert_in_whole_chunks_for_any_jobs() {
 
 #[test]
 fn dagger_collection_refuses_coverage_a_non_model_and_the_rig() {
-    let root = temp_dir("refuse");
+    let root = scratch_with_tiny("dagger-refuse", TINY_REFERENCE);
     let cov = root.join("cov.toml");
     std::fs::write(&cov, "burst_probability = 0.1\n").unwrap();
     let e = err(&torl(&[

@@ -6,30 +6,14 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::ok;
+use common::{TINY_REFERENCE as TINY, collect_latch_demos, err, ok, torl};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const TINY: &str = "d_model = 16\nd_action = 16\nexperts = 2\nexpert_blocks = 1\nbatch_size = 32\nholdout_fraction = 0.34\n";
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("torl-train-ref-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn torl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_torl"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap()
-}
-
-fn err(o: &Output) -> String {
-    assert!(!o.status.success(), "expected a failure");
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn json(p: &Path) -> serde_json::Value {
@@ -45,17 +29,7 @@ fn train_ref_trains_resumes_and_its_model_runs() {
     let root = temp_dir("main");
     let (data, run, cfg) = (root.join("data"), root.join("run"), root.join("tiny.toml"));
     std::fs::write(&cfg, TINY).unwrap();
-    ok(&torl(&[
-        "collect",
-        "--task",
-        "latch",
-        "--episodes",
-        "3",
-        "--seed",
-        "5",
-        "--out",
-        s(&data),
-    ]));
+    collect_latch_demos(&data, 3, 5);
     let train = |extra: &[&str]| {
         let mut a = vec![
             "train-ref",

@@ -5,9 +5,9 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::ok;
+use common::{collect_latch_demos, ok, torl};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 use torl_policy::dataset::Dataset;
 
@@ -21,13 +21,6 @@ fn root() -> &'static Path {
     })
 }
 
-fn torl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_torl"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -37,17 +30,7 @@ fn demos() -> &'static Path {
     static DEMOS: OnceLock<PathBuf> = OnceLock::new();
     DEMOS.get_or_init(|| {
         let d = root().join("demos");
-        ok(&torl(&[
-            "collect",
-            "--task",
-            "latch",
-            "--episodes",
-            "3",
-            "--seed",
-            "3",
-            "--out",
-            s(&d),
-        ]));
+        collect_latch_demos(&d, 3, 3);
         d
     })
 }

@@ -80,32 +80,22 @@ pub fn ema_weight(decay: f64, updates: u64) -> f64 {
 mod tests {
     use super::*;
     use burn::tensor::{Device, TensorData};
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
-
-    fn random(n: usize, seed: u64, device: &Device) -> Tensor<2> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let v: Vec<f32> = (0..n * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
-        Tensor::from_data(TensorData::new(v, [n, 3]), device)
-    }
-
-    fn bits(t: &Tensor<2>) -> Vec<u32> {
-        t.to_data()
-            .try_to_vec::<f32>()
-            .unwrap()
-            .iter()
-            .map(|x| x.to_bits())
-            .collect()
-    }
 
     #[test]
-    fn fused_polyak_is_bit_identical_to_the_three_pass_form() {
+    fn the_one_pass_average_is_bit_identical_to_the_three_pass_form() {
         let device = Device::flex();
-        let (target, online) = (random(40, 2, &device), random(40, 3, &device));
-        let tau = 0.005;
-        let reference = target.clone().mul_scalar(1.0 - tau) + online.clone().mul_scalar(tau);
-        let fused = polyak_tensor(target, online, tau);
-        assert_eq!(bits(&reference), bits(&fused));
+        let values = |phase: f32| -> Tensor<2> {
+            let v: Vec<f32> = (0..120).map(|i| (i as f32 * 0.37 + phase).sin()).collect();
+            Tensor::from_data(TensorData::new(v, [40, 3]), &device)
+        };
+        let (target, online, tau) = (values(0.0), values(1.0), 0.005);
+        let three = target.clone().mul_scalar(1.0 - tau) + online.clone().mul_scalar(tau);
+        let one = polyak_tensor(target, online, tau);
+        let bits = |t: Tensor<2>| -> Vec<u32> {
+            let v = t.into_data().try_to_vec::<f32>().unwrap();
+            v.iter().map(|x| x.to_bits()).collect()
+        };
+        assert_eq!(bits(three), bits(one));
     }
 
     #[test]

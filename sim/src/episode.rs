@@ -167,6 +167,18 @@ impl EpisodeObserver for StepFn<'_> {
     fn end(&mut self, _result: &EpisodeResult) {}
 }
 
+/// Keeps every control step's record, in order (for tests and offline analysis).
+#[derive(Debug, Default)]
+pub struct StepLog(pub Vec<StepRecord>);
+
+impl EpisodeObserver for StepLog {
+    fn begin(&mut self, _episode: u64, _world: &World) {}
+    fn step(&mut self, record: &StepRecord, _world: &World) {
+        self.0.push(record.clone());
+    }
+    fn end(&mut self, _result: &EpisodeResult) {}
+}
+
 /// Runs one expert episode of `task` from `starts`; `on_step` sees every control step.
 pub fn run_expert_episode(
     robot: &mut SimRobot,

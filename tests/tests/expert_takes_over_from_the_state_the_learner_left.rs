@@ -9,27 +9,16 @@ use torl_hw::runner::{Chunk, ChunkSource, PartError, Parts, run_episode};
 use torl_hw::types::{Action, ControlSource, Observation};
 use torl_sim::SimRobot;
 use torl_sim::dagger::{ExpertTakeover, TakeoverConfig};
-use torl_sim::episode::{EpisodeObserver, EpisodeResult, PlanFrom, StepRecord};
+use torl_sim::episode::{PlanFrom, StepLog, StepRecord};
 use torl_sim::expert::{Expert, ExpertConfig};
 use torl_sim::parts::{ExpertSource, Recorded, TaskEnd, start_episode};
 use torl_sim::scene::SceneConfig;
 use torl_sim::seed::{Stream, rng};
 use torl_sim::task::{Outcome, Stage, Task};
-use torl_sim::world::{StartPoses, World};
+use torl_sim::world::StartPoses;
 
 /// Steps of the learner's chunks (the expert's chunk length).
 const K: usize = 10;
-
-#[derive(Default)]
-struct Steps(Vec<StepRecord>);
-
-impl EpisodeObserver for Steps {
-    fn begin(&mut self, _episode: u64, _world: &World) {}
-    fn step(&mut self, record: &StepRecord, _world: &World) {
-        self.0.push(record.clone());
-    }
-    fn end(&mut self, _result: &EpisodeResult) {}
-}
 
 /// A learner that drifts sideways with the gripper half closed: somewhere no demonstration goes.
 struct Drifter;
@@ -74,7 +63,7 @@ fn run_with_takeover<S: ChunkSource<SimRobot, Outcome>>(
         K,
         rng(1, Stream::Takeover, 0),
     );
-    let mut steps = Steps::default();
+    let mut steps = StepLog::default();
     let run = run_episode(
         robot,
         Parts {

@@ -9,24 +9,13 @@ use rand_chacha::ChaCha8Rng;
 use torl_hw::types::ControlSource;
 use torl_sim::SimRobot;
 use torl_sim::episode::{
-    Assist, EpisodeObserver, EpisodeResult, PlanFrom, StepRecord, run_planned_episode,
+    Assist, EpisodeResult, PlanFrom, StepLog, StepRecord, run_planned_episode,
 };
 use torl_sim::expert::{ExpertConfig, Perturbation};
 use torl_sim::operator::{OperatorConfig, SimOperator, Trigger};
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::{Outcome, Task};
-use torl_sim::world::{StartPoses, World};
-
-#[derive(Default)]
-struct Steps(Vec<StepRecord>);
-
-impl EpisodeObserver for Steps {
-    fn begin(&mut self, _episode: u64, _world: &World) {}
-    fn step(&mut self, record: &StepRecord, _world: &World) {
-        self.0.push(record.clone());
-    }
-    fn end(&mut self, _result: &EpisodeResult) {}
-}
+use torl_sim::world::StartPoses;
 
 fn shallow_latch(operator: Option<&mut SimOperator>) -> (EpisodeResult, Vec<StepRecord>) {
     let scene = SceneConfig::load_default().unwrap();
@@ -36,7 +25,7 @@ fn shallow_latch(operator: Option<&mut SimOperator>) -> (EpisodeResult, Vec<Step
         perturbation: Perturbation::ShallowPress(0.7),
         ..ExpertConfig::default()
     };
-    let mut steps = Steps::default();
+    let mut steps = StepLog::default();
     let r = run_planned_episode(
         &mut robot,
         Task::Latch,

@@ -46,3 +46,43 @@ pub fn scratch_with_tiny(name: &str, tiny: &str) -> PathBuf {
     std::fs::write(d.join("tiny.toml"), tiny).unwrap();
     d
 }
+
+/// A learned reference small enough to train in seconds (a `train-ref --config` TOML).
+#[allow(dead_code)]
+pub const TINY_REFERENCE: &str = "d_model = 16\nd_action = 16\nexperts = 2\nexpert_blocks = 1\nbatch_size = 32\nholdout_fraction = 0.34\n";
+
+/// Runs the `torl` binary with `args` on one thread.
+#[allow(dead_code)]
+pub fn torl(args: &[&str]) -> Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap()
+}
+
+/// Asserts that a `torl` command failed; returns its stderr.
+#[allow(dead_code)]
+pub fn err(o: &Output) -> String {
+    assert!(!o.status.success(), "expected a failure");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Records `episodes` latch demonstrations of the scripted expert with run seed `seed` into
+/// `out` (`torl collect`, default coverage), failing the test if the command fails.
+#[allow(dead_code)]
+pub fn collect_latch_demos(out: &Path, episodes: u64, seed: u64) {
+    let (episodes, seed) = (episodes.to_string(), seed.to_string());
+    let out = out.to_str().unwrap();
+    ok(&torl(&[
+        "collect",
+        "--task",
+        "latch",
+        "--episodes",
+        &episodes,
+        "--seed",
+        &seed,
+        "--out",
+        out,
+    ]));
+}
