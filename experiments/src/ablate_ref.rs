@@ -11,7 +11,8 @@
 //! what is finished and resumes a training run from its checkpoint.
 
 use crate::ablate::mean_ci;
-use crate::procs::{self, Step};
+use crate::grid_steps::{Evaluation, run_reference_step, successes, train_ref_step};
+use crate::procs;
 use crate::rundir::{RunDir, write_atomic};
 use crate::train_ref::reference_config;
 use anyhow::{Context, Result, bail};
@@ -54,9 +55,7 @@ pub struct AblateRefConfig {
     pub reference_overrides: toml::Table,
 }
 
-/// The file in each training run's directory holding its complete model settings, as `torl
-/// train-ref --config` reads them.
-pub const TRAIN_CONFIG: &str = "reference.toml";
+pub use crate::grid_steps::TRAIN_CONFIG;
 
 impl AblateRefConfig {
     /// Training seeds of `v`.
@@ -75,58 +74,21 @@ fn run_dir(out: &Path, v: RefVariant, seed: u64) -> PathBuf {
 fn job(cfg: &AblateRefConfig, out: &Path, v: RefVariant, seed: u64) -> procs::Job {
     let dir = run_dir(out, v, seed);
     let train = dir.join("train");
-    let mut args: Vec<String> = vec!["train-ref".into()];
-    for d in &cfg.datasets {
-        args.extend(["--dataset".into(), d.display().to_string()]);
-    }
-    args.extend(
-        [
-            "--config",
-            &train.join(TRAIN_CONFIG).display().to_string(),
-            "--out",
-            &train.display().to_string(),
-        ]
-        .map(String::from),
-    );
-    let mut steps = vec![Step {
-        args,
-        done: train.join("results.json"),
-        resume_in: Some(train.clone()),
-    }];
-    for task in &cfg.tasks {
-        let out = dir.join(task.name());
-        let mut a: Vec<String> = [
-            "run",
-            "--task",
-            task.name(),
-            "--policy",
-            "reference",
-            "--checkpoint",
-            &train.join("model").display().to_string(),
-            "--episodes",
-            &cfg.trials.to_string(),
-            "--seed",
-            &cfg.eval_seed.to_string(),
-            "--out",
-            &out.display().to_string(),
-            "--steps-per-query",
-            &cfg.steps_per_query.to_string(),
-            "--flow-noise-scale",
-            &cfg.flow_noise_scale.to_string(),
-            // The grid runs its jobs side by side; each evaluation runs on one thread.
-            "--jobs",
-            "1",
-        ]
-        .map(String::from)
-        .to_vec();
-        if let Some(s) = &cfg.shift {
-            a.extend(["--shift".into(), s.clone()]);
-        }
-        steps.push(Step {
-            args: a,
-            done: out.join("results.json"),
-            resume_in: None,
-        });
+    let mut steps = vec![train_ref_step(&cfg.datasets, &train)];
+    for &task in &cfg.tasks {
+        let e = Evaluation {
+            task,
+            trials: cfg.trials,
+            eval_seed: cfg.eval_seed,
+            steps_per_query: cfg.steps_per_query,
+            flow_noise_scale: cfg.flow_noise_scale,
+            shift: cfg.shift.as_deref(),
+        };
+        steps.push(run_reference_step(
+            &train.join("model"),
+            &e,
+            &dir.join(task.name()),
+        ));
     }
     procs::Job {
         name: format!("{}-s{seed}", v.name()),
@@ -168,16 +130,6 @@ pub struct RefAggregate {
     pub rows: Vec<RefRow>,
 }
 
-fn successes(path: &Path) -> Result<u64> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a run's results", path.display()))?;
-    v["successes"]
-        .as_u64()
-        .with_context(|| format!("{}: no `successes`", path.display()))
-}
-
 fn aggregate(cfg: &AblateRefConfig, out: &Path) -> Result<RefAggregate> {
     let mut rows = Vec::new();
     for &v in &cfg.variants {
@@ -185,9 +137,8 @@ fn aggregate(cfg: &AblateRefConfig, out: &Path) -> Result<RefAggregate> {
         for task in &cfg.tasks {
             // Cells not run yet (a grid on Slurm, reported while it runs) are left out.
             let s: Vec<u64> = (1..=cfg.seeds_of(v))
-                .map(|seed| run_dir(out, v, seed).join(task.name()).join("results.json"))
-                .filter(|p| p.exists())
-                .map(|p| successes(&p))
+                .map(|seed| successes(&run_dir(out, v, seed).join(task.name())))
+                .filter_map(Result::transpose)
                 .collect::<Result<_>>()?;
             let f: Vec<f64> = s.iter().map(|k| *k as f64).collect();
             let (mean, ci95) = mean_ci(&f);

@@ -11,9 +11,10 @@
 //! labelled human, the learner's `source::LEARNER`, which the reference's trainer masks. No
 //! coverage noise then: the learner's own errors are the perturbation.
 //!
-//! The run directory holds `config.json` (written first), `dataset.json` and `episodes/`. An
-//! episode is listed only once its file is in place, so a killed collection resumes with
-//! `--resume` at the first unlisted episode, and the dataset reads as incomplete until then.
+//! The run directory holds `config.json` (written first), `dataset.json` and `episodes/`, and
+//! once every episode is in, `summary.json` ([`SUMMARY`]). An episode is listed only once its
+//! file is in place, so a killed collection resumes with `--resume` at the first unlisted
+//! episode, and the dataset reads as incomplete until then.
 
 use crate::jobs::{Jobs, for_each_in_order};
 use crate::learned_episode::{LearnedEpisode, run_learned_episode_with};
@@ -176,6 +177,9 @@ struct Worker {
     learner: Option<WrenchRef>,
 }
 
+/// The file a finished collection writes last: its [`CollectSummary`].
+pub const SUMMARY: &str = "summary.json";
+
 /// What a collection produced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CollectSummary {
@@ -319,10 +323,12 @@ pub fn collect(
     )?;
     bar.finish_and_clear();
     let m = writer.manifest();
-    Ok(CollectSummary {
+    let summary = CollectSummary {
         episodes: m.episodes.len(),
         successes: m.episodes.iter().filter(|e| e.outcome == "success").count(),
         steps: m.episodes.iter().map(|e| e.steps).sum(),
         stages: m.stages.clone(),
-    })
+    };
+    dir.write_json(SUMMARY, &summary)?;
+    Ok(summary)
 }

@@ -83,7 +83,12 @@ fn collect_on_two_jobs_writes_the_same_dataset_as_on_one() {
         out
     };
     let (a, b) = (files(&collect("1")), files(&collect("2")));
-    assert_eq!(a.len(), 5, "config, manifest, 3 episodes: {:?}", a.keys());
+    assert_eq!(
+        a.len(),
+        6,
+        "config, manifest, 3 episodes, summary: {:?}",
+        a.keys()
+    );
     assert!(a == b, "the datasets differ");
 }
 

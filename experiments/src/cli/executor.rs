@@ -203,10 +203,17 @@ pub fn report(a: ReportArgs) -> Result<()> {
     } else if d.join("ablate_ref_config.json").is_file() {
         let agg = torl_experiments::ablate_ref::report(d)?;
         print!("{}", torl_experiments::ablate_ref::markdown(&agg, None));
+    } else if d
+        .join(torl_experiments::dagger_rounds::CONFIG_FILE)
+        .is_file()
+    {
+        let agg = torl_experiments::dagger_rounds::report(d)?;
+        print!("{}", torl_experiments::dagger_rounds::markdown(&agg));
     } else {
         bail!(
-            "{} holds no grid (ablate_config.json, tables_config.json or ablate_ref_config.json)",
-            d.display()
+            "{} holds no grid (ablate_config.json, tables_config.json, ablate_ref_config.json or {})",
+            d.display(),
+            torl_experiments::dagger_rounds::CONFIG_FILE
         );
     }
     Ok(())

@@ -8,6 +8,7 @@ pub mod ablate_ref;
 pub mod adapt;
 pub mod bench;
 pub mod collect;
+pub mod dagger;
 pub mod evaluate;
 pub mod executor;
 pub mod figures;
@@ -66,8 +67,9 @@ enum Command {
     /// aggregate: ablation.md (mean ± 95% CI), ablation.json and curves_<window>.png/.svg. Re-running the same
     /// command skips finished runs and resumes unfinished ones.
     Ablate(Box<ablate::Args>),
-    /// Merge the finished runs of a `torl ablate` grid (run here or on Slurm) into ablation.md,
-    /// ablation.json and its figures; runs not finished yet are listed as pending.
+    /// Merge the finished runs of a grid directory (`torl ablate`, `ablate-ref`, `paper-tables`
+    /// or `dagger`, run here or on Slurm) into its tables (and, for `ablate`, its figures); runs
+    /// not finished yet are listed as pending or shown as "—".
     Report(executor::ReportArgs),
     /// Run one job of a grid from its task file: what a Slurm array task executes (each step
     /// skipped when done, resumed from its checkpoint when started).
@@ -99,6 +101,13 @@ enum Command {
     /// the same shift; writes ablation.md (successes out of the trials, mean ± 95% CI over seeds)
     /// and ablation.json. Re-running resumes.
     AblateRef(Box<ablate_ref::Args>),
+    /// DAgger-style relabelling of the learned reference (a named option beside the paper's
+    /// recipe; docs/design.md §6.1.2): per training seed, round 0 trains on the demonstrations,
+    /// each further round collects episodes the last model drives and the privileged expert
+    /// takes over (`collect --dagger`) and trains on everything so far; every model is run at
+    /// each flow-noise scale, nominal and under --shift. Writes dagger.md and dagger.json
+    /// (mean ± 95% CI over seeds); re-running resumes.
+    Dagger(Box<dagger::Args>),
     /// Redraw every figure a run or grid directory supports, from its files only (no re-running):
     /// adaptation curves (one line per variant, mean and 95% band over seeds), IC diagnostics,
     /// full-task success against throughput, training curves, the reference's predicted vs
@@ -139,6 +148,7 @@ impl Cli {
             Command::TrainStage(a) => train_stage::run(*a),
             Command::TrainRef(a) => train_ref::run(*a),
             Command::AblateRef(a) => ablate_ref::run(*a),
+            Command::Dagger(a) => dagger::run(*a),
             Command::Figures(a) => figures::run(a),
             Command::Export { what } => lerobot::run_export(what),
             Command::Import { what } => lerobot::run_import(what),
