@@ -62,10 +62,12 @@ fn round_dir(out: &Path, seed: u64, round: u32) -> PathBuf {
     out.join(format!("s{seed}")).join(format!("r{round}"))
 }
 
-/// The run seed of seed `seed`'s round-`round` collection: distinct for every (seed, round), so
-/// no two collections share start poses or take-over schedules.
+/// The run seed of seed `seed`'s round-`round` collection, `1000 (seed − 1) + 3 + round`:
+/// distinct for every (seed, round) below 997 rounds, so no two collections share start poses or
+/// take-over schedules, and clear of the run seeds 1 and 2 that the documented demonstration
+/// commands use (seed 1's rounds collect with 4, 5, ..., as docs/design.md §6.1.2 did).
 pub fn collection_seed(seed: u64, round: u32) -> u64 {
-    1000 * seed + u64::from(round)
+    1000 * seed.saturating_sub(1) + 3 + u64::from(round)
 }
 
 /// One evaluation column: a flow-noise scale, with or without the shift.
@@ -485,7 +487,7 @@ mod tests {
     }
 
     #[test]
-    fn collection_seeds_differ_across_seeds_and_rounds() {
+    fn collection_seeds_differ_across_seeds_and_rounds_and_from_the_demos() {
         let mut all: Vec<u64> = (1..=5)
             .flat_map(|s| (1..=9).map(move |r| collection_seed(s, r)))
             .collect();
@@ -493,6 +495,8 @@ mod tests {
         all.sort_unstable();
         all.dedup();
         assert_eq!(all.len(), n);
+        assert!(all.iter().all(|s| *s > 2));
+        assert_eq!((collection_seed(1, 1), collection_seed(1, 2)), (4, 5));
     }
 
     #[test]
