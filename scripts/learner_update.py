@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The PyTorch twin of torl-rl's learner update (rl/src/refiner.rs, Refiner::update), for speed
+"""The PyTorch twin of torl-rl's learner update (rl/src/refiner/mod.rs, Refiner::update), for speed
 comparisons with `torl_rl::learner_bench::bench_learner`.
 
 Same update: actor c -> hidden x actor_layers (ReLU) -> A, tanh; twin task critics and (unless
