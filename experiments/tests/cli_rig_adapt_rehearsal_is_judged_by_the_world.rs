@@ -1,7 +1,8 @@
 //! `torl adapt --backend piper --piper-emulator --emulator-world SCENE`: a rig adaptation
 //! rehearsed with physics needs no one at the console. The world's task monitor judges every
 //! episode (its outcome label kept beside the verdict), and the rollouts carry the world's
-//! ground-truth stages and the objects as the reference's belief holds them.
+//! ground-truth stages and the objects as the reference's belief holds them; a learned router is
+//! audited, step by step, against the world's stages.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -96,4 +97,108 @@ fn the_world_judges_every_episode_and_labels_the_rollouts_with_its_stages() {
         .map(|r| r[col])
         .fold(0.0_f32, f32::max);
     assert!(max_angle > 0.5, "the belief's latch angle: {max_angle}");
+}
+
+fn torl(args: &[&std::ffi::OsStr]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdin(Stdio::null())
+        .output()
+        .expect("cannot start torl");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
+    use std::ffi::OsStr;
+    let root = temp_dir("audit");
+    std::fs::write(root.join("tiny.toml"), TINY).unwrap();
+    std::fs::write(
+        root.join("piper.toml"),
+        "feedback_timeout_s = 0.25\nwatchdog_stop_s = 1.5\n",
+    )
+    .unwrap();
+    let (demos, stage, out) = (root.join("demos"), root.join("stage"), root.join("run"));
+    let s = |x: &'static str| OsStr::new(x);
+    torl(&[
+        s("collect"),
+        s("--task"),
+        s("latch"),
+        s("--episodes"),
+        s("3"),
+        s("--jobs"),
+        s("1"),
+        s("--out"),
+        demos.as_os_str(),
+    ]);
+    torl(&[
+        s("train-stage"),
+        s("--dataset"),
+        demos.as_os_str(),
+        s("--out"),
+        stage.as_os_str(),
+    ]);
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
+    let model = stage.join("model");
+    let (piper, tiny) = (root.join("piper.toml"), root.join("tiny.toml"));
+    torl(&[
+        s("adapt"),
+        s("--backend"),
+        s("piper"),
+        s("--piper-emulator"),
+        s("--emulator-world"),
+        scene.as_os_str(),
+        s("--router"),
+        s("learned"),
+        s("--stage-model"),
+        model.as_os_str(),
+        s("--budget-min"),
+        s("0.2"),
+        s("--eval-trials"),
+        s("1"),
+        s("--piper-config"),
+        piper.as_os_str(),
+        s("--config"),
+        tiny.as_os_str(),
+        s("--out"),
+        out.as_os_str(),
+    ]);
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(out.join("rig_episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(!rows.is_empty());
+    let mut audited = 0;
+    for r in &rows {
+        let audit = &r["stage_audit"];
+        let steps = audit["steps"].as_u64().expect("each episode audited");
+        assert_eq!(steps, r["steps"].as_u64().unwrap(), "every step: {r}");
+        let by_stage = audit["by_stage"].as_object().unwrap();
+        assert!(by_stage.contains_key("latch/approach"), "{audit}");
+        let (mut seen, mut right) = (0, 0);
+        for (stage, counts) in by_stage {
+            assert!(stage.starts_with("latch/"), "a world stage: {stage}");
+            let (n, ok) = (counts[0].as_u64().unwrap(), counts[1].as_u64().unwrap());
+            assert!(ok <= n, "{stage}: {ok} right of {n}");
+            (seen, right) = (seen + n, right + ok);
+        }
+        assert_eq!(seen, steps, "{audit}");
+        assert_eq!(right, audit["correct"].as_u64().unwrap(), "{audit}");
+        audited += steps;
+    }
+    // The run's audit covers its online episodes and its evaluation trials.
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let run = &results["stage_audit"];
+    let total = run["steps"].as_u64().unwrap();
+    assert!(total > audited, "online {audited} steps, run {total}");
+    let per_stage: u64 = run["by_stage"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c[0].as_u64().unwrap())
+        .sum();
+    assert_eq!(per_stage, total, "{run}");
 }

@@ -2,7 +2,7 @@
 //! `CartesianCommander` (safety limits + IK) as on the rig; joint targets are interpolated across the
 //! control period like the arm's own trajectory smoothing, and the gripper target ramps at its speed limit.
 
-use crate::scene::{SceneConfig, StartRegion};
+use crate::scene::{SceneConfig, ServoFeedForward, StartRegion};
 use crate::seed::{Stream, derive, rng};
 use crate::world::{StartPoses, World, WorldError};
 use rand::Rng;
@@ -174,11 +174,17 @@ impl SimRobot {
         self.since_write_s += dt;
         let target = *self.commander.q_target();
         let alpha = (self.since_write_s / CONTROL_PERIOD_S).min(1.0);
+        // The motors' velocity target is the segment's velocity while the segment runs; whether
+        // that includes the period's last step is the scene's servo rule (docs/contact-sim.md §2.1).
+        let moving = match self.scene.arm.servo_feedforward {
+            ServoFeedForward::DropAtPeriodEnd => alpha < 1.0,
+            ServoFeedForward::ThroughPeriod => self.since_write_s <= CONTROL_PERIOD_S + 0.5 * dt,
+        };
         let mut q = [0.0; ARM_DOF];
         let mut qd = [0.0; ARM_DOF];
         for i in 0..ARM_DOF {
             q[i] = self.q_from[i] + alpha * (target[i] - self.q_from[i]);
-            qd[i] = if alpha < 1.0 {
+            qd[i] = if moving {
                 (target[i] - self.q_from[i]) / CONTROL_PERIOD_S
             } else {
                 0.0

@@ -84,6 +84,27 @@ pub struct ArmConfig {
     pub kd_nms_per_rad: f64,
     /// Joint torque limits, N·m.
     pub max_torque_nm: [f64; 6],
+    /// The joint servo's velocity feed-forward on the last physics step of each control period
+    /// (docs/contact-sim.md §2.1). Default scene: `drop_at_period_end`.
+    #[serde(default)]
+    pub servo_feedforward: ServoFeedForward,
+}
+
+/// How [`crate::SimRobot`]'s joint servo treats its velocity feed-forward at the end of a control
+/// period (docs/contact-sim.md §2.1). Each 50 ms command is interpolated at the physics step, with
+/// the segment's velocity as the motors' velocity target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ServoFeedForward {
+    /// Zero on the period's last step: the arm is braked for one physics step every period, a
+    /// 20 Hz jolt no servo following a command stream has. Every figure measured before this
+    /// option existed used it, so it stays the default until the studies built on it are re-run.
+    #[default]
+    DropAtPeriodEnd,
+    /// The segment's velocity through the period's last step, zero only once the arm holds past
+    /// the period: what a servo following a command stream does, and what the world behind the
+    /// emulated rig does (`crate::follower`).
+    ThroughPeriod,
 }
 
 /// Gripper drive and pad settings.

@@ -103,36 +103,69 @@ pub fn default_motion_window_s() -> f64 {
     0.02
 }
 
+/// Why an [`EmulatorWorld`] was refused; each names the flag or field and the value.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorWorldError {
+    /// `motion_window_s` outside `[0, MAX_MOTION_WINDOW_S]`.
+    #[error("--emulator-motion-window-s must be in [0, {max_s}] s, got {got_s}")]
+    MotionWindow {
+        /// The value given, s.
+        got_s: f64,
+        /// The longest window, s.
+        max_s: f64,
+    },
+    /// `settle_s` negative or not finite.
+    #[error("emulator world: settle_s must be a finite number of seconds ≥ 0, got {got_s}")]
+    Settle {
+        /// The value given, s.
+        got_s: f64,
+    },
+    /// `packet_loss` outside `[0, 1)`.
+    #[error("--emulator-packet-loss must be in [0, 1), got {got}")]
+    PacketLoss {
+        /// The value given.
+        got: f64,
+    },
+    /// The scene file (with its shift) does not load.
+    #[error("cannot load the emulator world {}", path.display())]
+    Scene {
+        /// The scene file.
+        path: PathBuf,
+        /// What the scene loader said (it names the field or the shift).
+        #[source]
+        source: torl_sim::scene::SceneError,
+    },
+}
+
 impl EmulatorWorld {
     /// The world's scene, loaded and checked (the error names the file and the shift).
-    pub fn scene(&self) -> Result<SceneConfig> {
-        SceneConfig::load(&self.scene_file, self.shift.as_deref()).with_context(|| {
-            format!(
-                "cannot load the emulator world {}",
-                self.scene_file.display()
-            )
+    pub fn scene(&self) -> Result<SceneConfig, EmulatorWorldError> {
+        SceneConfig::load(&self.scene_file, self.shift.as_deref()).map_err(|source| {
+            EmulatorWorldError::Scene {
+                path: self.scene_file.clone(),
+                source,
+            }
         })
     }
 
-    /// Checks the settings: the scene loads, the loss is a share.
-    pub fn check(&self) -> Result<()> {
+    /// Checks the settings: the window and the hold are in range, the loss is a share, the scene
+    /// loads.
+    pub fn check(&self) -> Result<(), EmulatorWorldError> {
         if !(0.0..=MAX_MOTION_WINDOW_S).contains(&self.motion_window_s) {
-            anyhow::bail!(
-                "--emulator-motion-window-s must be in [0, {MAX_MOTION_WINDOW_S}] s, got {}",
-                self.motion_window_s
-            );
+            return Err(EmulatorWorldError::MotionWindow {
+                got_s: self.motion_window_s,
+                max_s: MAX_MOTION_WINDOW_S,
+            });
         }
         if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
-            anyhow::bail!(
-                "emulator world: settle_s must be a finite number of seconds ≥ 0, got {}",
-                self.settle_s
-            );
+            return Err(EmulatorWorldError::Settle {
+                got_s: self.settle_s,
+            });
         }
         if !(0.0..1.0).contains(&self.packet_loss) {
-            anyhow::bail!(
-                "--emulator-packet-loss must be in [0, 1), got {}",
-                self.packet_loss
-            );
+            return Err(EmulatorWorldError::PacketLoss {
+                got: self.packet_loss,
+            });
         }
         self.scene().map(|_| ())
     }
@@ -383,5 +416,65 @@ impl Drop for WorldFeed {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn world() -> EmulatorWorld {
+        EmulatorWorld {
+            scene_file: torl_sim::scene::default_scene_path(),
+            shift: None,
+            seed: 0,
+            packet_loss: 0.0,
+            settle_s: default_settle_s(),
+            motion_window_s: default_motion_window_s(),
+        }
+    }
+
+    #[test]
+    fn the_default_world_settings_pass_the_check() {
+        world().check().unwrap();
+    }
+
+    #[test]
+    fn each_bad_world_setting_is_refused_with_its_own_error() {
+        let refused = |w: EmulatorWorld| w.check().unwrap_err();
+        assert!(matches!(
+            refused(EmulatorWorld {
+                motion_window_s: 1.5,
+                ..world()
+            }),
+            EmulatorWorldError::MotionWindow { got_s, .. } if got_s == 1.5
+        ));
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                refused(EmulatorWorld {
+                    settle_s: bad,
+                    ..world()
+                }),
+                EmulatorWorldError::Settle { .. }
+            ));
+        }
+        assert!(matches!(
+            refused(EmulatorWorld {
+                packet_loss: 1.0,
+                ..world()
+            }),
+            EmulatorWorldError::PacketLoss { got } if got == 1.0
+        ));
+        let no_shift = refused(EmulatorWorld {
+            shift: Some("no_such_shift".into()),
+            ..world()
+        });
+        assert!(matches!(no_shift, EmulatorWorldError::Scene { .. }));
+        let chain = format!("{:#}", anyhow::Error::from(no_shift));
+        assert!(
+            chain.contains("cannot load the emulator world") && chain.contains("no_such_shift"),
+            "{chain}"
+        );
     }
 }
