@@ -20,15 +20,21 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-#[test]
-fn the_world_judges_every_episode_and_labels_the_rollouts_with_its_stages() {
-    let root = temp_dir("main");
+/// Writes the tiny learner (`tiny.toml`) and a rig config with short timeouts (`piper.toml`) into
+/// `root`.
+fn write_configs(root: &Path) {
     std::fs::write(root.join("tiny.toml"), TINY).unwrap();
     std::fs::write(
         root.join("piper.toml"),
         "feedback_timeout_s = 0.25\nwatchdog_stop_s = 1.5\n",
     )
     .unwrap();
+}
+
+#[test]
+fn the_world_judges_every_episode_and_labels_the_rollouts_with_its_stages() {
+    let root = temp_dir("main");
+    write_configs(&root);
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
     let out = root.join("run");
     let o = Command::new(env!("CARGO_BIN_EXE_torl"))
@@ -113,12 +119,7 @@ fn torl(args: &[&std::ffi::OsStr]) {
 fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
     use std::ffi::OsStr;
     let root = temp_dir("audit");
-    std::fs::write(root.join("tiny.toml"), TINY).unwrap();
-    std::fs::write(
-        root.join("piper.toml"),
-        "feedback_timeout_s = 0.25\nwatchdog_stop_s = 1.5\n",
-    )
-    .unwrap();
+    write_configs(&root);
     let (demos, stage, out) = (root.join("demos"), root.join("stage"), root.join("run"));
     let s = |x: &'static str| OsStr::new(x);
     torl(&[
