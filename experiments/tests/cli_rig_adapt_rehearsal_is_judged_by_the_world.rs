@@ -31,6 +31,15 @@ fn write_configs(root: &Path) {
     .unwrap();
 }
 
+/// The rows of a rig run's `rig_episodes.jsonl`.
+fn rig_episodes(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("rig_episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 #[test]
 fn the_world_judges_every_episode_and_labels_the_rollouts_with_its_stages() {
     let root = temp_dir("main");
@@ -62,11 +71,7 @@ fn the_world_judges_every_episode_and_labels_the_rollouts_with_its_stages() {
         .expect("cannot start torl");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
-    let rows: Vec<serde_json::Value> = std::fs::read_to_string(out.join("rig_episodes.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = rig_episodes(&out);
     assert!(!rows.is_empty());
     for r in &rows {
         let monitor = r["task_monitor"].as_str().expect("every episode judged");
@@ -165,11 +170,7 @@ fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
         s("--out"),
         out.as_os_str(),
     ]);
-    let rows: Vec<serde_json::Value> = std::fs::read_to_string(out.join("rig_episodes.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = rig_episodes(&out);
     assert!(!rows.is_empty());
     let mut audited = 0;
     for r in &rows {
