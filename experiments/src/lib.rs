@@ -4,6 +4,7 @@
 pub mod ablate;
 pub mod ablate_ref;
 pub mod adapt;
+pub mod belief_rows;
 pub mod bench;
 pub mod collect;
 pub mod dagger_rounds;

@@ -11,17 +11,18 @@
 use crate::figures::stages::{HELDOUT_STAGES, HeldoutStages};
 use crate::figures::{CurvePanel, TRAINING_CURVE, TrainingCurve};
 use crate::rundir::RunDir;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use torl_policy::stage::{HeldoutEpisode, StageEstimatorConfig, train};
+use torl_policy::stage::{HeldoutEpisode, ObjectSource, StageEstimatorConfig, train};
 use torl_rl::Device;
 use torl_rl::routing::{GateConfig, RouteGate};
 use torl_sim::robot::CONTROL_PERIOD_S;
+use torl_sim::scene::SceneConfig;
 
 /// Held-out episodes drawn in the stage figure.
 const HELDOUT_STAGE_EPISODES: usize = 3;
@@ -36,6 +37,9 @@ pub struct TrainStageConfig {
     pub datasets: Vec<PathBuf>,
     /// The estimator and its training.
     pub estimator: StageEstimatorConfig,
+    /// The nominal scene whose belief becomes the object features when
+    /// `estimator.features.objects` is `belief` ([`crate::belief_rows`]).
+    pub scene: PathBuf,
     /// The route gate the switch counts use.
     pub gate: GateConfig,
     /// Control steps between reference queries (one routing decision each). Default 10.
@@ -122,7 +126,12 @@ fn by_stage(heldout: &[HeldoutEpisode], classes: &[Stage]) -> BTreeMap<String, f
 
 /// Trains and measures `cfg` in `dir`.
 pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageResults> {
-    let data = crate::lerobot::import::open_any(&cfg.datasets)?;
+    let mut data = crate::lerobot::import::open_any(&cfg.datasets)?;
+    if cfg.estimator.features.objects == ObjectSource::Belief {
+        let scene = SceneConfig::load(&cfg.scene, None)
+            .with_context(|| format!("cannot load the scene {}", cfg.scene.display()))?;
+        crate::belief_rows::replace_objects_with_belief(&mut data, &scene)?;
+    }
     dir.write_json("config.json", cfg)?;
     let bar = ProgressBar::new(cfg.estimator.epochs as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:30} epoch {pos}/{len}  {msg}  {elapsed}")

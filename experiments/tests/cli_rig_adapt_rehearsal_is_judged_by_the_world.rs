@@ -2,7 +2,8 @@
 //! rehearsed with physics needs no one at the console. The world's task monitor judges every
 //! episode (its outcome label kept beside the verdict), and the rollouts carry the world's
 //! ground-truth stages and the objects as the reference's belief holds them; a learned router is
-//! audited, step by step, against the world's stages.
+//! audited, step by step, against the world's stages; and an estimator trained on the
+//! simulator's true object state, which the rig does not have, is refused.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -121,7 +122,7 @@ fn torl(args: &[&std::ffi::OsStr]) {
 }
 
 #[test]
-fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
+fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
     use std::ffi::OsStr;
     let root = temp_dir("audit");
     write_configs(&root);
@@ -175,8 +176,17 @@ fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
     let mut audited = 0;
     for r in &rows {
         let audit = &r["stage_audit"];
+        // Every step until the world's monitor decides (the sim's episode would end there).
         let steps = audit["steps"].as_u64().expect("each episode audited");
-        assert_eq!(steps, r["steps"].as_u64().unwrap(), "every step: {r}");
+        assert!(steps > 0 && steps <= r["steps"].as_u64().unwrap(), "{r}");
+        let confused: u64 = audit["confusion"]
+            .as_object()
+            .unwrap()
+            .values()
+            .flat_map(|row| row.as_object().unwrap().values())
+            .map(|n| n.as_u64().unwrap())
+            .sum();
+        assert_eq!(confused, steps, "{audit}");
         let by_stage = audit["by_stage"].as_object().unwrap();
         assert!(by_stage.contains_key("latch/approach"), "{audit}");
         let (mut seen, mut right) = (0, 0);
@@ -203,4 +213,59 @@ fn a_learned_router_is_audited_on_every_step_against_the_worlds_stages() {
         .map(|c| c[0].as_u64().unwrap())
         .sum();
     assert_eq!(per_stage, total, "{run}");
+}
+
+#[test]
+fn an_estimator_trained_on_true_objects_is_refused_on_the_rig() {
+    use std::ffi::OsStr;
+    let root = temp_dir("true-objects");
+    write_configs(&root);
+    let (demos, stage, out) = (root.join("demos"), root.join("stage"), root.join("run"));
+    let s = |x: &'static str| OsStr::new(x);
+    torl(&[
+        s("collect"),
+        s("--task"),
+        s("latch"),
+        s("--episodes"),
+        s("2"),
+        s("--out"),
+        demos.as_os_str(),
+    ]);
+    let small = root.join("stage.toml");
+    std::fs::write(&small, "epochs = 2\nholdout_fraction = 0.5\n").unwrap();
+    torl(&[
+        s("train-stage"),
+        s("--dataset"),
+        demos.as_os_str(),
+        s("--objects"),
+        s("true"),
+        s("--config"),
+        small.as_os_str(),
+        s("--out"),
+        stage.as_os_str(),
+    ]);
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
+    let model = stage.join("model");
+    let o = Command::new(env!("CARGO_BIN_EXE_torl"))
+        .args([
+            s("adapt"),
+            s("--backend"),
+            s("piper"),
+            s("--piper-emulator"),
+            s("--emulator-world"),
+            scene.as_os_str(),
+            s("--router"),
+            s("learned"),
+            s("--stage-model"),
+            model.as_os_str(),
+            s("--out"),
+            out.as_os_str(),
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("cannot start torl");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "accepted: {err}");
+    assert!(err.contains("true object state"), "{err}");
+    assert!(err.contains("--objects belief"), "{err}");
 }

@@ -9,6 +9,12 @@
 //! latch's hinge angle). No flag the robot cannot see (locked, broken) is used. Features are
 //! standardised with the training set's mean and deviation, which the model keeps.
 //!
+//! Where the object values come from is a setting ([`ObjectSource`]): the simulator's true state,
+//! or the kinematic belief the rig has (nothing on the rig measures the objects). An estimator
+//! is fed at run time what it was trained on; the two differ where the belief does (a held
+//! latch's angle is the TCP's, which leads the handle), which is why an estimator trained on
+//! true objects does not transfer to the rig (docs/design.md §6.2).
+//!
 //! # Model
 //! An MLP, `features → hidden × layers (ReLU) → classes`, trained with softmax cross-entropy and
 //! Adam on every step of the training episodes whose label is a stage (`subtask/phase`; the last
@@ -34,6 +40,22 @@ use crate::dataset::{Dataset, ROW_WIDTH, column};
 use crate::history::{HistorySpec, centred};
 use crate::mlp::mlp_forward;
 
+/// Where the features' object values (cup and egg poses, latch angle) come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectSource {
+    /// The recorded state columns: the simulator's true object state. Only the simulator can feed
+    /// it at run time; the rig refuses such an estimator. What estimators saved before the
+    /// setting existed were trained on.
+    True,
+    /// The nominal kinematic belief (`torl_sim::belief`) replayed over each episode's measured
+    /// TCP and gripper: what the rig knows of the objects, and so what it can feed. The trainer's
+    /// caller puts the belief into the object columns before training; the routers run the same
+    /// belief. The default.
+    #[default]
+    Belief,
+}
+
 /// What the features hold.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -42,6 +64,9 @@ pub struct StageFeatureConfig {
     pub history_len: usize,
     /// Control steps between history samples. Default 4 (0.2 s at 20 Hz: J = 10 spans 2 s).
     pub history_stride_steps: usize,
+    /// Where the object values come from. Default `belief` (an estimator saved before the
+    /// setting existed loads as `true`, what it was trained on).
+    pub objects: ObjectSource,
 }
 
 impl Default for StageFeatureConfig {
@@ -50,6 +75,7 @@ impl Default for StageFeatureConfig {
         StageFeatureConfig {
             history_len: h.len,
             history_stride_steps: h.stride_steps,
+            objects: ObjectSource::default(),
         }
     }
 }
@@ -153,6 +179,11 @@ pub struct StageEstimatorConfig {
     pub boundary_window_steps: usize,
     /// Seed of the weights and the batch order. Default 0.
     pub seed: u64,
+    /// A feature's standard deviation is floored at this in the standardisation (in the
+    /// feature's own unit: m, rad, N). A value nearly constant in the training data, such as an
+    /// object's settled height, would otherwise turn a sub-millimetre difference at run time
+    /// into an input hundreds of deviations out. Default 1e-3.
+    pub feature_std_floor: f64,
 }
 
 impl Default for StageEstimatorConfig {
@@ -167,6 +198,7 @@ impl Default for StageEstimatorConfig {
             holdout_fraction: 0.1,
             boundary_window_steps: 10,
             seed: 0,
+            feature_std_floor: 1e-3,
         }
     }
 }
@@ -185,6 +217,16 @@ pub enum StageError {
     /// Not enough data to train or to hold out.
     #[error("{0}")]
     Data(String),
+    /// A setting out of its range.
+    #[error("estimator setting `{field}` = {value}: {rule}")]
+    Config {
+        /// The setting.
+        field: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        rule: &'static str,
+    },
     /// A feature vector of the wrong width.
     #[error("{got} features, the estimator takes {want}")]
     Width {
@@ -234,8 +276,9 @@ pub struct StageEstimator {
 
 const META: &str = "stage_estimator.json";
 /// Version of the saved estimator. 2: the wrench history in the features is oldest first (the one
-/// rule of [`crate::history`]); estimators saved before it read the history newest first.
-const FORMAT_VERSION: u32 = 2;
+/// rule of [`crate::history`]); estimators saved before it read the history newest first. 3: the
+/// features name their [`ObjectSource`]; a version-2 estimator was trained on true objects.
+const FORMAT_VERSION: u32 = 3;
 const WEIGHTS: &str = "stage_estimator.mpk";
 
 fn mlp(dims: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Vec<Linear> {
@@ -329,7 +372,11 @@ impl StageEstimator {
     pub fn load(dir: &Path, device: &Device) -> Result<Self, StageError> {
         let meta = dir.join(META);
         let text = fs::read_to_string(&meta).map_err(|e| file_err(&meta, e))?;
-        let saved: Saved = serde_json::from_str(&text).map_err(|e| file_err(&meta, e))?;
+        let mut saved: Saved = serde_json::from_str(&text).map_err(|e| file_err(&meta, e))?;
+        if saved.format_version == 2 {
+            saved.config.features.objects = ObjectSource::True;
+            saved.format_version = FORMAT_VERSION;
+        }
         if saved.format_version != FORMAT_VERSION {
             return Err(file_err(
                 &meta,
@@ -443,7 +490,7 @@ fn split(
     s
 }
 
-fn moments(x: &[f32], width: usize) -> (Vec<f32>, Vec<f32>) {
+fn moments(x: &[f32], width: usize, std_floor: f64) -> (Vec<f32>, Vec<f32>) {
     let n = (x.len() / width).max(1) as f64;
     let mut mean = vec![0.0f64; width];
     x.chunks_exact(width)
@@ -458,7 +505,7 @@ fn moments(x: &[f32], width: usize) -> (Vec<f32>, Vec<f32>) {
     });
     let std = var
         .iter()
-        .map(|v| ((v / n).sqrt() as f32).max(1e-6))
+        .map(|v| (v / n).sqrt().max(std_floor) as f32)
         .collect();
     (mean.iter().map(|m| *m as f32).collect(), std)
 }
@@ -490,6 +537,13 @@ pub fn train(
             classes.len()
         )));
     }
+    if !(cfg.feature_std_floor.is_finite() && cfg.feature_std_floor > 0.0) {
+        return Err(StageError::Config {
+            field: "feature_std_floor",
+            value: cfg.feature_std_floor.to_string(),
+            rule: "must be a positive number",
+        });
+    }
     let width = cfg.features.dim();
     let train_eps: Vec<usize> = (0..n - held).collect();
     let held_eps: Vec<usize> = (n - held..n).collect();
@@ -498,7 +552,7 @@ pub fn train(
     if tr.y.is_empty() || te.y.is_empty() {
         return Err(StageError::Data("no labelled steps to train on".into()));
     }
-    let (mean, std) = moments(&tr.x, width);
+    let (mean, std) = moments(&tr.x, width, cfg.feature_std_floor);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let ad = device.clone().autodiff();
     let mut net = mlp(&dims(cfg, classes.len()), &mut rng, &ad);
@@ -623,6 +677,7 @@ mod tests {
         let cfg = StageFeatureConfig {
             history_len: 2,
             history_stride_steps: 1,
+            ..StageFeatureConfig::default()
         };
         let w = cols("wrench");
         let mut rows = vec![0.0f32; 3 * ROW_WIDTH];

@@ -28,6 +28,7 @@ fn stage_features_from_rows_equal_the_live_ones() {
     let cfg = StageFeatureConfig {
         history_len: 5,
         history_stride_steps: 3,
+        ..StageFeatureConfig::default()
     };
     let mut live = WrenchHistory::new(cfg.history());
     for t in 0..90 {

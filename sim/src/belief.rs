@@ -84,6 +84,26 @@ impl NominalBelief {
         })
     }
 
+    /// Puts the objects where an episode starts them on the table (cup and egg centres `[x, y]`,
+    /// latch angle and lock), for a belief told its episode's start: the simulator's own start
+    /// state, or a recording's first row. Heights and orientations stay the belief's own (as
+    /// spawned on the nominal scene): the belief knows where an object stands, not how far it
+    /// settled into its support, which the rig never measures. Nothing is held afterwards.
+    pub fn place_objects(
+        &mut self,
+        cup_xy_m: [f64; 2],
+        egg_xy_m: [f64; 2],
+        latch_angle_rad: f64,
+        latch_locked: bool,
+    ) {
+        let s = &mut self.state;
+        s.cup.position_m[..2].copy_from_slice(&cup_xy_m);
+        s.egg.position_m[..2].copy_from_slice(&egg_xy_m);
+        s.latch_angle_rad = latch_angle_rad;
+        s.latch_locked = latch_locked;
+        self.held = None;
+    }
+
     /// The pose of the arm base in the world frame.
     pub fn base_pose(&self) -> &Isometry3<f64> {
         &self.base

@@ -21,7 +21,7 @@ use torl_hw::runner::{
 };
 use torl_hw::types::Observation;
 use torl_policy::ReferencePolicy;
-use torl_policy::stage::StageEstimator;
+use torl_policy::stage::{ObjectSource, StageEstimator};
 use torl_rl::context::ContextLayout;
 use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::ChunkTransition;
@@ -30,8 +30,9 @@ use torl_sim::SimRobot;
 use torl_sim::episode::EpisodeObserver;
 use torl_sim::operator::SimOperator;
 use torl_sim::parts::{Operator, Recorded, TaskEnd, episode_result, start_episode};
+use torl_sim::scene::SceneConfig;
 use torl_sim::task::{ContactWindow, Outcome, Stage, Subtask, Task};
-use torl_sim::world::StartPoses;
+use torl_sim::world::{StartPoses, WorldState};
 
 /// What watches an episode besides its log: a recording, and the critics whose values it shows.
 pub struct Watch<'a> {
@@ -143,16 +144,32 @@ pub enum Routing<'a> {
         estimator: &'a StageEstimator,
         /// The gate.
         gate: &'a GateConfig,
+        /// The nominal scene, whose belief an estimator trained on it is fed.
+        nominal: &'a SceneConfig,
     },
 }
 
 impl<'a> Routing<'a> {
-    /// A fresh router for one episode.
-    pub fn router(self) -> Box<dyn WindowRouter + 'a> {
-        match self {
+    /// A fresh router for one episode whose objects start as in `start`. An estimator trained
+    /// on the belief ([`ObjectSource::Belief`]) gets its own, started there
+    /// ([`crate::belief_rows::belief_at`], as its training data was).
+    pub fn router(self, start: &WorldState) -> Result<Box<dyn WindowRouter + 'a>> {
+        Ok(match self {
             Routing::Oracle => Box::new(OracleRouter),
-            Routing::Learned { estimator, gate } => Box::new(EstimatorRouter::new(estimator, gate)),
-        }
+            Routing::Learned {
+                estimator,
+                gate,
+                nominal,
+            } => {
+                let router = EstimatorRouter::new(estimator, gate);
+                match estimator.config().features.objects {
+                    ObjectSource::True => Box::new(router),
+                    ObjectSource::Belief => {
+                        Box::new(router.with_belief(crate::belief_rows::belief_at(nominal, start)?))
+                    }
+                }
+            }
+        })
     }
 }
 
@@ -377,7 +394,7 @@ pub fn run_episode<'a>(
         )
         .with_reference_at(spec.reference_at),
         reference,
-        router: spec.routing.router(),
+        router: spec.routing.router(&robot.world().state())?,
         adapted: cfg.stage.contact_window(),
         policy: window_policy,
         noise,

@@ -10,6 +10,7 @@ use torl_hw::types::Observation;
 use torl_policy::history::WrenchHistory;
 use torl_policy::stage::{FeatureParts, StageEstimator, features_from};
 use torl_rl::routing::{GateConfig, RouteGate};
+use torl_sim::belief::NominalBelief;
 use torl_sim::scene::SceneConfig;
 use torl_sim::task::{ContactWindow, Progress, Stage, Task, TaskMonitor};
 use torl_sim::world::{ObjectState, WorldState};
@@ -59,22 +60,38 @@ pub struct EstimatorRouter<'a> {
     estimator: &'a StageEstimator,
     gate: RouteGate<ContactWindow>,
     recent: WrenchHistory,
+    /// The belief the object features come from where the router runs its own (see
+    /// [`EstimatorRouter::with_belief`]); `None`: the objects the loop passes.
+    belief: Option<NominalBelief>,
 }
 
 impl<'a> EstimatorRouter<'a> {
-    /// Routes with `estimator` through a fresh gate.
+    /// Routes with `estimator` through a fresh gate, its object features taken from what the loop
+    /// passes to [`WindowRouter::route`] (the rig: its belief).
     pub fn new(estimator: &'a StageEstimator, gate: &GateConfig) -> Self {
         EstimatorRouter {
             estimator,
             gate: RouteGate::new(gate.clone()),
             recent: WrenchHistory::new(estimator.config().features.history()),
+            belief: None,
         }
+    }
+
+    /// Takes the object features from `belief`, which it updates with every observation, instead
+    /// of from the loop: the simulator's loop passes the true state, which an estimator trained
+    /// on the belief ([`torl_policy::stage::ObjectSource::Belief`]) must not see.
+    pub fn with_belief(mut self, belief: NominalBelief) -> Self {
+        self.belief = Some(belief);
+        self
     }
 }
 
 impl WindowRouter for EstimatorRouter<'_> {
     fn observe(&mut self, obs: &Observation) {
         self.recent.push(wrench_of(obs));
+        if let Some(b) = self.belief.as_mut() {
+            b.update(obs);
+        }
     }
 
     fn route(
@@ -101,6 +118,7 @@ impl WindowRouter for EstimatorRouter<'_> {
 impl EstimatorRouter<'_> {
     /// The estimator's class index and confidence for `obs` with `objects`.
     fn predict(&self, obs: &Observation, objects: &WorldState) -> Result<(usize, f64)> {
+        let objects = self.belief.as_ref().map_or(objects, NominalBelief::state);
         let q = obs.q_rad;
         let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], obs.gripper_m];
         let pose = |o: &ObjectState| {

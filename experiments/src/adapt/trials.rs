@@ -159,7 +159,11 @@ pub(crate) fn episode(
     };
     let spec = EpisodeSpec {
         routing: match &w.learned {
-            Some((estimator, gate)) => Routing::Learned { estimator, gate },
+            Some((estimator, gate)) => Routing::Learned {
+                estimator,
+                gate,
+                nominal: &w.nominal,
+            },
             None => Routing::Oracle,
         },
         config: cfg,

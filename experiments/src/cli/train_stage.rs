@@ -6,6 +6,16 @@ use anyhow::Result;
 use std::path::PathBuf;
 use torl_experiments::rundir::RunDir;
 use torl_experiments::train_stage;
+use torl_policy::stage::ObjectSource;
+
+/// `--objects`: [`ObjectSource`] on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Objects {
+    /// The nominal belief replayed over each episode.
+    Belief,
+    /// The recorded object state.
+    True,
+}
 
 /// `torl train-stage` options.
 #[derive(Debug, clap::Args)]
@@ -18,18 +28,34 @@ pub struct Args {
     #[arg(long)]
     out: Option<PathBuf>,
     /// TOML overriding the estimator settings (`hidden`, `layers`, `lr`, `batch_size`, `epochs`,
-    /// `holdout_fraction`, `boundary_window_steps`, `seed`, `[features]`).
+    /// `holdout_fraction`, `boundary_window_steps`, `seed`, `feature_std_floor`, `[features]`: `history_len`,
+    /// `history_stride_steps`, `objects`).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Where the object features come from: `belief`, the nominal belief replayed over each
+    /// episode (what the rig can feed: the default), or `true`, the recorded object state (sim
+    /// only). Overrides `[features] objects` of `--config`.
+    #[arg(long, value_enum)]
+    objects: Option<Objects>,
+    /// The nominal scene whose belief the object features come from (see `torl --help` for the
+    /// default scene).
+    #[arg(long)]
+    scene: Option<PathBuf>,
 }
 
 /// Runs `torl train-stage`.
 pub fn run(a: Args) -> Result<()> {
-    let estimator: torl_policy::stage::StageEstimatorConfig =
+    let mut estimator: torl_policy::stage::StageEstimatorConfig =
         settings_or_default(a.config.as_deref(), "estimator")?;
+    match a.objects {
+        Some(Objects::True) => estimator.features.objects = ObjectSource::True,
+        Some(Objects::Belief) => estimator.features.objects = ObjectSource::Belief,
+        None => {}
+    }
     let cfg = train_stage::TrainStageConfig {
         datasets: a.dataset,
         estimator,
+        scene: a.scene.map_or_else(torl_sim::scene::find_scene, Ok)?,
         gate: torl_rl::routing::GateConfig::default(),
         chunk_len: 10,
     };

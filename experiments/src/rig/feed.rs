@@ -392,10 +392,30 @@ impl WorldFeed {
 #[derive(Clone)]
 pub struct WorldView(Arc<Mutex<WorldShared>>);
 
+/// The world's ground truth at one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrueStage {
+    /// The stage its task monitor sees (after the outcome is decided: the last one it ran).
+    pub stage: Stage,
+    /// Whether the monitor is still running: once it has decided the outcome, the simulator's
+    /// episode would have ended, so a sim-trained estimator has no stage to be right about.
+    pub running: bool,
+}
+
 impl WorldView {
     /// The ground-truth stage now.
     pub fn stage(&self) -> Stage {
         lock(&self.0).follower.stage()
+    }
+
+    /// The stage now, and whether the world's task monitor is still running (it has not
+    /// decided the outcome).
+    pub fn truth(&self) -> TrueStage {
+        let s = lock(&self.0);
+        TrueStage {
+            stage: s.follower.stage(),
+            running: s.follower.decided().is_none(),
+        }
     }
 
     /// Runs `f` on the world as it is now (what the scripted operator sees).

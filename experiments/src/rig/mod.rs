@@ -20,8 +20,8 @@ use crate::rundir::RunDir;
 use anyhow::{Context, Result, bail};
 use feed::TactileFeed;
 pub use feed::{
-    EmulatorWorld, EmulatorWorldError, WorldFeed, WorldReport, WorldView, default_motion_window_s,
-    default_settle_s,
+    EmulatorWorld, EmulatorWorldError, TrueStage, WorldFeed, WorldReport, WorldView,
+    default_motion_window_s, default_settle_s,
 };
 pub use report::{
     AgeStats, MonitorSummary, RigResults, RigRunEpisode, TASK_MONITOR_JUDGE, TactileReport,

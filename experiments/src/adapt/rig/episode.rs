@@ -21,7 +21,7 @@ use torl_hw::runner::{
 use torl_hw::stage::Stage;
 use torl_hw::types::Observation;
 use torl_policy::ReferencePolicy;
-use torl_policy::stage::StageEstimator;
+use torl_policy::stage::{ObjectSource, StageEstimator};
 use torl_rl::background::{BackgroundLearner, RefinerLearner};
 use torl_rl::refiner::ActorSnapshot;
 use torl_rl::replay::ChunkTransition;
@@ -44,6 +44,16 @@ impl RigRouting {
     pub(super) fn of(cfg: &AdaptConfig) -> Result<Self> {
         match (cfg.router, learned_router(cfg)?) {
             (Router::Belief, _) => Ok(RigRouting::Belief),
+            (Router::Learned, Some((e, _)))
+                if e.config().features.objects == ObjectSource::True =>
+            {
+                bail!(
+                    "the stage estimator in {} was trained on the simulator's true object state, which the rig does not have: retrain it with `torl train-stage --objects belief`",
+                    cfg.learned_router
+                        .as_ref()
+                        .map_or_else(String::new, |r| r.model.display().to_string())
+                )
+            }
             (Router::Learned, Some((e, g))) => Ok(RigRouting::Learned(Box::new(e), g)),
             (Router::Learned, None) => {
                 bail!("`--router learned` needs the estimator: `--stage-model DIR`")
@@ -137,7 +147,8 @@ pub struct RigEpisodeLog {
     pub stage_audit: Option<StageAudit>,
 }
 
-/// Per-step stage estimates against a ground truth, by true stage.
+/// Per-step stage estimates against a ground truth, by true stage: every step while the world's
+/// task monitor runs (after its decision the simulator's episode would have ended).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StageAudit {
     /// Steps audited.
@@ -146,6 +157,9 @@ pub struct StageAudit {
     pub correct: u64,
     /// Per true stage: `[steps, correct]`.
     pub by_stage: std::collections::BTreeMap<String, [u64; 2]>,
+    /// Per true stage, the steps estimated as each stage (what a wrong estimate took it for).
+    #[serde(default)]
+    pub confusion: std::collections::BTreeMap<String, std::collections::BTreeMap<String, u64>>,
 }
 
 impl StageAudit {
@@ -157,6 +171,12 @@ impl StageAudit {
         let e = self.by_stage.entry(truth.to_string()).or_default();
         e[0] += 1;
         e[1] += hit;
+        *self
+            .confusion
+            .entry(truth.to_string())
+            .or_default()
+            .entry(estimate.to_string())
+            .or_default() += 1;
     }
 
     /// Adds `other`'s counts.
@@ -168,6 +188,12 @@ impl StageAudit {
             e[0] += n;
             e[1] += c;
         }
+        for (truth, row) in &other.confusion {
+            let mine = self.confusion.entry(truth.clone()).or_default();
+            for (estimate, n) in row {
+                *mine.entry(estimate.clone()).or_default() += n;
+            }
+        }
     }
 
     /// The share of steps estimated right (0 with none).
@@ -177,7 +203,7 @@ impl StageAudit {
 }
 
 /// Where a rehearsal's ground-truth stage comes from (the world behind the emulated arm).
-pub type Truth<'a> = &'a (dyn Fn() -> Stage + Sync);
+pub type Truth<'a> = &'a (dyn Fn() -> crate::rig::TrueStage + Sync);
 
 /// What the rig loop keeps of every step: a rollout row.
 struct RigRows<'t> {
@@ -192,7 +218,7 @@ impl RigRows<'_> {
     /// `belief` holds them (what the rig's router sees of them).
     fn push(&mut self, action: Option<[f64; 7]>, belief: &WorldState, step: &StepInfo<'_, RigEnd>) {
         let stage = match self.truth {
-            Some(t) => t().to_string(),
+            Some(t) => t().stage.to_string(),
             None => torl_sim::rig_episode::UNLABELLED_STAGE.to_owned(),
         };
         let mut record = torl_sim::rig_episode::rig_step_record(
@@ -305,7 +331,10 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
         if let Some((truth, audit)) = self.audit.as_mut()
             && let Some(estimate) = self.router.estimate(step.obs, self.reference.belief())?
         {
-            audit.count(truth(), estimate);
+            let t = truth();
+            if t.running {
+                audit.count(t.stage, estimate);
+            }
         }
         Ok(Flow::Continue)
     }

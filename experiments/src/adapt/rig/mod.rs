@@ -273,7 +273,7 @@ pub fn rig_adapt(
     let mut rollouts = super::rollouts::rollout_writer(cfg, dir, start, state.episodes_done)?;
     let mut slowest_s: f64 = 0.0;
     let view = rig.world.as_ref().map(crate::rig::WorldFeed::view);
-    let truth_of = view.clone().map(|v| move || v.stage());
+    let truth_of = view.clone().map(|v| move || v.truth());
     let truth = truth_of.as_ref().map(|t| t as Truth<'_>);
     let mut audit: Option<StageAudit> = None;
     let judged_by = match &rig.world {
