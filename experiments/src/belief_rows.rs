@@ -52,15 +52,6 @@ fn read<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
     out
 }
 
-fn write(row: &mut [f32], name: &str, values: &[f64]) {
-    if let Some(c) = column(name) {
-        row[c]
-            .iter_mut()
-            .zip(values)
-            .for_each(|(d, v)| *d = *v as f32);
-    }
-}
-
 /// What the belief folds in from one recorded row: its measured TCP, gripper and joints.
 fn observation(row: &[f32]) -> Observation {
     let t: [f64; 1] = read(row, "t_s");
@@ -111,7 +102,7 @@ fn replay(rows: &mut [f32], template: &NominalBelief) {
             vec![s.latch_angle_rad],
         ];
         for (name, v) in OBJECT_COLUMNS.iter().zip(values) {
-            write(row, name, &v);
+            crate::collect::put(row, name, &v);
         }
     }
 }

@@ -82,7 +82,8 @@ struct Rows {
     learner_is_policy: bool,
 }
 
-fn put(row: &mut [f32], name: &str, values: &[f64]) {
+/// Writes `values` into the column group `name` of `row` (a name not in the layout: nothing).
+pub(crate) fn put(row: &mut [f32], name: &str, values: &[f64]) {
     if let Some(r) = column(name) {
         row[r]
             .iter_mut()

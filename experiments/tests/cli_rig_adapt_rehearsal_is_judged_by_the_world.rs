@@ -121,33 +121,40 @@ fn torl(args: &[&std::ffi::OsStr]) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// A stage estimator trained by `train-stage` (with `train_args`) on `episodes` simulated Latch
+/// demonstrations, in `root`; returns its model directory.
+fn latch_estimator(root: &Path, episodes: &str, train_args: &[&str]) -> PathBuf {
+    use std::ffi::OsStr;
+    let (demos, stage) = (root.join("demos"), root.join("stage"));
+    let collect = [
+        "collect",
+        "--task",
+        "latch",
+        "--episodes",
+        episodes,
+        "--jobs",
+        "1",
+    ];
+    let mut args: Vec<&OsStr> = collect.iter().map(OsStr::new).collect();
+    args.extend([OsStr::new("--out"), demos.as_os_str()]);
+    torl(&args);
+    let mut args: Vec<&OsStr> = vec![OsStr::new("train-stage"), OsStr::new("--dataset")];
+    args.push(demos.as_os_str());
+    args.extend(train_args.iter().map(OsStr::new));
+    args.extend([OsStr::new("--out"), stage.as_os_str()]);
+    torl(&args);
+    stage.join("model")
+}
+
 #[test]
 fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
     use std::ffi::OsStr;
     let root = temp_dir("audit");
     write_configs(&root);
-    let (demos, stage, out) = (root.join("demos"), root.join("stage"), root.join("run"));
+    let model = latch_estimator(&root, "3", &[]);
+    let out = root.join("run");
     let s = |x: &'static str| OsStr::new(x);
-    torl(&[
-        s("collect"),
-        s("--task"),
-        s("latch"),
-        s("--episodes"),
-        s("3"),
-        s("--jobs"),
-        s("1"),
-        s("--out"),
-        demos.as_os_str(),
-    ]);
-    torl(&[
-        s("train-stage"),
-        s("--dataset"),
-        demos.as_os_str(),
-        s("--out"),
-        stage.as_os_str(),
-    ]);
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
-    let model = stage.join("model");
     let (piper, tiny) = (root.join("piper.toml"), root.join("tiny.toml"));
     torl(&[
         s("adapt"),
@@ -220,32 +227,13 @@ fn an_estimator_trained_on_true_objects_is_refused_on_the_rig() {
     use std::ffi::OsStr;
     let root = temp_dir("true-objects");
     write_configs(&root);
-    let (demos, stage, out) = (root.join("demos"), root.join("stage"), root.join("run"));
-    let s = |x: &'static str| OsStr::new(x);
-    torl(&[
-        s("collect"),
-        s("--task"),
-        s("latch"),
-        s("--episodes"),
-        s("2"),
-        s("--out"),
-        demos.as_os_str(),
-    ]);
     let small = root.join("stage.toml");
     std::fs::write(&small, "epochs = 2\nholdout_fraction = 0.5\n").unwrap();
-    torl(&[
-        s("train-stage"),
-        s("--dataset"),
-        demos.as_os_str(),
-        s("--objects"),
-        s("true"),
-        s("--config"),
-        small.as_os_str(),
-        s("--out"),
-        stage.as_os_str(),
-    ]);
+    let config = small.to_str().unwrap();
+    let model = latch_estimator(&root, "2", &["--objects", "true", "--config", config]);
+    let out = root.join("run");
+    let s = |x: &'static str| OsStr::new(x);
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
-    let model = stage.join("model");
     let o = Command::new(env!("CARGO_BIN_EXE_torl"))
         .args([
             s("adapt"),
