@@ -3,15 +3,11 @@
 //! `torl adapt` uses); the library writes each into its run's directory for the child to read.
 
 use super::adapt::RunSettings;
-use super::executor::{ExecutorArgs, announce};
-use super::jobs_or_cores;
+use super::executor::{GridArgs, finish};
 use super::values::choice;
 use anyhow::Result;
-use std::path::PathBuf;
 use torl_experiments::ablate;
 use torl_experiments::adapt::config::{AdaptConfig, Router, Variant};
-use torl_experiments::procs::GridRun;
-use torl_experiments::rundir::RunDir;
 
 /// `torl ablate` options.
 #[derive(Debug, clap::Args)]
@@ -27,16 +23,10 @@ pub struct Args {
     /// Seeds per variant (1..=N).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
-    /// Runs at once (default: the number of cores); each run's learner uses one thread.
-    #[arg(long)]
-    jobs: Option<usize>,
-    /// Output directory (default: a fresh runs/ablate-latch-N).
-    #[arg(long)]
-    out: Option<PathBuf>,
     #[command(flatten)]
     settings: RunSettings,
     #[command(flatten)]
-    executor: ExecutorArgs,
+    grid: GridArgs,
 }
 
 /// Runs `torl ablate`.
@@ -61,20 +51,14 @@ pub fn run(a: Args) -> Result<()> {
     };
     // Check the settings once here, before the output directory exists.
     settings(a.variants[0], 1)?;
-    a.executor.check()?;
     let window = a.settings.stage();
     let cfg = ablate::AblateConfig {
         window,
         variants: a.variants.clone(),
         seeds: a.seeds,
-        jobs: jobs_or_cores(a.jobs),
+        jobs: a.grid.jobs(),
     };
-    let dir = RunDir::create(a.out.as_deref(), &format!("ablate-{}", window.name()))?;
-    let exec = a.executor.executor(dir.path(), cfg.jobs)?;
-    match ablate::ablate(&cfg, &dir, &settings, exec.as_ref())? {
-        GridRun::Done(agg) => print!("{}", ablate::markdown(&agg)),
-        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
-    }
-    println!("run directory: {}", dir.path().display());
-    Ok(())
+    let (dir, exec) = a.grid.start(&format!("ablate-{}", window.name()))?;
+    let run = ablate::ablate(&cfg, &dir, &settings, exec.as_ref())?;
+    finish(&dir, run, ablate::markdown)
 }

@@ -2,16 +2,13 @@
 //! children. The model settings (`--config`, `--epochs`) are resolved per training run by the
 //! library (the same code `torl train-ref` uses) and written into each run's directory.
 
-use super::executor::{ExecutorArgs, announce};
+use super::executor::{GridArgs, finish};
 use super::values::{choice, from_name};
-use super::{jobs_or_cores, read_toml_table};
+use super::{read_toml_table, shift_preset};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::ablate_ref;
-use torl_experiments::procs::GridRun;
-use torl_experiments::rundir::RunDir;
 use torl_policy::wrench_ref::config::RefVariant;
-use torl_sim::scene::{SceneConfig, find_scene};
 use torl_sim::task::Task;
 
 /// `--seeds-of`'s `variant=N`.
@@ -80,14 +77,8 @@ pub struct Args {
     /// TOML overriding model settings, for every `train-ref`.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Processes at once (default: the number of cores).
-    #[arg(long)]
-    jobs: Option<usize>,
-    /// Output directory (default: a fresh runs/ablate-ref-N).
-    #[arg(long)]
-    out: Option<PathBuf>,
     #[command(flatten)]
-    executor: ExecutorArgs,
+    grid: GridArgs,
 }
 
 /// Runs `torl ablate-ref`.
@@ -105,10 +96,7 @@ pub fn run(a: Args) -> Result<()> {
         anyhow::bail!("--tasks takes cup, latch and egg (the table's columns)");
     }
     torl_experiments::lerobot::import::open_any(&a.dataset)?;
-    let shift = (a.shift != "none").then_some(a.shift);
-    if let Some(s) = &shift {
-        SceneConfig::load(&find_scene()?, Some(s)).with_context(|| format!("--shift {s}"))?;
-    }
+    let shift = shift_preset(a.shift)?;
     let datasets = a
         .dataset
         .iter()
@@ -140,17 +128,13 @@ pub fn run(a: Args) -> Result<()> {
         trials: a.trials,
         eval_seed: a.eval_seed,
         shift,
-        jobs: jobs_or_cores(a.jobs),
+        jobs: a.grid.jobs(),
         epochs: a.epochs,
         reference_overrides,
     };
-    a.executor.check()?;
-    let dir = RunDir::create(a.out.as_deref(), "ablate-ref")?;
-    println!("output: {}", dir.path().display());
-    let exec = a.executor.executor(dir.path(), cfg.jobs)?;
-    match ablate_ref::ablate_ref(&cfg, &dir, exec.as_ref())? {
-        GridRun::Done(agg) => print!("{}", ablate_ref::markdown(&agg, cfg.shift.as_deref())),
-        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
-    }
-    Ok(())
+    let (dir, exec) = a.grid.start("ablate-ref")?;
+    let run = ablate_ref::ablate_ref(&cfg, &dir, exec.as_ref())?;
+    finish(&dir, run, |agg| {
+        ablate_ref::markdown(agg, cfg.shift.as_deref())
+    })
 }

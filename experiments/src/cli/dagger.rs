@@ -3,17 +3,14 @@
 //! directory is written: the demonstrations open, the shift and the take-over settings load, the
 //! model settings resolve.
 
-use super::executor::{ExecutorArgs, announce};
+use super::executor::{GridArgs, finish};
 use super::values::choice;
-use super::{jobs_or_cores, read_toml_table, settings_or_default};
+use super::{read_toml_table, settings_or_default, shift_preset};
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use torl_experiments::dagger_rounds::{self, DaggerConfig};
-use torl_experiments::procs::GridRun;
-use torl_experiments::rundir::RunDir;
 use torl_policy::wrench_ref::config::RefVariant;
 use torl_sim::dagger::TakeoverConfig;
-use torl_sim::scene::{SceneConfig, find_scene};
 use torl_sim::task::Task;
 
 /// `torl dagger` options.
@@ -62,14 +59,8 @@ pub struct Args {
     /// A shift preset every model is also evaluated under ("none": nominal only).
     #[arg(long, default_value = "none")]
     shift: String,
-    /// Processes at once (default: the number of cores).
-    #[arg(long)]
-    jobs: Option<usize>,
-    /// Output directory (default: a fresh runs/dagger-N); the same command again resumes it.
-    #[arg(long)]
-    out: Option<PathBuf>,
     #[command(flatten)]
-    executor: ExecutorArgs,
+    grid: GridArgs,
 }
 
 /// Runs `torl dagger`.
@@ -94,10 +85,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--flow-noise-scale {x}: each scale must be a finite number ≥ 0");
     }
     torl_experiments::lerobot::import::open_any(&a.dataset)?;
-    let shift = (a.shift != "none").then_some(a.shift);
-    if let Some(s) = &shift {
-        SceneConfig::load(&find_scene()?, Some(s)).with_context(|| format!("--shift {s}"))?;
-    }
+    let shift = shift_preset(a.shift)?;
     if let Some(t) = &a.takeover {
         let c: TakeoverConfig = settings_or_default(Some(t), "takeover")?;
         c.validate()
@@ -134,15 +122,9 @@ pub fn run(a: Args) -> Result<()> {
         epochs: a.epochs,
         reference_overrides,
         takeover: a.takeover.as_ref().map(absolute).transpose()?,
-        jobs: jobs_or_cores(a.jobs),
+        jobs: a.grid.jobs(),
     };
-    a.executor.check()?;
-    let dir = RunDir::create(a.out.as_deref(), "dagger")?;
-    println!("output: {}", dir.path().display());
-    let exec = a.executor.executor(dir.path(), cfg.jobs)?;
-    match dagger_rounds::dagger(&cfg, &dir, exec.as_ref())? {
-        GridRun::Done(agg) => print!("{}", dagger_rounds::markdown(&agg)),
-        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
-    }
-    Ok(())
+    let (dir, exec) = a.grid.start("dagger")?;
+    let run = dagger_rounds::dagger(&cfg, &dir, exec.as_ref())?;
+    finish(&dir, run, dagger_rounds::markdown)
 }

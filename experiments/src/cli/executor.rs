@@ -1,11 +1,54 @@
-//! `--executor local|slurm` and the Slurm options every grid command shares, and `torl grid-task`,
-//! what one Slurm array task runs (`torl_experiments::slurm`).
+//! The options every grid command shares ([`GridArgs`]: `--jobs`, `--out`, `--executor
+//! local|slurm` and the Slurm options), how a grid starts and reports, and `torl grid-task`, what
+//! one Slurm array task runs (`torl_experiments::slurm`).
 
 use super::values::Choice;
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
-use torl_experiments::procs;
+use torl_experiments::procs::{self, GridRun};
+use torl_experiments::rundir::RunDir;
 use torl_experiments::slurm::{self, SlurmConfig};
+
+/// The options of every grid command (`ablate`, `ablate-ref`, `paper-tables`, `dagger`).
+#[derive(Debug, clap::Args)]
+pub struct GridArgs {
+    /// Runs at once on this machine (default: the number of cores); each run uses one thread.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output directory (default: a fresh runs/<command>-N). The same command with the same
+    /// --out continues it after a kill, skipping the runs that finished.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub executor: ExecutorArgs,
+}
+
+impl GridArgs {
+    /// Runs at once on this machine.
+    pub fn jobs(&self) -> usize {
+        super::jobs_or_cores(self.jobs)
+    }
+
+    /// Checks the executor options, then makes (or reopens) the grid's directory, named
+    /// `name`-N by default, and its executor.
+    pub fn start(&self, name: &str) -> Result<(RunDir, Box<dyn procs::Executor>)> {
+        self.executor.check()?;
+        let dir = RunDir::create(self.out.as_deref(), name)?;
+        println!("output: {}", dir.path().display());
+        let exec = self.executor.executor(dir.path(), self.jobs())?;
+        Ok((dir, exec))
+    }
+}
+
+/// Prints a grid's outcome: `report` of its aggregate when every run finished here, else what was
+/// handed to Slurm.
+pub fn finish<A>(dir: &RunDir, run: GridRun<A>, report: impl FnOnce(&A) -> String) -> Result<()> {
+    match run {
+        GridRun::Done(agg) => print!("{}", report(&agg)),
+        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
+    }
+    Ok(())
+}
 
 /// Where a grid's runs execute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -185,6 +185,16 @@ fn read_toml_table(path: &Path) -> Result<toml::Table> {
     toml::from_str(&text).with_context(|| format!("{}: not valid TOML", path.display()))
 }
 
+/// A grid's `--shift NAME` (`none`: the nominal scene), checked against the default scene's
+/// presets before anything runs.
+fn shift_preset(name: String) -> Result<Option<String>> {
+    if name == "none" {
+        return Ok(None);
+    }
+    SceneConfig::load(&find_scene()?, Some(&name)).with_context(|| format!("--shift {name}"))?;
+    Ok(Some(name))
+}
+
 /// Refuses a `--max-episode-s` that is not a positive number of seconds.
 fn check_max_episode_s(m: Option<f64>) -> Result<()> {
     if let Some(m) = m

@@ -2,15 +2,12 @@
 //! (right), resolved here (each adaptation by the same defaults `torl adapt --stage W` uses) and
 //! run by the library.
 
-use super::executor::{ExecutorArgs, announce};
-use super::jobs_or_cores;
+use super::executor::{GridArgs, finish};
 use super::values::choice;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use torl_experiments::adapt::config::{AdaptConfig, Variant, Window};
 use torl_experiments::paper_tables::{self, TablesConfig};
-use torl_experiments::procs::GridRun;
-use torl_experiments::rundir::RunDir;
 use torl_sim::operator::{OperatorConfig, OperatorProfile};
 use torl_sim::scene::find_scene;
 
@@ -32,9 +29,6 @@ pub struct Args {
     /// Autonomous trials per evaluation cell.
     #[arg(long, default_value_t = 30)]
     trials: u64,
-    /// Processes at once (default: the number of cores); each uses one thread.
-    #[arg(long)]
-    jobs: Option<usize>,
     /// The learned reference (`model/` of a `torl train-ref` run) every variant refines (the paper's
     /// setting); without it, the scripted reference.
     #[arg(long)]
@@ -49,12 +43,8 @@ pub struct Args {
     /// Scene file (default: latch_box.toml as `torl --help` says, else the built-in one).
     #[arg(long)]
     scene: Option<PathBuf>,
-    /// Output directory (default: a fresh runs/paper-tables-N); repeat the command with the same
-    /// --out to continue after a kill.
-    #[arg(long)]
-    out: Option<PathBuf>,
     #[command(flatten)]
-    executor: ExecutorArgs,
+    grid: GridArgs,
 }
 
 /// Runs `torl paper-tables`.
@@ -113,19 +103,15 @@ pub fn run(a: Args) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("invalid adapt setting: {e}"))
     };
     settings(Window::Latch, a.variants[0], 1)?;
-    a.executor.check()?;
     let cfg = TablesConfig {
         variants: a.variants.clone(),
         seeds: a.seeds,
         trials: a.trials,
         reference_model: reference_model.clone(),
     };
-    let dir = RunDir::create(a.out.as_deref(), "paper-tables")?;
-    let exec = a.executor.executor(dir.path(), jobs_or_cores(a.jobs))?;
-    match paper_tables::tables(&cfg, &dir, exec.as_ref(), &settings)? {
-        GridRun::Done(t) => print!("{}\n{}", paper_tables::table1(&t), paper_tables::table2(&t)),
-        GridRun::Submitted(sub) => announce(dir.path(), &sub)?,
-    }
-    println!("run directory: {}", dir.path().display());
-    Ok(())
+    let (dir, exec) = a.grid.start("paper-tables")?;
+    let run = paper_tables::tables(&cfg, &dir, exec.as_ref(), &settings)?;
+    finish(&dir, run, |t| {
+        format!("{}\n{}", paper_tables::table1(t), paper_tables::table2(t))
+    })
 }
