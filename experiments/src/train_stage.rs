@@ -78,6 +78,10 @@ pub struct TrainStageResults {
     pub route_switches_per_episode: RouteSwitches,
     /// Training wall time, s.
     pub train_wall_s: f64,
+    /// Features nearly constant in the training data (deviation at most `feature_std_floor`):
+    /// a run that moves one of them is outside what the estimator has seen.
+    #[serde(default)]
+    pub near_constant_features: Vec<String>,
 }
 
 /// Route switches of one episode at the query cadence: of the truth, of the raw predictions, and
@@ -205,6 +209,7 @@ pub fn train_stage(cfg: &TrainStageConfig, dir: &RunDir) -> Result<TrainStageRes
             gated: sums[2] as f64 / n,
         },
         train_wall_s,
+        near_constant_features: report.near_constant_features.clone(),
     };
     dir.write_json("results.json", &results)?;
     crate::figures::draw_supported(dir.path())?;

@@ -146,6 +146,20 @@ fn latch_estimator(root: &Path, episodes: &str, train_args: &[&str]) -> PathBuf 
     stage.join("model")
 }
 
+/// `torl adapt` on the emulator with the default scene's world behind it, routed by the
+/// estimator in `model`.
+fn learned_rehearsal(model: &Path) -> Vec<std::ffi::OsString> {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
+    let mut args: Vec<std::ffi::OsString> = ["adapt", "--backend", "piper", "--piper-emulator"]
+        .iter()
+        .map(Into::into)
+        .collect();
+    args.extend(["--emulator-world".into(), scene.into_os_string()]);
+    args.extend(["--router".into(), "learned".into(), "--stage-model".into()]);
+    args.push(model.as_os_str().to_owned());
+    args
+}
+
 #[test]
 fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
     use std::ffi::OsStr;
@@ -154,19 +168,10 @@ fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
     let model = latch_estimator(&root, "3", &[]);
     let out = root.join("run");
     let s = |x: &'static str| OsStr::new(x);
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
     let (piper, tiny) = (root.join("piper.toml"), root.join("tiny.toml"));
-    torl(&[
-        s("adapt"),
-        s("--backend"),
-        s("piper"),
-        s("--piper-emulator"),
-        s("--emulator-world"),
-        scene.as_os_str(),
-        s("--router"),
-        s("learned"),
-        s("--stage-model"),
-        model.as_os_str(),
+    let rehearsal = learned_rehearsal(&model);
+    let mut args: Vec<&OsStr> = rehearsal.iter().map(|a| a.as_os_str()).collect();
+    args.extend([
         s("--budget-min"),
         s("0.2"),
         s("--eval-trials"),
@@ -178,6 +183,7 @@ fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
         s("--out"),
         out.as_os_str(),
     ]);
+    torl(&args);
     let rows = rig_episodes(&out);
     assert!(!rows.is_empty());
     let mut audited = 0;
@@ -224,7 +230,6 @@ fn a_learned_router_is_audited_against_the_worlds_stages_until_it_decides() {
 
 #[test]
 fn an_estimator_trained_on_true_objects_is_refused_on_the_rig() {
-    use std::ffi::OsStr;
     let root = temp_dir("true-objects");
     write_configs(&root);
     let small = root.join("stage.toml");
@@ -232,23 +237,10 @@ fn an_estimator_trained_on_true_objects_is_refused_on_the_rig() {
     let config = small.to_str().unwrap();
     let model = latch_estimator(&root, "2", &["--objects", "true", "--config", config]);
     let out = root.join("run");
-    let s = |x: &'static str| OsStr::new(x);
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/latch_box.toml");
     let o = Command::new(env!("CARGO_BIN_EXE_torl"))
-        .args([
-            s("adapt"),
-            s("--backend"),
-            s("piper"),
-            s("--piper-emulator"),
-            s("--emulator-world"),
-            scene.as_os_str(),
-            s("--router"),
-            s("learned"),
-            s("--stage-model"),
-            model.as_os_str(),
-            s("--out"),
-            out.as_os_str(),
-        ])
+        .args(learned_rehearsal(&model))
+        .arg("--out")
+        .arg(&out)
         .stdin(Stdio::null())
         .output()
         .expect("cannot start torl");

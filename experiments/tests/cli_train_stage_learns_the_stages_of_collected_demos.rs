@@ -58,6 +58,9 @@ fn train_stage_learns_the_stages_of_collected_demos() {
     let acc = r["heldout_accuracy"].as_f64().unwrap();
     assert!(acc > 0.8, "held-out accuracy {acc}");
     assert!(r["accuracy_by_stage"].get("cup/insert").is_some(), "{r}");
+    // The expert never rolls the wrist: joint 4 is named as nearly constant in its data.
+    let constant = r["near_constant_features"].as_array().unwrap();
+    assert!(constant.iter().any(|n| n == "q_rad[3]"), "{r}");
     let switches = &r["route_switches_per_episode"];
     assert!(switches["gated"].as_f64().unwrap() <= switches["raw"].as_f64().unwrap());
     assert!(out.join("curve.png").is_file());

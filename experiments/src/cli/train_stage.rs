@@ -73,6 +73,12 @@ pub fn run(a: Args) -> Result<()> {
         r.route_switches_per_episode.gated,
         r.train_wall_s
     );
+    if !r.near_constant_features.is_empty() {
+        println!(
+            "nearly constant in the training data (a run that moves them is outside it): {}",
+            r.near_constant_features.join(", ")
+        );
+    }
     println!("run directory: {}", dir.path().display());
     Ok(())
 }

@@ -21,140 +21,28 @@
 //! row of an episode carries its outcome instead). The confidence is the softmax probability of
 //! the predicted class.
 
+mod features;
+mod train;
+
+pub use features::{
+    FeatureParts, ObjectSource, StageFeatureConfig, feature_names, features, features_from,
+};
+pub use train::{EpochStats, HeldoutEpisode, TrainReport, near_boundary, train};
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::nn::Linear;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
-use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use torl_hw::stage::Stage;
 
-use crate::dataset::{Dataset, ROW_WIDTH, column};
-use crate::history::{HistorySpec, centred};
 use crate::mlp::mlp_forward;
-
-/// Where the features' object values (cup and egg poses, latch angle) come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ObjectSource {
-    /// The recorded state columns: the simulator's true object state. Only the simulator can feed
-    /// it at run time; the rig refuses such an estimator. What estimators saved before the
-    /// setting existed were trained on.
-    True,
-    /// The nominal kinematic belief (`torl_sim::belief`) replayed over each episode's measured
-    /// TCP and gripper: what the rig knows of the objects, and so what it can feed. The trainer's
-    /// caller puts the belief into the object columns before training; the routers run the same
-    /// belief. The default.
-    #[default]
-    Belief,
-}
-
-/// What the features hold.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StageFeatureConfig {
-    /// Wrench-history samples J. Default 10.
-    pub history_len: usize,
-    /// Control steps between history samples. Default 4 (0.2 s at 20 Hz: J = 10 spans 2 s).
-    pub history_stride_steps: usize,
-    /// Where the object values come from. Default `belief` (an estimator saved before the
-    /// setting existed loads as `true`, what it was trained on).
-    pub objects: ObjectSource,
-}
-
-impl Default for StageFeatureConfig {
-    fn default() -> Self {
-        let h = HistorySpec::default();
-        StageFeatureConfig {
-            history_len: h.len,
-            history_stride_steps: h.stride_steps,
-            objects: ObjectSource::default(),
-        }
-    }
-}
-
-impl StageFeatureConfig {
-    /// The wrench history the features hold.
-    pub fn history(&self) -> HistorySpec {
-        HistorySpec {
-            len: self.history_len,
-            stride_steps: self.history_stride_steps,
-        }
-    }
-
-    /// Feature width: 7 proprio + 12 wrench + 12 J history + 15 object values.
-    pub fn dim(&self) -> usize {
-        7 + 12 + 12 * self.history_len + 15
-    }
-}
-
-fn cols(name: &str) -> std::ops::Range<usize> {
-    // The names are this crate's own layout; a miss is a programming error caught by the tests.
-    column(name).unwrap_or(0..0)
-}
-
-/// What the features are made of, at one query.
-#[derive(Debug, Clone, Copy)]
-pub struct FeatureParts<'a> {
-    /// Joints (6, rad) and gripper opening (m).
-    pub proprio: &'a [f64; 7],
-    /// The current wrench.
-    pub wrench: &'a [f64; 12],
-    /// The wrench history ([`crate::history`]: oldest first).
-    pub history: &'a [[f64; 12]],
-    /// Cup position (m) and quaternion `[x, y, z, w]`.
-    pub cup_pose: &'a [f64; 7],
-    /// Egg position and quaternion.
-    pub egg_pose: &'a [f64; 7],
-    /// Latch hinge angle, rad.
-    pub latch_angle_rad: f64,
-}
-
-/// The feature vector of one query (`StageFeatureConfig::dim` values for J history samples).
-pub fn features_from(p: &FeatureParts<'_>) -> Vec<f32> {
-    let mut f: Vec<f32> = Vec::with_capacity(7 + 12 * (p.history.len() + 1) + 15);
-    f.extend(p.proprio.iter().map(|v| *v as f32));
-    f.extend(centred(p.wrench, p.history));
-    f.extend(p.cup_pose.iter().map(|v| *v as f32));
-    f.extend(p.egg_pose.iter().map(|v| *v as f32));
-    f.push(p.latch_angle_rad as f32);
-    f
-}
-
-fn take<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
-    let mut out = [0.0; N];
-    out.iter_mut()
-        .zip(&row[cols(name)])
-        .for_each(|(o, v)| *o = f64::from(*v));
-    out
-}
-
-/// The features of row `t` of one episode (`rows`: `steps × ROW_WIDTH`); history samples before
-/// the first row repeat the first row.
-pub fn features(rows: &[f32], t: usize, cfg: &StageFeatureConfig) -> Vec<f32> {
-    let row = |i: usize| &rows[i * ROW_WIDTH..(i + 1) * ROW_WIDTH];
-    let now = row(t);
-    let q: [f64; 6] = take(now, "q_rad");
-    let g: [f64; 1] = take(now, "gripper_m");
-    let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], g[0]];
-    let history = cfg.history().of_recorded(t, |i| take(row(i), "wrench"));
-    let latch: [f64; 1] = take(now, "latch_angle_rad");
-    features_from(&FeatureParts {
-        proprio: &proprio,
-        wrench: &take(now, "wrench"),
-        history: &history,
-        cup_pose: &take(now, "cup_pose"),
-        egg_pose: &take(now, "egg_pose"),
-        latch_angle_rad: latch[0],
-    })
-}
 
 /// Every setting of the estimator and its training.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -416,260 +304,11 @@ impl StageEstimator {
     }
 }
 
-/// One training epoch.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochStats {
-    /// Mean training cross-entropy.
-    pub loss: f64,
-    /// Per-step accuracy on the held-out episodes.
-    pub heldout_accuracy: f64,
-}
-
-/// What training measured.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainReport {
-    /// Per epoch.
-    pub epochs: Vec<EpochStats>,
-    /// Training steps (rows).
-    pub train_steps: usize,
-    /// Held-out episodes and steps.
-    pub heldout_episodes: usize,
-    /// Held-out steps.
-    pub heldout_steps: usize,
-    /// Final per-step accuracy on the held-out episodes.
-    pub heldout_accuracy: f64,
-    /// Share of the held-out mismatches within `boundary_window_steps` of a true stage change.
-    pub mismatches_near_boundary: f64,
-    /// Held-out predictions per episode, for routing analyses.
-    pub heldout: Vec<HeldoutEpisode>,
-}
-
-/// One held-out episode, step by step (outcome rows left out).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct HeldoutEpisode {
-    /// Predicted class.
-    pub predicted: Vec<usize>,
-    /// Its confidence.
-    pub confidence: Vec<f32>,
-    /// True class.
-    pub truth: Vec<usize>,
-}
-
-/// Labelled feature rows of some episodes.
-struct Split {
-    x: Vec<f32>,
-    y: Vec<usize>,
-    /// Per episode, its row range in `y`.
-    episodes: Vec<std::ops::Range<usize>>,
-}
-
-fn split(
-    data: &Dataset,
-    episodes: &[usize],
-    class_of: &[Option<usize>],
-    cfg: &StageFeatureConfig,
-) -> Split {
-    let stage = cols("stage").start;
-    let mut s = Split {
-        x: Vec::new(),
-        y: Vec::new(),
-        episodes: Vec::new(),
-    };
-    for &e in episodes {
-        let rows = &data.episodes[e];
-        let start = s.y.len();
-        for t in 0..rows.len() / ROW_WIDTH {
-            let label = rows[t * ROW_WIDTH + stage] as usize;
-            if let Some(Some(c)) = class_of.get(label) {
-                s.x.extend(features(rows, t, cfg));
-                s.y.push(*c);
-            }
-        }
-        s.episodes.push(start..s.y.len());
-    }
-    s
-}
-
-fn moments(x: &[f32], width: usize, std_floor: f64) -> (Vec<f32>, Vec<f32>) {
-    let n = (x.len() / width).max(1) as f64;
-    let mut mean = vec![0.0f64; width];
-    x.chunks_exact(width)
-        .for_each(|r| r.iter().zip(&mut mean).for_each(|(v, m)| *m += *v as f64));
-    mean.iter_mut().for_each(|m| *m /= n);
-    let mut var = vec![0.0f64; width];
-    x.chunks_exact(width).for_each(|r| {
-        r.iter()
-            .zip(&mean)
-            .zip(&mut var)
-            .for_each(|((v, m), s)| *s += (*v as f64 - m).powi(2))
-    });
-    let std = var
-        .iter()
-        .map(|v| (v / n).sqrt().max(std_floor) as f32)
-        .collect();
-    (mean.iter().map(|m| *m as f32).collect(), std)
-}
-
-/// Trains an estimator on `data` (the last `holdout_fraction` of its episodes held out);
-/// `on_epoch` sees each epoch's figures.
-pub fn train(
-    data: &Dataset,
-    cfg: &StageEstimatorConfig,
-    device: &Device,
-    on_epoch: &mut dyn FnMut(usize, &EpochStats),
-) -> Result<(StageEstimator, TrainReport), StageError> {
-    let vocab = data.manifest.stage_labels();
-    let mut classes: Vec<Stage> = Vec::new();
-    for s in vocab.iter().flatten() {
-        if !classes.contains(s) {
-            classes.push(*s);
-        }
-    }
-    let class_of: Vec<Option<usize>> = vocab
-        .iter()
-        .map(|s| s.and_then(|s| classes.iter().position(|c| *c == s)))
-        .collect();
-    let n = data.episodes.len();
-    let held = ((n as f64 * cfg.holdout_fraction).ceil() as usize).min(n.saturating_sub(1));
-    if n < 2 || held == 0 || classes.len() < 2 {
-        return Err(StageError::Data(format!(
-            "{n} episodes and {} stage classes: need at least 2 of each to train and hold out",
-            classes.len()
-        )));
-    }
-    if !(cfg.feature_std_floor.is_finite() && cfg.feature_std_floor > 0.0) {
-        return Err(StageError::Config {
-            field: "feature_std_floor",
-            value: cfg.feature_std_floor.to_string(),
-            rule: "must be a positive number",
-        });
-    }
-    let width = cfg.features.dim();
-    let train_eps: Vec<usize> = (0..n - held).collect();
-    let held_eps: Vec<usize> = (n - held..n).collect();
-    let tr = split(data, &train_eps, &class_of, &cfg.features);
-    let te = split(data, &held_eps, &class_of, &cfg.features);
-    if tr.y.is_empty() || te.y.is_empty() {
-        return Err(StageError::Data("no labelled steps to train on".into()));
-    }
-    let (mean, std) = moments(&tr.x, width, cfg.feature_std_floor);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let ad = device.clone().autodiff();
-    let mut net = mlp(&dims(cfg, classes.len()), &mut rng, &ad);
-    let mut opt: ModuleOptimizer = AdamConfig::new().init();
-    let mut est = StageEstimator {
-        saved: Saved {
-            format_version: FORMAT_VERSION,
-            config: cfg.clone(),
-            classes,
-            mean,
-            std,
-        },
-        net: Vec::new(),
-        device: device.clone(),
-    };
-    let xs: Vec<f32> =
-        tr.x.chunks_exact(width)
-            .flat_map(|f| est.standardise(f))
-            .collect();
-    let k = est.saved.classes.len();
-    let mut order: Vec<usize> = (0..tr.y.len()).collect();
-    let mut epochs = Vec::new();
-    for epoch in 0..cfg.epochs {
-        order.shuffle(&mut rng);
-        let (mut loss_sum, mut batches) = (0.0, 0usize);
-        for idx in order.chunks(cfg.batch_size.max(1)) {
-            let b = idx.len();
-            let x: Vec<f32> = idx
-                .iter()
-                .flat_map(|&i| xs[i * width..(i + 1) * width].iter().copied())
-                .collect();
-            let mut onehot = vec![0.0f32; b * k];
-            idx.iter()
-                .enumerate()
-                .for_each(|(r, &i)| onehot[r * k + tr.y[i]] = 1.0);
-            let x = Tensor::from_data(TensorData::new(x, [b, width]), &ad);
-            let y = Tensor::from_data(TensorData::new(onehot, [b, k]), &ad);
-            let loss = (log_softmax(mlp_forward(&net, x), 1) * y)
-                .sum_dim(1)
-                .mean()
-                .neg();
-            loss_sum += loss.clone().inner().into_scalar::<f32>() as f64;
-            batches += 1;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = opt.step(cfg.lr, net, grads);
-        }
-        est.net = net.clone().valid();
-        let stats = EpochStats {
-            loss: loss_sum / batches.max(1) as f64,
-            heldout_accuracy: accuracy(&est.predict_batch(&te.x)?, &te.y),
-        };
-        on_epoch(epoch, &stats);
-        epochs.push(stats);
-    }
-    est.net = net.valid();
-    let pred = est.predict_batch(&te.x)?;
-    let heldout: Vec<HeldoutEpisode> = te
-        .episodes
-        .iter()
-        .map(|r| HeldoutEpisode {
-            predicted: pred[r.clone()].iter().map(|p| p.class).collect(),
-            confidence: pred[r.clone()].iter().map(|p| p.confidence).collect(),
-            truth: te.y[r.clone()].to_vec(),
-        })
-        .collect();
-    let report = TrainReport {
-        train_steps: tr.y.len(),
-        heldout_episodes: held,
-        heldout_steps: te.y.len(),
-        heldout_accuracy: epochs.last().map_or(0.0, |e| e.heldout_accuracy),
-        mismatches_near_boundary: near_boundary(&heldout, cfg.boundary_window_steps),
-        heldout,
-        epochs,
-    };
-    Ok((est, report))
-}
-
-fn accuracy(pred: &[StagePrediction], truth: &[usize]) -> f64 {
-    let hits = pred
-        .iter()
-        .zip(truth)
-        .filter(|(p, t)| p.class == **t)
-        .count();
-    hits as f64 / truth.len().max(1) as f64
-}
-
-/// The share of mismatches (prediction ≠ truth) within `window` steps of a change of the truth;
-/// 0 without mismatches.
-pub fn near_boundary(episodes: &[HeldoutEpisode], window: usize) -> f64 {
-    let (mut near, mut all) = (0usize, 0usize);
-    for HeldoutEpisode {
-        predicted: pred,
-        truth,
-        ..
-    } in episodes
-    {
-        let changes: Vec<usize> = (1..truth.len())
-            .filter(|&t| truth[t] != truth[t - 1])
-            .collect();
-        for t in (0..truth.len()).filter(|&t| pred[t] != truth[t]) {
-            all += 1;
-            if changes.iter().any(|&c| t.abs_diff(c) <= window) {
-                near += 1;
-            }
-        }
-    }
-    if all == 0 {
-        0.0
-    } else {
-        near as f64 / all as f64
-    }
-}
-
 #[cfg(test)]
 mod tests {
+    use super::features::cols;
     use super::*;
-    use crate::dataset::DatasetWriter;
+    use crate::dataset::{Dataset, DatasetWriter, ROW_WIDTH};
     use rand::Rng;
 
     #[test]
@@ -692,6 +331,16 @@ mod tests {
         assert_eq!(f[7 + 24], 2.0 - 4.0, "one step back");
         let f0 = features(&rows, 0, &cfg);
         assert_eq!(f0[7 + 12], 0.0, "before the start repeats the first row");
+    }
+
+    #[test]
+    fn every_feature_has_a_name() {
+        let cfg = StageFeatureConfig::default();
+        let names = feature_names(&cfg);
+        assert_eq!(names.len(), cfg.dim());
+        assert_eq!(names[3], "q_rad[3]");
+        assert_eq!(names[19 + 12], "wrench_history[1][0]");
+        assert_eq!(names.last().map(String::as_str), Some("latch_angle_rad"));
     }
 
     #[test]
