@@ -11,7 +11,7 @@
 
 use anyhow::{Context, Result};
 use torl_hw::types::{Observation, Pose};
-use torl_policy::dataset::{Dataset, ROW_WIDTH, column};
+use torl_policy::dataset::{Dataset, ROW_WIDTH, values};
 use torl_sim::belief::{BeliefConfig, NominalBelief};
 use torl_sim::scene::SceneConfig;
 use torl_sim::world::{ObjectState, StartPoses, WorldState};
@@ -42,22 +42,12 @@ fn pose7(o: &ObjectState) -> [f64; 7] {
 /// The object columns the stage features read, in the order they are written back.
 const OBJECT_COLUMNS: [&str; 3] = ["cup_pose", "egg_pose", "latch_angle_rad"];
 
-fn read<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
-    let mut out = [0.0; N];
-    if let Some(c) = column(name) {
-        out.iter_mut()
-            .zip(&row[c])
-            .for_each(|(o, v)| *o = f64::from(*v));
-    }
-    out
-}
-
 /// What the belief folds in from one recorded row: its measured TCP, gripper and joints.
 fn observation(row: &[f32]) -> Observation {
-    let t: [f64; 1] = read(row, "t_s");
-    let g: [f64; 1] = read(row, "gripper_m");
+    let t: [f64; 1] = values(row, "t_s");
+    let g: [f64; 1] = values(row, "gripper_m");
     let pose = |name| {
-        let p: [f64; 7] = read(row, name);
+        let p: [f64; 7] = values(row, name);
         Pose {
             position_m: [p[0], p[1], p[2]],
             quaternion_xyzw: [p[3], p[4], p[5], p[6]],
@@ -66,7 +56,7 @@ fn observation(row: &[f32]) -> Observation {
     Observation {
         t_s: t[0],
         joint_stamp_s: t[0],
-        q_rad: read(row, "q_rad"),
+        q_rad: values(row, "q_rad"),
         qd_rad_s: [0.0; 6],
         gripper_m: g[0],
         ee_pose: pose("ee_pose"),
@@ -80,12 +70,12 @@ fn observation(row: &[f32]) -> Observation {
 fn replay(rows: &mut [f32], template: &NominalBelief) {
     let mut belief = template.clone();
     if let Some(first) = rows.chunks_exact(ROW_WIDTH).next() {
-        let cup: [f64; 7] = read(first, "cup_pose");
+        let cup: [f64; 7] = values(first, "cup_pose");
         let recorded = cup[3..].iter().any(|q| *q != 0.0);
         if recorded {
-            let latch: [f64; 1] = read(first, "latch_angle_rad");
-            let locked: [f64; 1] = read(first, "latch_locked");
-            let egg: [f64; 7] = read(first, "egg_pose");
+            let latch: [f64; 1] = values(first, "latch_angle_rad");
+            let locked: [f64; 1] = values(first, "latch_locked");
+            let egg: [f64; 7] = values(first, "egg_pose");
             belief.place_objects(
                 [cup[0], cup[1]],
                 [egg[0], egg[1]],
@@ -199,7 +189,9 @@ mod tests {
         let scene = e.scene.clone();
         let mut episodes = vec![e.rows.clone()];
         replace_in(&mut episodes, &scene).unwrap();
-        let angle = column("latch_angle_rad").unwrap().start;
+        let angle = torl_policy::dataset::column("latch_angle_rad")
+            .unwrap()
+            .start;
         let replayed: Vec<f64> = episodes[0]
             .chunks_exact(ROW_WIDTH)
             .map(|r| f64::from(r[angle]))

@@ -85,6 +85,18 @@ pub fn column(name: &str) -> Option<std::ops::Range<usize>> {
     None
 }
 
+/// The first `N` values of the column group `name` of `row`, as f64 (zeros where the layout has
+/// no such group).
+pub fn values<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
+    let mut out = [0.0; N];
+    if let Some(c) = column(name) {
+        out.iter_mut()
+            .zip(&row[c])
+            .for_each(|(o, v)| *o = f64::from(*v));
+    }
+    out
+}
+
 /// The flat column names (`q_rad.0`, …), as the manifest records them.
 pub fn column_names() -> Vec<String> {
     COLUMNS

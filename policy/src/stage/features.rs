@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::ROW_WIDTH;
-use crate::dataset::column;
+use crate::dataset::{column, values};
 use crate::history::{HistorySpec, centred};
 
 /// Where the features' object values (cup and egg poses, latch angle) come from.
@@ -96,30 +96,22 @@ pub fn features_from(p: &FeatureParts<'_>) -> Vec<f32> {
     f
 }
 
-fn take<const N: usize>(row: &[f32], name: &str) -> [f64; N] {
-    let mut out = [0.0; N];
-    out.iter_mut()
-        .zip(&row[cols(name)])
-        .for_each(|(o, v)| *o = f64::from(*v));
-    out
-}
-
 /// The features of row `t` of one episode (`rows`: `steps × ROW_WIDTH`); history samples before
 /// the first row repeat the first row.
 pub fn features(rows: &[f32], t: usize, cfg: &StageFeatureConfig) -> Vec<f32> {
     let row = |i: usize| &rows[i * ROW_WIDTH..(i + 1) * ROW_WIDTH];
     let now = row(t);
-    let q: [f64; 6] = take(now, "q_rad");
-    let g: [f64; 1] = take(now, "gripper_m");
+    let q: [f64; 6] = values(now, "q_rad");
+    let g: [f64; 1] = values(now, "gripper_m");
     let proprio = [q[0], q[1], q[2], q[3], q[4], q[5], g[0]];
-    let history = cfg.history().of_recorded(t, |i| take(row(i), "wrench"));
-    let latch: [f64; 1] = take(now, "latch_angle_rad");
+    let history = cfg.history().of_recorded(t, |i| values(row(i), "wrench"));
+    let latch: [f64; 1] = values(now, "latch_angle_rad");
     features_from(&FeatureParts {
         proprio: &proprio,
-        wrench: &take(now, "wrench"),
+        wrench: &values(now, "wrench"),
         history: &history,
-        cup_pose: &take(now, "cup_pose"),
-        egg_pose: &take(now, "egg_pose"),
+        cup_pose: &values(now, "cup_pose"),
+        egg_pose: &values(now, "egg_pose"),
         latch_angle_rad: latch[0],
     })
 }
