@@ -144,7 +144,9 @@ pub fn learner_value(v: f64) -> f32 {
     if v.abs() < INPUT_FLOOR { 0.0 } else { v as f32 }
 }
 
-/// Per-dimension scale of the 7-D action, so normalised chunks lie in about [-1, 1].
+/// Per-dimension scale of the 7-D action, so normalised chunks lie in about [-1, 1]. The
+/// defaults are the rig's per-step safety limits, the widest any window may use; each window's
+/// own scale is fitted to its reference actions within them ([`crate::scale_fit`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActionScale {

@@ -5,6 +5,7 @@
 //!   critic targets of eq. (3), the behaviour-cloning targets by control source, the IC hinge and
 //!   the actor loss of eq. (4).
 //! - [`context`]: the refinement context `c_t` and action-chunk normalisation.
+//! - [`scale_fit`]: a contact window's action scale fitted to its reference actions.
 //! - [`replay`]: the chunk-level replay with per-step control-source labels.
 //! - [`replay_log`]: the replay on disk, an append-only log: a checkpoint writes only new chunks.
 //! - [`routing`]: the route gate (confidence > 0.9 and the same route twice in a row).
@@ -25,6 +26,7 @@ pub mod refiner;
 pub mod replay;
 pub mod replay_log;
 pub mod routing;
+pub mod scale_fit;
 pub mod targets;
 
 /// The tensor device the refiners run on (`Device::flex()` for the CPU backend).

@@ -208,7 +208,7 @@ impl Replay {
     }
 
     /// Fills `batch` in place from the chunks at `indices` (pure): contexts, the executed, reference
-    /// and per-step BC chunks normalised by `scale`, the chunk return, terminal flag and boundary
+    /// and per-step BC chunks normalised by `scale` (the BC chunk clamped to the actor's range), the chunk return, terminal flag and boundary
     /// mask, and the bootstrap discount over the chunk's span. `batch` must have been sized by
     /// [`Batch::zeros`] for `indices.len()` rows.
     pub fn fill_batch(
@@ -238,7 +238,9 @@ impl Replay {
                 (&mut batch.next_context, t.next_context.clone(), c),
                 (&mut batch.a_data, scale.normalise_chunk(&t.executed), a),
                 (&mut batch.a_ref, scale.normalise_chunk(&t.reference), a),
-                (&mut batch.a_bc, scale.normalise_chunk(&bc), a),
+                // The actor's tanh cannot leave [-1, 1]: a human step beyond the window's
+                // scale is imitated by the nearest chunk the actor can emit.
+                (&mut batch.a_bc, clamp_unit(scale.normalise_chunk(&bc)), a),
             ];
             for (dst, src, width) in groups {
                 if src.len() != width {
@@ -256,6 +258,12 @@ impl Replay {
         }
         Ok(())
     }
+}
+
+/// Every value clamped to [-1, 1].
+fn clamp_unit(mut v: Vec<f32>) -> Vec<f32> {
+    v.iter_mut().for_each(|x| *x = x.clamp(-1.0, 1.0));
+    v
 }
 
 #[cfg(test)]

@@ -157,6 +157,25 @@ impl Window {
         }
     }
 
+    /// The action normalisation of this window's refiner: `torl action-scale --stage W` on the
+    /// expert's demonstrations (`torl collect --task T --episodes 30 --seed 1`), i.e. the
+    /// reference's per-step extent in the window × 1.5, floored at 5% and capped at the
+    /// safety-limit scale ([`torl_rl::scale_fit`], docs/design.md §4.3.2).
+    pub fn action_scale(self) -> ActionScale {
+        let (translation_m, rotation_rad, gripper_centre_m, gripper_half_range_m) = match self {
+            Window::Cup => (0.00225, 0.017_945_5, 0.0525, 0.018_75),
+            Window::Latch => (0.003_589_88, 0.075, 0.0355, 0.035),
+            Window::EggGrasp => (0.0045, 0.014_982_7, 0.0525, 0.018_75),
+            Window::EggPlace => (0.00225, 0.015_189_3, 0.04, 0.001_75),
+        };
+        ActionScale {
+            translation_m,
+            rotation_rad,
+            gripper_centre_m,
+            gripper_half_range_m,
+        }
+    }
+
     /// The shift preset this window meets by default, under which the reference is imperfect for
     /// a physical reason (docs/design.md §4.6): a mis-registered cup holder, eggs that vary in
     /// size, a worn keeper, a mis-registered egg nest.
@@ -323,7 +342,7 @@ impl AdaptConfig {
             eval_trials: 30,
             refiner,
             layout: ContextLayout::default(),
-            action_scale: ActionScale::default(),
+            action_scale: window.action_scale(),
             wrench_history_stride_steps: HistorySpec::default().stride_steps,
             utd: 5,
             batch_size: 256,

@@ -34,6 +34,7 @@ pub mod route;
 pub mod scripted;
 mod trials;
 pub mod window;
+pub mod window_scale;
 
 use results::write_outputs;
 pub use results::{

@@ -4,6 +4,7 @@
 //! ([`values`]).
 
 pub mod ablate;
+pub mod action_scale;
 pub mod ablate_ref;
 pub mod adapt;
 pub mod bench;
@@ -85,6 +86,10 @@ enum Command {
     /// config.json, dataset.json and episodes/ (one binary file per episode); --resume continues
     /// a killed collection.
     Collect(Box<collect::Args>),
+    /// Fit a contact window's action scale on recorded data (the reference's per-step actions in
+    /// the window, min–max with a margin, floored, capped at the safety limits); prints the
+    /// `[action_scale]` table `torl adapt --config` reads.
+    ActionScale(Box<action_scale::Args>),
     /// Train the stage estimator on a `torl collect` dataset and measure it on held-out
     /// episodes: per-step accuracy (per stage), mismatches next to stage changes, route switches
     /// per episode with and without the route gate. Writes config.json, model/, curve.png, stages.png and
@@ -146,6 +151,7 @@ impl Cli {
             Command::PaperTables(a) => paper_tables::run(*a),
             Command::Collect(a) => collect::run(*a),
             Command::TrainStage(a) => train_stage::run(*a),
+            Command::ActionScale(a) => action_scale::run(*a),
             Command::TrainRef(a) => train_ref::run(*a),
             Command::AblateRef(a) => ablate_ref::run(*a),
             Command::Dagger(a) => dagger::run(*a),
