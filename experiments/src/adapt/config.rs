@@ -258,7 +258,7 @@ pub struct AdaptConfig {
     pub refiner: RefinerConfig,
     /// Context layout (the wrench groups follow the variant).
     pub layout: ContextLayout,
-    /// Action normalisation.
+    /// Action normalisation. Default: the window's fitted scale ([`Window::action_scale`]).
     pub action_scale: ActionScale,
     /// Control steps between the refinement context's wrench-history samples (their number is
     /// `layout.history_len`). Default 4 (J = 10 samples over 2 s at 20 Hz, paper §3.1).
@@ -276,7 +276,8 @@ pub struct AdaptConfig {
     /// Learner steps between checkpoints (taken at the next episode end). Default 1000.
     pub checkpoint_every: u64,
     /// Exploration noise on the normalised window chunk during collection (std, in units of the
-    /// action scale: 0.05 ≈ 1 mm and 10 mrad per step). Default 0.05. Never in evaluation.
+    /// action scale: 0.05 is 0.11 mm a step on the cup's scale, 0.18 mm on the latch's). Default
+    /// 0.05. Never in evaluation.
     pub exploration_std: f64,
     /// Simulated minutes between adaptation-curve points (each also a checkpoint). Default 5.
     pub curve_every_min: f64,
