@@ -54,10 +54,26 @@ fn action_scale_fits_each_window_to_the_experts_steps() {
         let written: Table = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
         assert_eq!(fitted.action_scale, written.action_scale);
         let (f, d) = (fitted.action_scale, w.action_scale());
-        assert!(close(f.translation_m, d.translation_m), "{}: {f:?} vs {d:?}", w.name());
-        assert!(close(f.gripper_centre_m, d.gripper_centre_m), "{}: {f:?}", w.name());
-        assert!(close(f.gripper_half_range_m, d.gripper_half_range_m), "{}: {f:?}", w.name());
-        assert!(f.rotation_rad <= d.rotation_rad * (1.0 + 1e-6), "{}: {f:?}", w.name());
+        assert!(
+            close(f.translation_m, d.translation_m),
+            "{}: {f:?} vs {d:?}",
+            w.name()
+        );
+        assert!(
+            close(f.gripper_centre_m, d.gripper_centre_m),
+            "{}: {f:?}",
+            w.name()
+        );
+        assert!(
+            close(f.gripper_half_range_m, d.gripper_half_range_m),
+            "{}: {f:?}",
+            w.name()
+        );
+        assert!(
+            f.rotation_rad <= d.rotation_rad * (1.0 + 1e-6),
+            "{}: {f:?}",
+            w.name()
+        );
     }
     let e = err(&torl(&[
         "action-scale",
@@ -66,5 +82,8 @@ fn action_scale_fits_each_window_to_the_experts_steps() {
         "--stage",
         "latch",
     ]));
-    assert!(e.contains("latch") && e.contains("no reference action"), "{e}");
+    assert!(
+        e.contains("latch") && e.contains("no reference action"),
+        "{e}"
+    );
 }

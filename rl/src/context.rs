@@ -196,6 +196,43 @@ impl ActionScale {
         })
     }
 
+    /// Checks that every normalised value in [−1, 1] is an action `limits` allow: each scale
+    /// positive and finite and no wider than the limits', the gripper range inside their stroke.
+    /// The error names the field.
+    pub fn check_within(&self, limits: &ActionScale) -> Result<(), String> {
+        let fields = [
+            ("translation_m", self.translation_m, limits.translation_m),
+            ("rotation_rad", self.rotation_rad, limits.rotation_rad),
+        ];
+        for (field, v, max) in fields {
+            if !(v.is_finite() && v > 0.0 && v <= max * (1.0 + 1e-9)) {
+                return Err(format!(
+                    "`action_scale.{field}` must be in (0, {max}], got {v}"
+                ));
+            }
+        }
+        let (lo, hi) = (
+            self.gripper_centre_m - self.gripper_half_range_m,
+            self.gripper_centre_m + self.gripper_half_range_m,
+        );
+        let (min, max) = (
+            limits.gripper_centre_m - limits.gripper_half_range_m,
+            limits.gripper_centre_m + limits.gripper_half_range_m,
+        );
+        let slack = 1e-9;
+        if !(self.gripper_half_range_m.is_finite()
+            && self.gripper_half_range_m > 0.0
+            && lo >= min - slack
+            && hi <= max + slack)
+        {
+            return Err(format!(
+                "`action_scale.gripper_centre_m` ± `gripper_half_range_m` spans [{lo}, {hi}] m, \
+                 outside the gripper's [{min}, {max}] m"
+            ));
+        }
+        Ok(())
+    }
+
     /// A chunk, flattened step-major and normalised.
     pub fn normalise_chunk(&self, chunk: &[[f64; ACTION_DIM]]) -> Vec<f32> {
         chunk.iter().flat_map(|a| self.normalise(a)).collect()
@@ -312,6 +349,27 @@ mod tests {
             -1.0,
             "closed gripper"
         );
+    }
+
+    #[test]
+    fn a_scale_beyond_the_limits_is_refused_by_field() {
+        let limits = ActionScale::default();
+        assert_eq!(limits.check_within(&limits), Ok(()));
+        let wide = ActionScale {
+            translation_m: 0.03,
+            ..limits.clone()
+        };
+        assert!(
+            wide.check_within(&limits)
+                .unwrap_err()
+                .contains("translation_m")
+        );
+        let past_open = ActionScale {
+            gripper_centre_m: 0.0355,
+            ..limits.clone()
+        };
+        let e = past_open.check_within(&limits).unwrap_err();
+        assert!(e.contains("gripper_half_range_m"), "{e}");
     }
 
     #[test]

@@ -85,7 +85,8 @@ impl ScaleFit {
     /// rotation rad, gripper opening m), within `limits` (the safety-limit scale): translation
     /// and rotation symmetric about 0 at `margin ×` their largest magnitude, the gripper centred
     /// on its range at `margin ×` its half-range, each floored at `floor_fraction ×` the limit's
-    /// and capped at the limit's.
+    /// and capped at the limit's; the gripper range is then cut to the limits' stroke, so every
+    /// normalised value in [−1, 1] is an opening the gripper can take.
     pub fn fit(
         &self,
         actions: &[[f64; ACTION_DIM]],
@@ -107,17 +108,28 @@ impl ScaleFit {
                 .flat_map(|a| a[dims.clone()].iter().map(|v| v.abs()))
                 .fold(0.0_f64, f64::max)
         };
-        let (lo, hi) = actions.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
-            (lo.min(a[6]), hi.max(a[6]))
-        });
+        let (lo, hi) = actions
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
+                (lo.min(a[6]), hi.max(a[6]))
+            });
         let fitted = |extent: f64, limit: f64| {
             (self.margin * extent).clamp(self.floor_fraction * limit, limit)
         };
+        // The widened gripper range, then cut to the stroke the limits allow (the actor's
+        // whole range must be an opening the gripper can take).
+        let half = fitted(0.5 * (hi - lo), limits.gripper_half_range_m);
+        let stroke = (
+            limits.gripper_centre_m - limits.gripper_half_range_m,
+            limits.gripper_centre_m + limits.gripper_half_range_m,
+        );
+        let centre = 0.5 * (lo + hi);
+        let (open_lo, open_hi) = ((centre - half).max(stroke.0), (centre + half).min(stroke.1));
         Ok(ActionScale {
             translation_m: fitted(largest(0..3), limits.translation_m),
             rotation_rad: fitted(largest(3..6), limits.rotation_rad),
-            gripper_centre_m: 0.5 * (lo + hi),
-            gripper_half_range_m: fitted(0.5 * (hi - lo), limits.gripper_half_range_m),
+            gripper_centre_m: 0.5 * (open_lo + open_hi),
+            gripper_half_range_m: 0.5 * (open_hi - open_lo),
         })
     }
 }
@@ -141,10 +153,42 @@ mod tests {
             .fit(&insert_like(), &ActionScale::default())
             .unwrap();
         assert!((s.translation_m - 0.0045).abs() < 1e-12, "{s:?}");
-        assert!((s.gripper_centre_m - 0.0525).abs() < 1e-12);
-        assert!((s.gripper_half_range_m - 0.01875).abs() < 1e-12);
         let n = s.normalise(&insert_like()[2]);
         assert!((n[2] - 1.0 / 1.5).abs() < 1e-6, "largest step at 1/margin");
+        let narrow = ScaleFit::default()
+            .fit(
+                &[[0.0; 7], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02]],
+                &ActionScale::default(),
+            )
+            .unwrap();
+        // [0, 20] mm widened to [-5, 25] mm, then cut at the closed gripper: [0, 25] mm.
+        assert!(
+            (narrow.gripper_centre_m - 0.0125).abs() < 1e-12,
+            "{narrow:?}"
+        );
+        assert!(
+            (narrow.gripper_half_range_m - 0.0125).abs() < 1e-12,
+            "{narrow:?}"
+        );
+    }
+
+    #[test]
+    fn the_gripper_range_never_leaves_the_stroke() {
+        let limits = ActionScale::default();
+        let s = ScaleFit::default().fit(&insert_like(), &limits).unwrap();
+        let (lo, hi) = (
+            s.gripper_centre_m - s.gripper_half_range_m,
+            s.gripper_centre_m + s.gripper_half_range_m,
+        );
+        assert!(
+            (hi - 0.07).abs() < 1e-12,
+            "widened past the stroke, then cut: {s:?}"
+        );
+        assert!((lo - (0.0525 - 0.01875)).abs() < 1e-12, "{s:?}");
+        for n in [-1.0_f32, 1.0] {
+            let g = s.denormalise(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, n])[6];
+            assert!((0.0..=0.07 + 1e-9).contains(&g), "{g}");
+        }
     }
 
     #[test]
@@ -173,7 +217,16 @@ mod tests {
             ..ScaleFit::default()
         };
         let e = bad.fit(&insert_like(), &limits).unwrap_err();
-        assert!(matches!(e, ScaleFitError::Config { field: "margin", .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                ScaleFitError::Config {
+                    field: "margin",
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let bad = ScaleFit {
             floor_fraction: 0.0,
             ..ScaleFit::default()

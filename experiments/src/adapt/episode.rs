@@ -22,7 +22,7 @@ use torl_hw::runner::{
 use torl_hw::types::Observation;
 use torl_policy::ReferencePolicy;
 use torl_policy::stage::{ObjectSource, StageEstimator};
-use torl_rl::context::ContextLayout;
+use torl_rl::context::{ActionScale, ContextLayout};
 use torl_rl::refiner::{ActorSnapshot, Refiner};
 use torl_rl::replay::ChunkTransition;
 use torl_rl::routing::GateConfig;
@@ -48,24 +48,43 @@ pub enum WindowPolicy<'a> {
     Reference,
     /// The adapted window is routed to the refiner's actor snapshot.
     Refiner(&'a ActorSnapshot),
-    /// Every listed window is routed, to its actor (None: the reference's chunk); the others run
-    /// on the base route. The full task's evaluation with one refiner per window.
-    Windows(&'a [(ContactWindow, Option<&'a ActorSnapshot>)]),
+    /// Every listed window is routed, to its actor (None: the reference's chunk) in that
+    /// refiner's own action scale; the others run on the base route. The full task's evaluation
+    /// with one refiner per window.
+    Windows(&'a [WindowActor<'a>]),
 }
+
+/// One window's driver in a [`WindowPolicy::Windows`] evaluation.
+#[derive(Clone, Copy)]
+pub struct WindowActor<'a> {
+    /// The window.
+    pub window: ContactWindow,
+    /// Its actor (None: the reference's chunk runs).
+    pub actor: Option<&'a ActorSnapshot>,
+    /// The action scale the actor was trained in (its run's `action_scale`).
+    pub scale: &'a ActionScale,
+}
+
+/// Where a routed chunk goes: its window, the actor (None: the reference) and, for a
+/// [`WindowPolicy::Windows`] entry, that refiner's scale (None: the run's own).
+type Drive<'a> = (
+    ContactWindow,
+    Option<&'a ActorSnapshot>,
+    Option<&'a ActionScale>,
+);
 
 impl<'a> WindowPolicy<'a> {
     /// The window a chunk on `route` is routed to, with the actor that drives it (None: the
     /// reference); `None` for the base route. `adapted` is the run's own window.
-    fn drive(
-        &self,
-        adapted: ContactWindow,
-        route: Option<ContactWindow>,
-    ) -> Option<(ContactWindow, Option<&'a ActorSnapshot>)> {
+    fn drive(&self, adapted: ContactWindow, route: Option<ContactWindow>) -> Option<Drive<'a>> {
         let route = route?;
         match self {
-            WindowPolicy::Reference => (route == adapted).then_some((route, None)),
-            WindowPolicy::Refiner(a) => (route == adapted).then_some((route, Some(*a))),
-            WindowPolicy::Windows(list) => list.iter().find(|(w, _)| *w == route).copied(),
+            WindowPolicy::Reference => (route == adapted).then_some((route, None, None)),
+            WindowPolicy::Refiner(a) => (route == adapted).then_some((route, Some(*a), None)),
+            WindowPolicy::Windows(list) => list
+                .iter()
+                .find(|d| d.window == route)
+                .map(|d| (d.window, d.actor, Some(d.scale))),
         }
     }
 }
@@ -300,9 +319,10 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
         let truth = self
             .policy
             .drive(self.adapted, stage.and_then(|st| st.contact_window()));
-        let mismatch = drive.map(|(w, _)| w) != truth.map(|(w, _)| w);
+        let mismatch = drive.map(|(w, ..)| w) != truth.map(|(w, ..)| w);
         let drive_with = WindowDrive {
-            actor: drive.and_then(|(_, a)| a),
+            actor: drive.and_then(|(_, a, _)| a),
+            scale: drive.and_then(|(.., s)| s),
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
             notes: self.notes,
         };
@@ -310,7 +330,7 @@ impl ChunkSource<SimRobot, Outcome> for SimAdapt<'_, '_> {
         Ok(Some(self.core.plan(
             &mut *self.reference,
             obs,
-            drive.map(|(w, _)| w),
+            drive.map(|(w, ..)| w),
             mismatch,
             drive_with,
         )?))

@@ -10,7 +10,7 @@
 
 use super::checkpoint;
 use super::config::{AdaptConfig, LearnedRouter, Router, Variant, Window};
-use super::episode::WindowPolicy;
+use super::episode::{WindowActor, WindowPolicy};
 use super::results::{Evaluation, wilson_interval};
 use super::trials::{evaluate, worlds};
 use crate::jobs::Jobs;
@@ -20,6 +20,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use torl_rl::Device;
+use torl_rl::context::ActionScale;
 use torl_rl::refiner::ActorSnapshot;
 use torl_sim::task::{ContactWindow, Task};
 
@@ -125,11 +126,10 @@ pub struct EvaluateRequest {
 }
 
 /// The settings every refiner of one evaluation must share, since the episode builds one context
-/// for all of them.
-const SHARED: [&str; 7] = [
+/// for all of them (each keeps its own window's `action_scale`).
+const SHARED: [&str; 6] = [
     "variant",
     "layout",
-    "action_scale",
     "wrench_history_stride_steps",
     "reference",
     "expert",
@@ -263,7 +263,7 @@ pub fn run(
 ) -> Result<EvaluateResults> {
     dir.write_json("config.json", cfg)?;
     let device = Device::flex();
-    let mut actors: Vec<(ContactWindow, Option<ActorSnapshot>)> = Vec::new();
+    let mut actors: Vec<(ContactWindow, Option<ActorSnapshot>, ActionScale)> = Vec::new();
     for r in &cfg.refiners {
         let run_cfg = run_config(&r.run)?;
         let actor = if run_cfg.variant.learns() && r.warmed_up {
@@ -272,10 +272,16 @@ pub fn run(
         } else {
             None
         };
-        actors.push((r.window.contact_window(), actor));
+        actors.push((r.window.contact_window(), actor, run_cfg.action_scale));
     }
-    let list: Vec<(ContactWindow, Option<&ActorSnapshot>)> =
-        actors.iter().map(|(w, a)| (*w, a.as_ref())).collect();
+    let list: Vec<WindowActor<'_>> = actors
+        .iter()
+        .map(|(window, actor, scale)| WindowActor {
+            window: *window,
+            actor: actor.as_ref(),
+            scale,
+        })
+        .collect();
     let policy = WindowPolicy::Windows(&list);
     let mut w = worlds(&cfg.episodes)?;
     let mut recorder = match recording {

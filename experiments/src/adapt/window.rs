@@ -129,6 +129,8 @@ pub(super) fn window_chunk(
 pub(super) struct WindowDrive<'a> {
     /// The actor (None: the reference's chunk, before warm-up and for `ref-only`).
     pub(super) actor: Option<&'a ActorSnapshot>,
+    /// The scale that actor emits in (None: the core's own, the adapted window's).
+    pub(super) scale: Option<&'a ActionScale>,
     /// Exploration noise when collecting: the stream and its std on the normalised chunk.
     pub(super) noise: Option<(&'a mut ChaCha8Rng, f64)>,
     /// `Some` when observers are shown the boundary, with the critics that value a routed chunk
@@ -140,6 +142,8 @@ pub(super) struct WindowDrive<'a> {
 pub(super) struct WindowCore<'a> {
     layout: &'a ContextLayout,
     scale: &'a ActionScale,
+    /// The scale of the open transition's window (its successor context is built in it).
+    open_scale: Option<ActionScale>,
     k: usize,
     episode: u64,
     base: Isometry3<f64>,
@@ -174,6 +178,7 @@ impl<'a> WindowCore<'a> {
             trace: WrenchHistory::new(history),
             layout,
             scale,
+            open_scale: None,
             k,
             episode,
             base,
@@ -219,7 +224,8 @@ impl<'a> WindowCore<'a> {
         drive: WindowDrive<'_>,
     ) -> Result<Chunk> {
         let routed = route.is_some();
-        let q = query_context(reference, obs, &self.trace, self.layout, self.scale, self.k)?;
+        let scale = drive.scale.unwrap_or(self.scale);
+        let q = query_context(reference, obs, &self.trace, self.layout, scale, self.k)?;
         self.queries += 1;
         self.route_mismatches += u64::from(mismatch);
         // The previous stored chunk's successor is this one (collapsed across non-window steps).
@@ -231,17 +237,20 @@ impl<'a> WindowCore<'a> {
             let swapped = self.reference_at == Some(self.window_chunks);
             self.window_chunks += 1;
             if swapped {
-                window_chunk(None, &q, self.scale, None)?
+                window_chunk(None, &q, scale, None)?
             } else {
-                window_chunk(drive.actor, &q, self.scale, drive.noise)?
+                window_chunk(drive.actor, &q, scale, drive.noise)?
             }
         } else {
             (q.a_ref.clone(), Executed::Reference)
         };
         let note = match drive.notes {
-            Some(critics) => Some(self.note(critics, &q, &planned, route)?),
+            Some(critics) => Some(note(critics, scale, &q, &planned, route)?),
             None => None,
         };
+        if routed {
+            self.open_scale = Some(scale.clone());
+        }
         self.current = Some((q, by, routed));
         Ok(Chunk {
             actions: planned
@@ -250,30 +259,6 @@ impl<'a> WindowCore<'a> {
                 .map(|a| Action::from_array(*a))
                 .collect(),
             note,
-        })
-    }
-
-    /// The boundary as observers see it: the route and the critics' values of a routed chunk.
-    fn note(
-        &self,
-        critics: Option<&Refiner>,
-        q: &Query,
-        planned: &[[f64; ACTION_DIM]],
-        route: Option<ContactWindow>,
-    ) -> Result<ChunkNote> {
-        let (mut q_task, mut q_ic) = (None, None);
-        if let (Some(critics), true) = (critics, route.is_some()) {
-            let a = self.scale.normalise_chunk(planned);
-            q_task = critics.q_task(&q.context, &a)?.first().copied();
-            if critics.config().ic == IcMode::On {
-                q_ic = critics.q_ic(&q.context, &a)?.first().copied();
-            }
-        }
-        Ok(ChunkNote {
-            routed: route.is_some(),
-            window: route,
-            q_task,
-            q_ic,
         })
     }
 
@@ -358,18 +343,37 @@ impl<'a> WindowCore<'a> {
             t.terminated = !truncated;
             t.truncated = truncated;
         }
-        t.next_context = query_context(
-            reference,
-            last,
-            &self.trace,
-            self.layout,
-            self.scale,
-            self.k,
-        )?
-        .context;
+        let scale = self.open_scale.as_ref().unwrap_or(self.scale);
+        t.next_context =
+            query_context(reference, last, &self.trace, self.layout, scale, self.k)?.context;
         self.chunks.push(t);
         Ok(())
     }
+}
+
+/// The boundary as observers see it: the route and the critics' values of a routed chunk (its
+/// actions normalised by `scale`, the routed window's).
+fn note(
+    critics: Option<&Refiner>,
+    scale: &ActionScale,
+    q: &Query,
+    planned: &[[f64; ACTION_DIM]],
+    route: Option<ContactWindow>,
+) -> Result<ChunkNote> {
+    let (mut q_task, mut q_ic) = (None, None);
+    if let (Some(critics), true) = (critics, route.is_some()) {
+        let a = scale.normalise_chunk(planned);
+        q_task = critics.q_task(&q.context, &a)?.first().copied();
+        if critics.config().ic == IcMode::On {
+            q_ic = critics.q_ic(&q.context, &a)?.first().copied();
+        }
+    }
+    Ok(ChunkNote {
+        routed: route.is_some(),
+        window: route,
+        q_task,
+        q_ic,
+    })
 }
 
 #[cfg(test)]
@@ -437,6 +441,7 @@ mod tests {
         let route = routed.then_some(ContactWindow::Latch);
         let drive = WindowDrive {
             actor: None,
+            scale: None,
             noise: None,
             notes: None,
         };
@@ -488,5 +493,51 @@ mod tests {
         assert!(c[1].terminated && !c[1].truncated);
         assert_eq!(c[1].executed.len(), K, "the executed chunk stays K steps");
         assert_eq!(c[1].sources, vec![ControlSource::Human; K]);
+    }
+
+    /// In an evaluation with one refiner per window, a routed chunk's context (whose last group
+    /// is the reference chunk, normalised) is built in that window's refiner's scale, not the
+    /// core's; and the open transition's successor context at the episode's end in the same.
+    #[test]
+    fn a_routed_window_builds_its_context_in_its_own_scale() {
+        let layout = ContextLayout::default();
+        let core_scale = ActionScale::default();
+        let own = ActionScale {
+            gripper_centre_m: 0.05,
+            gripper_half_range_m: 0.02,
+            ..ActionScale::default()
+        };
+        let mut core = WindowCore::new(
+            &layout,
+            &core_scale,
+            K,
+            0,
+            Isometry3::identity(),
+            HistorySpec::default(),
+        );
+        core.observe(&obs());
+        let drive = WindowDrive {
+            actor: None,
+            scale: Some(&own),
+            noise: None,
+            notes: None,
+        };
+        let route = Some(ContactWindow::EggGrasp);
+        core.plan(&mut Still, &obs(), route, false, drive).unwrap();
+        let (q, ..) = core.current.as_ref().unwrap();
+        let gripper = q.context[q.context.len() - 1];
+        // The held 0.04 m opening: −0.5 in the window's scale, +0.14 in the core's.
+        assert!((gripper - (-0.5)).abs() < 1e-6, "{gripper}");
+        let done = steps(K, ControlSource::Policy);
+        let run = ChunkRun {
+            steps: &done,
+            planned: K,
+            episode_ended: false,
+        };
+        core.chunk_done(&mut Still, &run).unwrap();
+        core.finish(&mut Still, &obs(), Some((false, true)))
+            .unwrap();
+        let next = &core.chunks[0].next_context;
+        assert!((next[next.len() - 1] - (-0.5)).abs() < 1e-6);
     }
 }

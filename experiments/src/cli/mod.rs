@@ -4,8 +4,8 @@
 //! ([`values`]).
 
 pub mod ablate;
-pub mod action_scale;
 pub mod ablate_ref;
+pub mod action_scale;
 pub mod adapt;
 pub mod bench;
 pub mod collect;

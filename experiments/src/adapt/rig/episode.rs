@@ -301,6 +301,7 @@ impl<'x> ChunkSource<dyn Robot + 'x, RigEnd> for RigAdapt<'_, '_, '_, '_> {
             .filter(|w| *w == self.window);
         let drive = WindowDrive {
             actor: self.actor.current.as_ref().map(|(a, _)| a),
+            scale: None,
             noise: self.noise.as_mut().map(|(rng, std)| (&mut **rng, *std)),
             notes: None,
         };
