@@ -43,6 +43,19 @@ pub struct TablesConfig {
     pub reference_model: Option<PathBuf>,
 }
 
+impl TablesConfig {
+    /// Whether a directory made with `old` can be continued with these settings: the same, or
+    /// more seeds (the cells of seeds 1..=old.seeds are the same runs either way).
+    pub fn continues(&self, old: &TablesConfig) -> bool {
+        self.seeds >= old.seeds
+            && *self
+                == (TablesConfig {
+                    seeds: self.seeds,
+                    ..old.clone()
+                })
+    }
+}
+
 /// One adaptation cell.
 #[derive(Debug, Clone)]
 struct AdaptCell {
@@ -180,7 +193,7 @@ pub fn tables(
             .with_context(|| format!("cannot read {}", saved.display()))?;
         let old: TablesConfig = serde_json::from_str(&text)
             .with_context(|| format!("{} is corrupt", saved.display()))?;
-        if old != *cfg {
+        if !cfg.continues(&old) {
             bail!(
                 "{} was made with other settings ({}); repeat that command or choose another --out",
                 dir.path().display(),
@@ -478,4 +491,38 @@ fn status(adapts: &[AdaptCell], evals: &[EvalCell], failed: &[String]) -> String
         s.push_str(&format!("\nfailed this time: {}\n", failed.join(", ")));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(seeds: u64, trials: u64) -> TablesConfig {
+        TablesConfig {
+            variants: vec![Variant::RefOnly, Variant::Full],
+            seeds,
+            trials,
+            reference_model: None,
+        }
+    }
+
+    #[test]
+    fn a_directory_continues_with_the_same_settings_or_more_seeds_only() {
+        assert!(cfg(1, 30).continues(&cfg(1, 30)));
+        assert!(
+            cfg(3, 30).continues(&cfg(1, 30)),
+            "more seeds extend the tables"
+        );
+        assert!(
+            !cfg(1, 30).continues(&cfg(3, 30)),
+            "fewer seeds would hide done cells"
+        );
+        assert!(
+            !cfg(3, 10).continues(&cfg(1, 30)),
+            "other trials are other cells"
+        );
+        let mut other = cfg(1, 30);
+        other.variants.push(Variant::Rlt);
+        assert!(!other.continues(&cfg(1, 30)));
+    }
 }

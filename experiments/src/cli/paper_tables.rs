@@ -23,7 +23,8 @@ pub struct Args {
         default_value = "ref-only,rlt,full,no-ic,no-wrench"
     )]
     variants: Vec<Variant>,
-    /// Seeds per variant (1..=N): each seed adapts every window anew and evaluates on its own starts.
+    /// Seeds per variant (1..=N): each seed adapts every window anew and evaluates on its own
+    /// starts. A directory made with fewer seeds is continued with more (its done cells kept).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
     /// Autonomous trials per evaluation cell.
