@@ -1,8 +1,8 @@
 //! `torl collect` then `torl action-scale` per window: the fit on two expert demonstrations
-//! gives the window defaults' translation and gripper range exactly (the expert reaches its
-//! fastest in-window step in every episode) and a rotation within the default (the defaults were
-//! fitted on 30, whose coverage corrections rotate more); `--out` writes a table `torl adapt
-//! --config` takes; a dataset without the window's stages is refused, naming the window.
+//! gives the window defaults' gripper range exactly (the expert opens and closes the same way in
+//! every episode), the expert's nominal step, and a translation and rotation within the defaults
+//! (fitted on 30 episodes, whose coverage corrections move faster); `--out` writes a table `torl
+//! adapt --config` takes; a dataset without the window's stages is refused, naming the window.
 
 #![allow(clippy::unwrap_used)]
 
@@ -55,11 +55,6 @@ fn action_scale_fits_each_window_to_the_experts_steps() {
         assert_eq!(fitted.action_scale, written.action_scale);
         let (f, d) = (fitted.action_scale, w.action_scale());
         assert!(
-            close(f.translation_m, d.translation_m),
-            "{}: {f:?} vs {d:?}",
-            w.name()
-        );
-        assert!(
             close(f.gripper_centre_m, d.gripper_centre_m),
             "{}: {f:?}",
             w.name()
@@ -69,8 +64,19 @@ fn action_scale_fits_each_window_to_the_experts_steps() {
             "{}: {f:?}",
             w.name()
         );
+        for (fitted, default) in [
+            (f.translation_m, d.translation_m),
+            (f.rotation_rad, d.rotation_rad),
+        ] {
+            assert!(
+                fitted <= default * (1.0 + 1e-6),
+                "{}: {f:?} vs {d:?}",
+                w.name()
+            );
+        }
+        // The expert's nominal steps around each window (3 mm a step): every episode has them.
         assert!(
-            f.rotation_rad <= d.rotation_rad * (1.0 + 1e-6),
+            f.translation_m >= 0.0045 * (1.0 - 1e-4),
             "{}: {f:?}",
             w.name()
         );

@@ -159,14 +159,14 @@ impl Window {
 
     /// The action normalisation of this window's refiner: `torl action-scale --stage W` on the
     /// expert's demonstrations (`torl collect --task T --episodes 30 --seed 1`), i.e. the
-    /// reference's per-step extent in the window × 1.5, floored at 5%, capped at the
+    /// reference's per-step extent in the window (and the chunk that runs past it) × 1.5, floored at 5%, capped at the
     /// safety-limit scale and the gripper range cut to the stroke ([`torl_rl::scale_fit`], docs/design.md §4.3.2).
     pub fn action_scale(self) -> ActionScale {
         let (translation_m, rotation_rad, gripper_centre_m, gripper_half_range_m) = match self {
-            Window::Cup => (0.00225, 0.017_945_5, 0.051_875, 0.018_125),
-            Window::Latch => (0.003_589_88, 0.075, 0.035_25, 0.034_75),
-            Window::EggGrasp => (0.0045, 0.014_982_7, 0.051_875, 0.018_125),
-            Window::EggPlace => (0.00225, 0.015_189_3, 0.04, 0.001_75),
+            Window::Cup => (0.0045, 0.017_945_5, 0.051_875, 0.018_125),
+            Window::Latch => (0.0045, 0.075, 0.035_25, 0.034_75),
+            Window::EggGrasp => (0.008_763_09, 0.018_710_2, 0.051_875, 0.018_125),
+            Window::EggPlace => (0.0045, 0.015_189_3, 0.051_875, 0.018_125),
         };
         ActionScale {
             translation_m,

@@ -26,6 +26,10 @@ pub struct Args {
     /// The smallest range of a dimension, as a fraction of the safety-limit scale (in (0, 1]).
     #[arg(long, default_value_t = ScaleFit::default().floor_fraction)]
     floor_fraction: f64,
+    /// Steps of a routed chunk (the fit also covers the chunk_len − 1 steps after the window's
+    /// last row, which a chunk routed there runs).
+    #[arg(long, default_value_t = torl_rl::context::ContextLayout::default().chunk_len)]
+    chunk_len: usize,
     /// Also write the table to this TOML file (for `torl adapt --config`).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -52,6 +56,7 @@ pub fn run(a: Args) -> Result<()> {
     let (scale, rows) = fit_window(
         &dataset,
         a.stage.contact_window(),
+        a.chunk_len,
         &fit,
         &ActionScale::default(),
     )
