@@ -21,6 +21,10 @@ pub struct TargetConfig {
     pub lambda_task: f64,
     /// Weight λ_ic of the IC hinge. Default 1.0.
     pub lambda_ic: f64,
+    /// Weight of each action dimension's squared error in `L_bc` (x, y, z, rx, ry, rz, gripper),
+    /// the same at every step of the chunk. Default 1 each: the error in the actor's normalised
+    /// units. `torl adapt` derives it from its `bc_units` setting.
+    pub bc_weights: [f64; 7],
     /// Range `[lo, hi]` of the return an episode can earn: the sparse success reward gives
     /// `[0, 1]`. Bootstrapped target values are clipped to it (the IC critic's to
     /// `[lo − c_int, hi]`), which stops the runaway overestimation of a critic trained many times
@@ -39,6 +43,7 @@ impl Default for TargetConfig {
             lambda_bc: 1.0,
             lambda_task: 1.0,
             lambda_ic: 1.0,
+            bc_weights: [1.0; 7],
             return_range: [0.0, 1.0],
         }
     }

@@ -233,6 +233,19 @@ impl ActionScale {
         Ok(())
     }
 
+    /// The behaviour-cloning weights that measure an error in this scale's normalised units as
+    /// the same error in `metric`'s units: `(s_d / m_d)²` per dimension (translation, rotation and
+    /// gripper half-range). A step `δ` off the target in physical units is `δ / s_d` here, and
+    /// weighted `(s_d / m_d)²` its squared error is `(δ / m_d)²`, whatever this scale.
+    pub fn bc_weights_in(&self, metric: &ActionScale) -> [f64; ACTION_DIM] {
+        let ratio = |s: f64, m: f64| (s / m).powi(2);
+        std::array::from_fn(|i| match i {
+            0..=2 => ratio(self.translation_m, metric.translation_m),
+            3..=5 => ratio(self.rotation_rad, metric.rotation_rad),
+            _ => ratio(self.gripper_half_range_m, metric.gripper_half_range_m),
+        })
+    }
+
     /// A chunk, flattened step-major and normalised.
     pub fn normalise_chunk(&self, chunk: &[[f64; ACTION_DIM]]) -> Vec<f32> {
         chunk.iter().flat_map(|a| self.normalise(a)).collect()
@@ -250,6 +263,34 @@ impl ActionScale {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bc_weights_measure_a_physical_error_in_the_metrics_units() {
+        let fine = ActionScale {
+            translation_m: 0.005,
+            rotation_rad: 0.05,
+            gripper_centre_m: 0.05,
+            gripper_half_range_m: 0.0175,
+        };
+        let limits = ActionScale::default();
+        let w = fine.bc_weights_in(&limits);
+        // 2 mm, 0.02 rad and 7 mm off, through the fine scale and weighted, cost what they cost
+        // in the limits' units.
+        let err = [0.002, 0.0, 0.0, 0.02, 0.0, 0.0, 0.007];
+        for d in [0, 3, 6] {
+            let (s, m) = match d {
+                0 => (fine.translation_m, limits.translation_m),
+                3 => (fine.rotation_rad, limits.rotation_rad),
+                _ => (fine.gripper_half_range_m, limits.gripper_half_range_m),
+            };
+            let weighted = w[d] * (err[d] / s).powi(2);
+            assert!(
+                (weighted - (err[d] / m).powi(2)).abs() < 1e-12,
+                "dimension {d}"
+            );
+        }
+        assert_eq!(limits.bc_weights_in(&limits), [1.0; ACTION_DIM]);
+    }
 
     fn parts<'a>(
         proprio: &'a [f64],

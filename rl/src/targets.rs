@@ -115,15 +115,17 @@ pub fn bc_targets<'a, A>(
         .collect()
 }
 
-/// The squared-error behaviour-cloning loss of one chunk, `Σ_j ‖a_φ,j − a_bc,j‖²`.
-pub fn bc_loss(actor: &[[f64; 7]], bc: &[&[f64; 7]]) -> f64 {
+/// The squared-error behaviour-cloning loss of one chunk, `Σ_j Σ_d w_d (a_φ,j,d − a_bc,j,d)²`,
+/// with `weights` = `w` per action dimension (all 1: `Σ_j ‖a_φ,j − a_bc,j‖²`).
+pub fn bc_loss(actor: &[[f64; 7]], bc: &[&[f64; 7]], weights: &[f64; 7]) -> f64 {
     actor
         .iter()
         .zip(bc)
         .map(|(a, b)| {
             a.iter()
                 .zip(b.iter())
-                .map(|(x, y)| (x - y).powi(2))
+                .zip(weights)
+                .map(|((x, y), w)| w * (x - y).powi(2))
                 .sum::<f64>()
         })
         .sum()
@@ -280,11 +282,25 @@ mod tests {
         assert_eq!(bc[6], &executed[6]);
         assert_eq!(bc[7], &reference[7]);
         assert!(
-            (bc_loss(&reference, &bc)
+            (bc_loss(&reference, &bc, &c.bc_weights)
                 - (0..7).map(|i| 7.0 * (2.0 * i as f64).powi(2)).sum::<f64>())
             .abs()
                 < EPS
         );
+    }
+
+    /// Each dimension's squared error is scaled by its weight at every step of the chunk.
+    #[test]
+    fn the_bc_weights_scale_each_dimensions_error_at_every_step() {
+        let actor = vec![[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0]; 3];
+        let target = [0.0; 7];
+        let bc: Vec<&[f64; 7]> = vec![&target; 3];
+        let w = [4.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.25];
+        // 3 steps × (4 × 1² + 0.25 × 2²) = 3 × 5.
+        assert!((bc_loss(&actor, &bc, &w) - 15.0).abs() < EPS);
+        assert!((bc_loss(&actor, &bc, &[1.0; 7]) - 15.0).abs() < EPS);
+        let w2 = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0];
+        assert!((bc_loss(&actor, &bc, &w2) - 3.0).abs() < EPS);
     }
 
     /// A terminal chunk (the episode succeeded or failed inside it) never bootstraps, and a

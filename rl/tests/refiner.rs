@@ -53,6 +53,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         lambda_task: 1.3,
         lambda_ic: 2.1,
         intervention_cost: 0.8,
+        bc_weights: [1.0, 2.0, 0.5, 1.0, 3.0, 1.0, 0.25],
         ..TargetConfig::default()
     };
     let (b, a) = (33, 70);
@@ -92,7 +93,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         col(&disc, &dev),
     ));
     let mat = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, a]), &dev);
-    let bc = bc_losses(mat(&a_phi), mat(&a_bc));
+    let bc = bc_losses(mat(&a_phi), mat(&a_bc), &cfg.bc_weights);
     let hinge = ic_hinges(col(&q_ref, &dev), col(&q_phi, &dev));
     let loss = actor_objective(bc.clone(), col(&q_task, &dev), Some(hinge.clone()), &cfg)
         .into_scalar::<f32>();
@@ -138,7 +139,7 @@ fn batched_targets_and_actor_terms_match_the_scalar_formulas() {
         };
         let (phi, tgt) = (steps(&a_phi), steps(&a_bc));
         let tgt_refs: Vec<&[f64; 7]> = tgt.iter().collect();
-        let want_bc = targets::bc_loss(&phi, &tgt_refs);
+        let want_bc = targets::bc_loss(&phi, &tgt_refs, &cfg.bc_weights);
         assert!(
             close(f64::from(bc[i]), want_bc, 1e-5),
             "{i}: {} vs {want_bc}",

@@ -112,11 +112,14 @@ fn write_run_configs(
 }
 
 /// Writes each run's complete configuration into its directory ([`RUN_CONFIG`]) unless the run
-/// has finished (a finished run keeps the file it ran with). All are serialised before any is
-/// written, so a bad setting writes nothing.
+/// has finished (a finished run keeps the file it ran with). A run whose directory already holds
+/// other settings (a grid continued with another `--config`) is refused, naming the setting, so
+/// one grid never mixes settings. All are checked and serialised before any is written, so a bad
+/// setting writes nothing.
 pub fn write_unfinished(runs: &[(PathBuf, AdaptConfig)]) -> Result<()> {
     let mut texts = Vec::new();
     for (dir, c) in runs {
+        check_same_settings(dir, c)?;
         let text = c
             .to_toml()
             .map_err(|e| anyhow::anyhow!("cannot write the settings of {}: {e}", dir.display()))?;
@@ -128,6 +131,28 @@ pub fn write_unfinished(runs: &[(PathBuf, AdaptConfig)]) -> Result<()> {
         }
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         write_atomic(&dir.join(RUN_CONFIG), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Refuses `c` for the run in `dir` if `dir` already holds settings that differ from it. The saved
+/// file is read over the defaults of its window and variant, so a setting added to torl after the
+/// run started takes its default, as it did for that run.
+fn check_same_settings(dir: &Path, c: &AdaptConfig) -> Result<()> {
+    let path = dir.join(RUN_CONFIG);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let saved = AdaptConfig::for_window(c.stage, c.variant, c.scene.clone())
+        .with_overrides(&text)
+        .and_then(AdaptConfig::resolve)
+        .map_err(|e| anyhow::anyhow!("{} is not a run's settings: {e}", path.display()))?;
+    if let Some(field) = saved.first_difference(c) {
+        bail!(
+            "{} was started with other settings (`{field}` differs): repeat the command it was \
+             started with (the same --config) or choose another --out",
+            dir.display()
+        );
     }
     Ok(())
 }
@@ -236,6 +261,40 @@ mod tests {
             |v: Variant, seed: u64| settings(v, seed).map(|c| AdaptConfig { seed: 9, ..c });
         let e = write_run_configs(&cfg, &all, &renamed).unwrap_err();
         assert!(e.to_string().contains("seed 9"), "{e}");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn a_grid_continued_with_other_settings_is_refused_by_field_and_writes_nothing() {
+        let out = std::env::temp_dir().join(format!("torl-ablate-mix-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let cfg = AblateConfig {
+            window: Window::Cup,
+            variants: vec![Variant::Full],
+            seeds: 2,
+            jobs: 1,
+        };
+        let settings = |units: &'static str| {
+            move |v: Variant, seed: u64| -> Result<AdaptConfig> {
+                let mut c = AdaptConfig::for_window(Window::Cup, v, "/scenes/s.toml".into());
+                c.seed = seed;
+                c.with_overrides(&format!("bc_units = \"{units}\"\n"))
+                    .and_then(AdaptConfig::resolve)
+                    .map_err(anyhow::Error::msg)
+            }
+        };
+        let all = jobs(&cfg, &out);
+        write_run_configs(&cfg, &all, &settings("scale")).unwrap();
+        let before = std::fs::read_to_string(all[1].dir.join(RUN_CONFIG)).unwrap();
+        // The same settings continue.
+        write_run_configs(&cfg, &all, &settings("scale")).unwrap();
+        // Other settings are refused, naming the setting, and no file changes.
+        std::fs::remove_file(all[0].dir.join(RUN_CONFIG)).unwrap();
+        let e = write_run_configs(&cfg, &all, &settings("limits")).unwrap_err();
+        assert!(e.to_string().contains("`bc_units` differs"), "{e}");
+        assert!(!all[0].dir.join(RUN_CONFIG).exists());
+        let after = std::fs::read_to_string(all[1].dir.join(RUN_CONFIG)).unwrap();
+        assert_eq!(before, after);
         let _ = std::fs::remove_dir_all(&out);
     }
 

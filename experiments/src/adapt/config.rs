@@ -189,6 +189,20 @@ impl Window {
     }
 }
 
+/// The units the behaviour-cloning error is measured in (docs/design.md §4.3.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcUnits {
+    /// The window's own action scale: the actor's normalised units (scenarios W2, W3). A finer
+    /// scale then weighs BC more against Q.
+    #[default]
+    Scale,
+    /// The rig's per-step safety limits, the same in every window ([`ActionScale::default`]): the
+    /// pull back to the target per physical millimetre does not depend on the window's scale
+    /// (scenario W4).
+    Limits,
+}
+
 /// Where routes come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -260,6 +274,10 @@ pub struct AdaptConfig {
     pub layout: ContextLayout,
     /// Action normalisation. Default: the window's fitted scale ([`Window::action_scale`]).
     pub action_scale: ActionScale,
+    /// Units of the behaviour-cloning error, `scale` or `limits`; `refiner.targets.bc_weights` is
+    /// derived from it when the run starts. Default `scale`.
+    #[serde(default)]
+    pub bc_units: BcUnits,
     /// Control steps between the refinement context's wrench-history samples (their number is
     /// `layout.history_len`). Default 4 (J = 10 samples over 2 s at 20 Hz, paper §3.1).
     pub wrench_history_stride_steps: usize,
@@ -305,6 +323,22 @@ pub struct AdaptConfig {
     pub reference_model: Option<PathBuf>,
 }
 
+/// The first key path at which two tables differ.
+fn table_difference(a: &toml::Table, b: &toml::Table, prefix: &str) -> Option<String> {
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter().find_map(|k| {
+        let path = format!("{prefix}{k}");
+        match (a.get(k), b.get(k)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                table_difference(x, y, &format!("{path}."))
+            }
+            (x, y) => (x != y).then_some(path),
+        }
+    })
+}
+
 fn yes() -> bool {
     true
 }
@@ -344,6 +378,7 @@ impl AdaptConfig {
             refiner,
             layout: ContextLayout::default(),
             action_scale: window.action_scale(),
+            bc_units: BcUnits::Scale,
             wrench_history_stride_steps: HistorySpec::default().stride_steps,
             utd: 5,
             batch_size: 256,
@@ -392,6 +427,15 @@ impl AdaptConfig {
     /// This configuration as TOML that [`AdaptConfig::with_overrides`] reads back to it.
     pub fn to_toml(&self) -> Result<String, String> {
         toml::to_string(self).map_err(|e| e.to_string())
+    }
+
+    /// The dotted name of the first setting in which `other` differs from this one (`None` if
+    /// none), e.g. `refiner.targets.bc_weights`.
+    pub fn first_difference(&self, other: &Self) -> Option<String> {
+        let (Ok(a), Ok(b)) = (toml::Table::try_from(self), toml::Table::try_from(other)) else {
+            return (self != other).then(|| "(unserialisable settings)".into());
+        };
+        table_difference(&a, &b, "")
     }
 
     /// The learner's schedule (the same one the rig's background learner follows).
@@ -457,6 +501,10 @@ impl AdaptConfig {
             ));
         }
         self.action_scale.check_within(&ActionScale::default())?;
+        self.refiner.targets.bc_weights = match self.bc_units {
+            BcUnits::Scale => [1.0; 7],
+            BcUnits::Limits => self.action_scale.bc_weights_in(&ActionScale::default()),
+        };
         if !(self.exploration_std.is_finite() && self.exploration_std >= 0.0) {
             return Err(format!(
                 "`exploration_std` must be >= 0, got {}",
@@ -569,5 +617,44 @@ mod tests {
             let e = c.resolve().unwrap_err();
             assert!(e.contains("budget_min"), "{e}");
         }
+    }
+
+    #[test]
+    fn bc_in_limit_units_weighs_each_dimension_by_its_scale_ratio() {
+        let scene = std::path::PathBuf::from("scene.toml");
+        let cup = AdaptConfig::for_window(Window::Cup, Variant::Full, scene.clone());
+        assert_eq!(
+            cup.clone().resolve().unwrap().refiner.targets.bc_weights,
+            [1.0; 7]
+        );
+        let limits = cup.with_overrides("bc_units = \"limits\"\n").unwrap();
+        let w = limits.resolve().unwrap().refiner.targets.bc_weights;
+        let s = Window::Cup.action_scale();
+        let l = ActionScale::default();
+        assert!((w[0] - (s.translation_m / l.translation_m).powi(2)).abs() < 1e-12);
+        assert!((w[4] - (s.rotation_rad / l.rotation_rad).powi(2)).abs() < 1e-12);
+        assert!((w[6] - (s.gripper_half_range_m / l.gripper_half_range_m).powi(2)).abs() < 1e-12);
+        assert!(
+            w.iter().all(|x| *x < 1.0),
+            "the cup's scale is finer than the limits"
+        );
+        let e = AdaptConfig::for_window(Window::Cup, Variant::Full, scene)
+            .with_overrides("bc_units = \"meters\"\n")
+            .unwrap_err();
+        assert!(e.contains("meters") || e.contains("bc_units"), "{e}");
+    }
+
+    #[test]
+    fn the_first_difference_names_the_nested_setting() {
+        let a = AdaptConfig::new(Variant::Full, "s.toml".into());
+        assert_eq!(a.first_difference(&a.clone()), None);
+        let mut b = a.clone();
+        b.refiner.targets.lambda_ic = 2.0;
+        assert_eq!(
+            a.first_difference(&b).as_deref(),
+            Some("refiner.targets.lambda_ic")
+        );
+        let c = a.clone().with_overrides("bc_units = \"limits\"\n").unwrap();
+        assert_eq!(a.first_difference(&c).as_deref(), Some("bc_units"));
     }
 }

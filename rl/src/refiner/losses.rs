@@ -1,8 +1,8 @@
 //! The batched formulas of the refiner's update (eqs. 3–4), one tensor op per term, exactly the
 //! scalar rules of [`crate::targets`] (tested against them).
 
-use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
+use burn::tensor::{Tensor, TensorData};
 
 use crate::config::TargetConfig;
 
@@ -48,13 +48,22 @@ pub fn ic_targets(
     ret - boundary.mul_scalar(intervention_cost) + keep * next_q_min * discount
 }
 
-/// `L_bc = Σ_j ‖a_φ,j − a_bc,j‖²` per sample ([`crate::targets::bc_loss`]).
+/// `L_bc = Σ_j Σ_d w_d (a_φ,j,d − a_bc,j,d)²` per sample ([`crate::targets::bc_loss`]), `weights`
+/// = `w` per action dimension, tiled over the chunk's steps (step-major, 7 values a step: element
+/// `i` has weight `w[i mod 7]`).
 ///
 /// # Shapes
 /// - `actor`, `bc`: `[B, A]` → `[B, 1]`
-pub fn bc_losses(actor: Tensor<2>, bc: Tensor<2>) -> Tensor<2> {
+pub fn bc_losses(actor: Tensor<2>, bc: Tensor<2>, weights: &[f64; 7]) -> Tensor<2> {
     let d = actor - bc;
-    (d.clone() * d).sum_dim(1)
+    let sq = d.clone() * d;
+    if weights.iter().all(|w| *w == 1.0) {
+        return sq.sum_dim(1);
+    }
+    let [_, a] = sq.dims();
+    let tiled: Vec<f32> = (0..a).map(|i| weights[i % 7] as f32).collect();
+    let w = Tensor::<2>::from_data(TensorData::new(tiled, [1, a]), &sq.device());
+    (sq * w).sum_dim(1)
 }
 
 /// `ΔQ_ic = [min Q_ic(c, A_ref) − min Q_ic(c, A_φ)]_+` per sample ([`crate::targets::ic_hinge`]).

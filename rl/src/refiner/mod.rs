@@ -544,7 +544,12 @@ impl Refiner {
                 ic_hinges(q_ref, twin_min(&frozen[2..4], &x_phi))
             });
             let a_bc = tensor2(&batch.a_bc, b, adim, dev).autodiff();
-            let loss = actor_objective(bc_losses(a_phi, a_bc), q_task_phi, hinge, &cfg.targets);
+            let loss = actor_objective(
+                bc_losses(a_phi, a_bc, &cfg.targets.bc_weights),
+                q_task_phi,
+                hinge,
+                &cfg.targets,
+            );
             let value = scalar(loss.clone().inner());
             let grads = loss.backward();
             let actor = std::mem::take(&mut self.actor);
