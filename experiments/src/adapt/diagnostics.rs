@@ -137,6 +137,48 @@ pub struct Diagnostics {
     /// labelled by the operator's shadow (`super::overcredit`; None: nothing learns).
     #[serde(default)]
     pub heldout: Option<super::overcredit::HeldOut>,
+    /// Where the run's operator would have taken over in the final evaluation (its shadow), against
+    /// what each trial did without it (None: runs made before this was measured).
+    #[serde(default)]
+    pub operator_calls: Option<OperatorCalls>,
+}
+
+/// How well the run's operator's take-overs pick the trials that fail, read from the final
+/// evaluation with the operator as a shadow (it marks where it would take over and never acts).
+/// A human who steps in only to prevent a failure makes no needless take-over; every one this
+/// operator makes online is a human segment, and boundary, in the replay that the trial did not
+/// need (docs/design.md §6.4.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct OperatorCalls {
+    /// Trials.
+    pub trials: u64,
+    /// Trials the shadow would have taken over.
+    pub takeovers: u64,
+    /// Of those, trials that succeeded on their own: take-overs the trial did not need.
+    pub needless: u64,
+    /// Trials that failed with no take-over: failures the operator would have let happen.
+    pub unflagged_failures: u64,
+}
+
+impl OperatorCalls {
+    /// The calls of the probed trials `logs`.
+    pub fn of(logs: &[super::episode::EpisodeLog]) -> Self {
+        let mut c = OperatorCalls::default();
+        for l in logs {
+            c.trials += 1;
+            let ok = l.autonomous_success();
+            match (l.shadow_takeover_step.is_some(), ok) {
+                (true, true) => {
+                    c.takeovers += 1;
+                    c.needless += 1;
+                }
+                (true, false) => c.takeovers += 1,
+                (false, false) => c.unflagged_failures += 1,
+                (false, true) => {}
+            }
+        }
+        c
+    }
 }
 
 /// The final actor's chunk against the reference's on the same contexts, in robot units: what
@@ -364,12 +406,52 @@ pub fn diagnose(
         last_50: human_stats(episodes, 50),
         actor_gap: gap,
         heldout: None,
+        operator_calls: None,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn operator_calls_split_take_overs_by_what_the_trial_did_alone() {
+        use super::super::episode::EpisodeLog;
+        use torl_sim::task::Outcome;
+        let log = |outcome: Outcome, human_steps: u64, takeover: Option<u64>| EpisodeLog {
+            episode: 0,
+            outcome,
+            duration_s: 1.0,
+            steps: 20,
+            human_steps,
+            interventions: 0,
+            window_chunks: 1,
+            route_mismatches: 0,
+            queries: 2,
+            subtasks_done: 0,
+            chunks: Vec::new(),
+            shadow_takeover_step: takeover,
+            rows: Vec::new(),
+        };
+        let logs = [
+            log(Outcome::Success, 0, Some(5)),       // needless
+            log(Outcome::Success, 0, Some(9)),       // needless
+            log(Outcome::CupRimHangUp, 0, Some(12)), // called a failure
+            log(Outcome::CupDrop, 0, None),          // missed
+            log(Outcome::Success, 0, None),          // left alone, fine
+            log(Outcome::Success, 3, None),          // not autonomous: a failure here
+        ];
+        let c = OperatorCalls::of(&logs);
+        assert_eq!(
+            c,
+            OperatorCalls {
+                trials: 6,
+                takeovers: 3,
+                needless: 2,
+                unflagged_failures: 2,
+            }
+        );
+    }
 
     #[test]
     fn the_actor_gap_is_measured_in_robot_units() {

@@ -343,9 +343,10 @@ pub fn adapt(
         _ => WindowPolicy::Reference,
     };
     let record = recorder.as_mut().map(|r| (r, store.refiner()));
-    // A refiner that drove is probed: the final trials run with the operator as a shadow.
+    // The final trials run with the operator as a shadow (which changes nothing they do): where it
+    // would take over, and, for a refiner that drove, the held-out critic diagnostics.
     let probed = store.refiner().filter(|_| state.warmed_up);
-    let mut probe = probed.map(|_| Vec::new());
+    let mut probe = Vec::new();
     let evaluation = evaluate(
         &mut w,
         cfg,
@@ -354,12 +355,13 @@ pub fn adapt(
         (cfg.eval_trials, u64::MAX),
         jobs,
         record,
-        probe.as_mut(),
+        Some(&mut probe),
     )?;
-    let heldout = match (probed, &probe) {
-        (Some(r), Some(logs)) => Some(heldout(&mut w, cfg, &policy, r, logs)?),
-        _ => None,
+    let heldout = match probed {
+        Some(r) => Some(heldout(&mut w, cfg, &policy, r, &probe)?),
+        None => None,
     };
+    let operator_calls = Some(diagnostics::OperatorCalls::of(&probe));
     if let Some(r) = recorder {
         r.recorder.finish()?;
     }
@@ -375,6 +377,7 @@ pub fn adapt(
     )?;
     let diagnostics = diagnostics::Diagnostics {
         heldout,
+        operator_calls,
         ..diagnostics
     };
     let wall_s = run_wall0 + started.elapsed().as_secs_f64();

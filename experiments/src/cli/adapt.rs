@@ -227,6 +227,12 @@ pub fn run(a: Args) -> Result<()> {
             .unwrap_or("-".into()),
         d.last_50.interventions_per_episode
     );
+    if let Some(c) = &d.operator_calls {
+        println!(
+            "operator (shadow, final evaluation): would take over {} of {} trials, {} of them needlessly (the trial succeeded on its own); {} failures it would not have called",
+            c.takeovers, c.trials, c.needless, c.unflagged_failures
+        );
+    }
     if let Some(g) = &d.actor_gap {
         println!(
             "actor vs reference on {} replay contexts: chunk endpoints {:.1} mm apart (p50; p90 {:.1}) against a reference travel of {:.1} mm; gripper {:.2} mm apart on average",
