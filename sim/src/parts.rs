@@ -130,6 +130,11 @@ impl Operator<'_> {
         self.operator.interventions().first().map(|i| i.started_s)
     }
 
+    /// What triggered that first take-over.
+    pub fn first_trigger(&self) -> Option<crate::operator::Trigger> {
+        self.operator.interventions().first().map(|i| i.trigger)
+    }
+
     /// Runs `f` on what the operator sees of `robot` during `stage`.
     fn see<T>(
         &mut self,

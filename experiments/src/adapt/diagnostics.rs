@@ -148,7 +148,7 @@ pub struct Diagnostics {
 /// A human who steps in only to prevent a failure makes no needless take-over; every one this
 /// operator makes online is a human segment, and boundary, in the replay that the trial did not
 /// need (docs/design.md §6.4.3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct OperatorCalls {
     /// Trials.
     pub trials: u64,
@@ -158,6 +158,18 @@ pub struct OperatorCalls {
     pub needless: u64,
     /// Trials that failed with no take-over: failures the operator would have let happen.
     pub unflagged_failures: u64,
+    /// Take-overs and needless ones by what triggered them (`cup_off_holder`, …).
+    #[serde(default)]
+    pub by_trigger: BTreeMap<String, TriggerCalls>,
+}
+
+/// One trigger's share of [`OperatorCalls`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct TriggerCalls {
+    /// Trials it would have taken over.
+    pub takeovers: u64,
+    /// Of those, trials that succeeded on their own.
+    pub needless: u64,
 }
 
 impl OperatorCalls {
@@ -167,6 +179,17 @@ impl OperatorCalls {
         for l in logs {
             c.trials += 1;
             let ok = l.autonomous_success();
+            if l.shadow_takeover_step.is_some() {
+                let name = l.shadow_trigger.map_or("unknown".to_string(), |t| {
+                    serde_json::to_value(t)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_string))
+                        .unwrap_or_else(|| format!("{t:?}"))
+                });
+                let t = c.by_trigger.entry(name).or_default();
+                t.takeovers += 1;
+                t.needless += u64::from(ok);
+            }
             match (l.shadow_takeover_step.is_some(), ok) {
                 (true, true) => {
                     c.takeovers += 1;
@@ -417,6 +440,7 @@ mod tests {
     #[test]
     fn operator_calls_split_take_overs_by_what_the_trial_did_alone() {
         use super::super::episode::EpisodeLog;
+        use torl_sim::operator::Trigger;
         use torl_sim::task::Outcome;
         let log = |outcome: Outcome, human_steps: u64, takeover: Option<u64>| EpisodeLog {
             episode: 0,
@@ -431,6 +455,13 @@ mod tests {
             subtasks_done: 0,
             chunks: Vec::new(),
             shadow_takeover_step: takeover,
+            shadow_trigger: takeover.map(|s| {
+                if s < 10 {
+                    Trigger::CupOffHolder
+                } else {
+                    Trigger::UnsafeContact
+                }
+            }),
             rows: Vec::new(),
         };
         let logs = [
@@ -449,6 +480,22 @@ mod tests {
                 takeovers: 3,
                 needless: 2,
                 unflagged_failures: 2,
+                by_trigger: BTreeMap::from([
+                    (
+                        "cup_off_holder".to_string(),
+                        TriggerCalls {
+                            takeovers: 2,
+                            needless: 2
+                        }
+                    ),
+                    (
+                        "unsafe_contact".to_string(),
+                        TriggerCalls {
+                            takeovers: 1,
+                            needless: 0
+                        }
+                    ),
+                ]),
             }
         );
     }

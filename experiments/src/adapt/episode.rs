@@ -139,6 +139,8 @@ pub struct EpisodeLog {
     /// The control step (steps into the episode) at which a shadow operator would first have
     /// taken over; it may lie past the episode's end (probes only).
     pub shadow_takeover_step: Option<u64>,
+    /// What would have triggered that take-over (probes only).
+    pub shadow_trigger: Option<torl_sim::operator::Trigger>,
     /// Every step as a dataset row with its stage name (collection only; empty otherwise): the
     /// run's rollouts (`rollouts/`, [`torl_policy::dataset`]), with the reference's action as the
     /// row's `label` and the control source as recorded.
@@ -472,6 +474,10 @@ pub fn run_episode<'a>(
         .filter(|o| o.is_shadow())
         .and_then(|o| o.first_takeover_s())
         .map(|t| (t / period_s).round() as u64);
+    let shadow_trigger = operator
+        .as_ref()
+        .filter(|o| o.is_shadow())
+        .and_then(|o| o.first_trigger());
     let log = EpisodeLog {
         episode: spec.episode,
         outcome: run.outcome,
@@ -492,6 +498,7 @@ pub fn run_episode<'a>(
         },
         chunks,
         shadow_takeover_step,
+        shadow_trigger,
         rows: rollout.rows,
     };
     if let Some(r) = recording {

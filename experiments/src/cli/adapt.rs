@@ -232,6 +232,12 @@ pub fn run(a: Args) -> Result<()> {
             "operator (shadow, final evaluation): would take over {} of {} trials, {} of them needlessly (the trial succeeded on its own); {} failures it would not have called",
             c.takeovers, c.trials, c.needless, c.unflagged_failures
         );
+        for (name, t) in &c.by_trigger {
+            println!(
+                "  {name}: {} take-overs, {} needless",
+                t.takeovers, t.needless
+            );
+        }
     }
     if let Some(g) = &d.actor_gap {
         println!(
