@@ -121,8 +121,13 @@ pub struct OperatorConfig {
     /// object triggers a take-over, m. Default 0.015.
     pub landing_band_m: f64,
     /// Distance of the held egg from its holder's centre that triggers in the band, m. Default
-    /// 0.0015.
+    /// 0.0015. A value at or past the seat's reach (seat radius + egg radius) never fires.
     pub egg_nest_offset_m: f64,
+    /// Fraction of the holder-collision force at which a held egg pressing on its holder triggers
+    /// (`EggPressing`: the egg lowered onto the seat off centre pushes against it), 1; 0 turns the
+    /// trigger off. Default 0 (off; scenario W5 sets 0.6, the fixture-force fraction of
+    /// `unsafe_force_fraction`).
+    pub egg_press_fraction: f64,
     /// Slide of the held egg down the grasp since it was first held that triggers, m. Default
     /// 0.003.
     pub egg_sag_m: f64,
@@ -157,6 +162,7 @@ impl Default for OperatorConfig {
             latch_slip_min_angle_rad: 0.05,
             landing_band_m: 0.015,
             egg_nest_offset_m: 0.0015,
+            egg_press_fraction: 0.0,
             egg_sag_m: 0.003,
             stall_s: 0.1,
             stall_advance_rad: 0.005,

@@ -28,6 +28,8 @@ pub enum Trigger {
     EggOffNest,
     /// The held egg is sliding down in the grasp.
     EggSagging,
+    /// The held egg presses on its holder near the collision force (off by default).
+    EggPressing,
     /// The held latch stopped turning short of the lock (`nudge` profile).
     LatchStall,
     /// A pad reads well under what the latch grip should (`predictive` profile).
@@ -156,6 +158,13 @@ pub fn trigger(
     {
         return Some(Trigger::EggOffNest);
     }
+    if config.egg_press_fraction > 0.0
+        && egg_held
+        && s.egg_holder_force_n
+            > config.egg_press_fraction * scene.criteria.holder_collision_force_n
+    {
+        return Some(Trigger::EggPressing);
+    }
     if let Some(held) = memory.egg_hold_offset_m
         && egg_held
         && s.tcp_position_m[2] - s.egg.position_m[2] > held + config.egg_sag_m
@@ -225,6 +234,28 @@ mod tests {
             trigger(&egg, &scene, &c, &fresh),
             None,
             "too late to help a broken egg"
+        );
+        let mut pressing = s.clone();
+        pressing.pads_on_egg = [true, true];
+        pressing.egg_holder_force_n = 0.7 * scene.criteria.holder_collision_force_n;
+        assert_eq!(
+            trigger(&pressing, &scene, &c, &fresh),
+            None,
+            "off by default"
+        );
+        let press = OperatorConfig {
+            egg_press_fraction: 0.6,
+            ..c.clone()
+        };
+        assert_eq!(
+            trigger(&pressing, &scene, &press, &fresh),
+            Some(Trigger::EggPressing)
+        );
+        pressing.egg_holder_force_n = 0.5 * scene.criteria.holder_collision_force_n;
+        assert_eq!(
+            trigger(&pressing, &scene, &press, &fresh),
+            None,
+            "below the fraction"
         );
         let mut slip = s.clone();
         slip.latch_angle_rad = 0.3;
