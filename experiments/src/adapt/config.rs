@@ -297,6 +297,10 @@ pub struct AdaptConfig {
     /// action scale: 0.05 is 0.11 mm a step on the cup's scale, 0.18 mm on the latch's). Default
     /// 0.05. Never in evaluation.
     pub exploration_std: f64,
+    /// The gripper's exploration std as a fraction of `exploration_std` (0: the gripper runs as
+    /// the actor commands it, 1: as every other dimension). Default 1.
+    #[serde(default = "one")]
+    pub exploration_gripper_fraction: f64,
     /// Simulated minutes between adaptation-curve points (each also a checkpoint). Default 5.
     pub curve_every_min: f64,
     /// Window of online episodes behind each curve point, simulated minutes. Default 10.
@@ -343,6 +347,10 @@ fn yes() -> bool {
     true
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 impl AdaptConfig {
     /// The refinement context's wrench history.
     pub fn history(&self) -> HistorySpec {
@@ -387,6 +395,7 @@ impl AdaptConfig {
             snapshot_every: 100,
             checkpoint_every: 1000,
             exploration_std: 0.05,
+            exploration_gripper_fraction: 1.0,
             curve_every_min: 5.0,
             curve_window_min: 10.0,
             curve_eval_trials: 10,
@@ -436,6 +445,18 @@ impl AdaptConfig {
             return (self != other).then(|| "(unserialisable settings)".into());
         };
         table_difference(&a, &b, "")
+    }
+
+    /// The exploration noise's std per action dimension on the normalised window chunk during
+    /// collection: `exploration_std`, the gripper's scaled by `exploration_gripper_fraction`; none
+    /// for a variant that does not learn.
+    pub fn exploration_noise(&self) -> [f64; torl_hw::types::ACTION_DIM] {
+        if !self.variant.learns() {
+            return [0.0; torl_hw::types::ACTION_DIM];
+        }
+        let mut std = [self.exploration_std; torl_hw::types::ACTION_DIM];
+        std[torl_hw::types::ACTION_DIM - 1] *= self.exploration_gripper_fraction;
+        std
     }
 
     /// The learner's schedule (the same one the rig's background learner follows).
@@ -505,6 +526,14 @@ impl AdaptConfig {
             BcUnits::Scale => [1.0; 7],
             BcUnits::Limits => self.action_scale.bc_weights_in(&ActionScale::default()),
         };
+        if !(self.exploration_gripper_fraction.is_finite()
+            && self.exploration_gripper_fraction >= 0.0)
+        {
+            return Err(format!(
+                "`exploration_gripper_fraction` must be >= 0, got {}",
+                self.exploration_gripper_fraction
+            ));
+        }
         if !(self.exploration_std.is_finite() && self.exploration_std >= 0.0) {
             return Err(format!(
                 "`exploration_std` must be >= 0, got {}",
@@ -656,5 +685,30 @@ mod tests {
         );
         let c = a.clone().with_overrides("bc_units = \"limits\"\n").unwrap();
         assert_eq!(a.first_difference(&c).as_deref(), Some("bc_units"));
+    }
+
+    #[test]
+    fn exploration_noise_is_per_dimension_and_off_without_learning() {
+        let scene = std::path::PathBuf::from("scene.toml");
+        let full = AdaptConfig::for_window(Window::EggPlace, Variant::Full, scene.clone());
+        assert_eq!(full.exploration_noise(), [0.05; 7]);
+        let still = full
+            .clone()
+            .with_overrides("exploration_gripper_fraction = 0.0\n")
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(
+            still.exploration_noise(),
+            [0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.0]
+        );
+        let reference = AdaptConfig::for_window(Window::EggPlace, Variant::RefOnly, scene);
+        assert_eq!(reference.exploration_noise(), [0.0; 7]);
+        let e = full
+            .with_overrides("exploration_gripper_fraction = -1.0\n")
+            .unwrap()
+            .resolve()
+            .unwrap_err();
+        assert!(e.contains("exploration_gripper_fraction"), "{e}");
     }
 }

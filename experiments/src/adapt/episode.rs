@@ -97,8 +97,9 @@ pub enum Mode<'a> {
         operator: &'a mut SimOperator,
         /// Exploration noise stream of this episode.
         noise: &'a mut ChaCha8Rng,
-        /// Standard deviation of the exploration noise on the normalised window chunk (0 = none).
-        noise_std: f64,
+        /// Standard deviation of the exploration noise on the normalised window chunk, per action
+        /// dimension (0 = none).
+        noise_std: [f64; torl_hw::types::ACTION_DIM],
     },
     /// Autonomous evaluation: no intervention, no noise, no updates.
     Evaluate,
@@ -222,7 +223,7 @@ struct SimAdapt<'a, 'r> {
     /// The run's own window.
     adapted: ContactWindow,
     policy: &'a WindowPolicy<'a>,
-    noise: Option<(&'r mut ChaCha8Rng, f64)>,
+    noise: Option<(&'r mut ChaCha8Rng, [f64; torl_hw::types::ACTION_DIM])>,
     notes: Option<Option<&'a Refiner>>,
     limit_s: f64,
     subtask: Subtask,

@@ -183,11 +183,7 @@ pub(crate) fn episode(
             rng(cfg.seed, Stream::Operator, episode),
         );
         let mut noise = rng(cfg.seed, Stream::Exploration, episode);
-        let noise_std = if cfg.variant.learns() {
-            cfg.exploration_std
-        } else {
-            0.0
-        };
+        let noise_std = cfg.exploration_noise();
         episode::run_episode(
             &mut w.robot,
             reference,

@@ -94,13 +94,14 @@ pub(super) fn query_context(
 }
 
 /// The chunk that runs in the window: the actor's (the reference's before warm-up), with
-/// exploration noise of `noise`'s std when collecting, clamped to the normalised range; and who
-/// produced it.
+/// exploration noise of `noise`'s std per action dimension when collecting, clamped to the
+/// normalised range; and who produced it. Every element draws its normal sample, whatever its
+/// std, so one dimension's std leaves the others' noise as it was.
 pub(super) fn window_chunk(
     actor: Option<&ActorSnapshot>,
     q: &Query,
     scale: &ActionScale,
-    noise: Option<(&mut ChaCha8Rng, f64)>,
+    noise: Option<(&mut ChaCha8Rng, [f64; ACTION_DIM])>,
 ) -> Result<(Vec<[f64; ACTION_DIM]>, Executed)> {
     let mut by = Executed::Reference;
     let mut flat = match actor {
@@ -111,11 +112,11 @@ pub(super) fn window_chunk(
         None => scale.normalise_chunk(&q.a_ref),
     };
     if let Some((rng, std)) = noise
-        && std > 0.0
+        && std.iter().any(|s| *s > 0.0)
     {
         by = Executed::Other;
-        for v in &mut flat {
-            *v = (*v + std as f32 * standard_normal(rng) as f32).clamp(-1.0, 1.0);
+        for (i, v) in flat.iter_mut().enumerate() {
+            *v = (*v + std[i % ACTION_DIM] as f32 * standard_normal(rng) as f32).clamp(-1.0, 1.0);
         }
     }
     let planned = match by {
@@ -132,7 +133,7 @@ pub(super) struct WindowDrive<'a> {
     /// The scale that actor emits in (None: the core's own, the adapted window's).
     pub(super) scale: Option<&'a ActionScale>,
     /// Exploration noise when collecting: the stream and its std on the normalised chunk.
-    pub(super) noise: Option<(&'a mut ChaCha8Rng, f64)>,
+    pub(super) noise: Option<(&'a mut ChaCha8Rng, [f64; ACTION_DIM])>,
     /// `Some` when observers are shown the boundary, with the critics that value a routed chunk
     /// (`Some(None)`: the route alone).
     pub(super) notes: Option<Option<&'a Refiner>>,
@@ -453,6 +454,43 @@ mod tests {
             episode_ended: ran < K,
         };
         core.chunk_done(&mut Still, &run).unwrap();
+    }
+
+    /// A gripper std of 0 leaves the gripper as commanded, and the other dimensions get the noise
+    /// they get when every dimension explores (each element draws its sample either way).
+    #[test]
+    fn a_still_gripper_leaves_the_other_dimensions_noise_unchanged() {
+        use rand::SeedableRng;
+        let scale = ActionScale::default();
+        let a_ref = vec![[0.001, 0.0, -0.002, 0.0, 0.01, 0.0, 0.03]; K];
+        let q = Query {
+            context: Vec::new(),
+            a_ref: a_ref.clone(),
+            w_ref: Vec::new(),
+            history: Vec::new(),
+            wrench: [0.0; WRENCH_DIM],
+            proprio: Vec::new(),
+        };
+        let run = |std: [f64; ACTION_DIM]| {
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            window_chunk(None, &q, &scale, Some((&mut rng, std))).unwrap()
+        };
+        let (all, by_all) = run([0.05; ACTION_DIM]);
+        let mut still_std = [0.05; ACTION_DIM];
+        still_std[ACTION_DIM - 1] = 0.0;
+        let (still, by_still) = run(still_std);
+        assert_eq!((by_all, by_still), (Executed::Other, Executed::Other));
+        for (j, (a, b)) in all.iter().zip(&still).enumerate() {
+            assert_eq!(a[..6], b[..6], "step {j}: the other dimensions' noise");
+            assert!(
+                (b[6] - a_ref[j][6]).abs() < 1e-6,
+                "step {j}: the gripper as commanded"
+            );
+            assert!(
+                (a[6] - a_ref[j][6]).abs() > 1e-6,
+                "step {j}: the gripper explores"
+            );
+        }
     }
 
     /// The discount follows the time that passed: steps outside the window lengthen the stored

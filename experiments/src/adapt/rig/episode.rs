@@ -106,8 +106,8 @@ pub enum RigMode<'a> {
         human: Option<&'a mut dyn HumanInput>,
         /// This episode's exploration noise stream.
         noise: Box<ChaCha8Rng>,
-        /// Noise std on the normalised window chunk (0 = none).
-        noise_std: f64,
+        /// Noise std on the normalised window chunk, per action dimension (0 = none).
+        noise_std: [f64; torl_hw::types::ACTION_DIM],
     },
     /// Autonomous: no take-over, no noise.
     Evaluate,
@@ -259,7 +259,7 @@ struct RigAdapt<'a, 'r, 's, 't> {
     /// The window being adapted (other windows run the reference).
     window: ContactWindow,
     actor: &'r mut ActorSlot<'s>,
-    noise: Option<(&'r mut ChaCha8Rng, f64)>,
+    noise: Option<(&'r mut ChaCha8Rng, [f64; torl_hw::types::ACTION_DIM])>,
     slowest_boundary_s: f64,
     /// Steps run of the current chunk.
     step_in_chunk: usize,

@@ -308,11 +308,7 @@ pub fn rig_adapt(
         let mode = RigMode::Collect {
             human: person.or(scripted.as_mut().map(|h| h as &mut dyn HumanInput)),
             noise: Box::new(rng(cfg.seed, Stream::Exploration, i)),
-            noise_std: if cfg.variant.learns() {
-                cfg.exploration_std
-            } else {
-                0.0
-            },
+            noise_std: cfg.exploration_noise(),
         };
         let mut router = routing.episode(&nominal, cfg.stage);
         let mut slot = ActorSlot {
