@@ -120,7 +120,7 @@ fn a_take_over_in_the_window_is_labelled_and_the_cut_chunk_holds() {
         RigMode::Collect {
             human: Some(&mut human),
             noise: Box::new(ChaCha8Rng::seed_from_u64(3)),
-            noise_std: 0.0,
+            noise_std: [0.0; 7],
         },
         None,
     )

@@ -55,7 +55,7 @@ fn episode(window: Window, vary: impl Fn(&mut StartPoses), collect: bool) -> Epi
         Mode::Collect {
             operator: &mut operator,
             noise: &mut noise,
-            noise_std: 0.0,
+            noise_std: [0.0; 7],
         }
     } else {
         Mode::Evaluate
