@@ -523,7 +523,7 @@ impl AdaptConfig {
         }
         self.action_scale.check_within(&ActionScale::default())?;
         self.refiner.targets.bc_weights = match self.bc_units {
-            BcUnits::Scale => [1.0; 7],
+            BcUnits::Scale => [1.0; torl_hw::types::ACTION_DIM],
             BcUnits::Limits => self.action_scale.bc_weights_in(&ActionScale::default()),
         };
         if !(self.exploration_gripper_fraction.is_finite()

@@ -179,26 +179,21 @@ impl OperatorCalls {
         for l in logs {
             c.trials += 1;
             let ok = l.autonomous_success();
-            if l.shadow_takeover_step.is_some() {
-                let name = l.shadow_trigger.map_or("unknown".to_string(), |t| {
-                    serde_json::to_value(t)
-                        .ok()
-                        .and_then(|v| v.as_str().map(str::to_string))
-                        .unwrap_or_else(|| format!("{t:?}"))
-                });
-                let t = c.by_trigger.entry(name).or_default();
-                t.takeovers += 1;
-                t.needless += u64::from(ok);
+            if l.shadow_takeover_step.is_none() {
+                c.unflagged_failures += u64::from(!ok);
+                continue;
             }
-            match (l.shadow_takeover_step.is_some(), ok) {
-                (true, true) => {
-                    c.takeovers += 1;
-                    c.needless += 1;
-                }
-                (true, false) => c.takeovers += 1,
-                (false, false) => c.unflagged_failures += 1,
-                (false, true) => {}
-            }
+            c.takeovers += 1;
+            c.needless += u64::from(ok);
+            let name = l.shadow_trigger.map_or("unknown".to_string(), |t| {
+                serde_json::to_value(t)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_else(|| format!("{t:?}"))
+            });
+            let t = c.by_trigger.entry(name).or_default();
+            t.takeovers += 1;
+            t.needless += u64::from(ok);
         }
         c
     }
